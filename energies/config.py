@@ -12,7 +12,8 @@
                {"kind": "orientation", "name": "approach", "weight": 0.1, "target": [x, y, z],
                 "waypoints": "last"},
                {"kind": "demo_path", "name": "demo", "weight": 1.0, "sigma": 0.05, "progress": 0,
-                "path": [[x, y, z], ...], "timestamps": [t, ...] or null}]}
+                "path": [[x, y, z], ...], "timestamps": [t, ...] or null,
+                "window": metres or null}]}
 
 Loading validates every field and names the bad one with the expected form; saving is atomic and
 refuses to replace an existing file unless told to; load(save(c)) == c exactly.
@@ -97,6 +98,7 @@ class DemoPathTerm:
     sigma: float = 0.05
     progress: int = 0
     timestamps: tuple[float, ...] | None = None
+    window: float | None = None  # metres; see DemoPathEnergy
     kind: Literal["demo_path"] = "demo_path"
 
 
@@ -154,7 +156,7 @@ def _read_term(r: JsonReader) -> TermConfig:
             )
         r.unknown({"kind", "name", "weight", "target", "waypoints"})
         return OrientationTerm(target=r.vec3("target"), waypoints=waypoints, **common)
-    r.unknown({"kind", "name", "weight", "path", "sigma", "progress", "timestamps"})
+    r.unknown({"kind", "name", "weight", "path", "sigma", "progress", "timestamps", "window"})
     raw_path = r.raw("path")
     if not isinstance(raw_path, list) or len(raw_path) == 0:
         r.fail(f"{r.where}.path", "must be a non-empty list of [x, y, z] points", raw_path)
@@ -181,11 +183,15 @@ def _read_term(r: JsonReader) -> TermConfig:
     progress = r.integer("progress", 0)
     if progress > len(path):
         r.fail(f"{r.where}.progress", f"must be at most the path length {len(path)}", progress)
+    window = r.raw("window", None)
+    if window is not None:
+        window = r.number("window", positive=True)
     return DemoPathTerm(
         path=path,
         sigma=r.number("sigma", 0.05, positive=True),
         progress=progress,
         timestamps=stamps,
+        window=window,
         **common,
     )
 
@@ -267,6 +273,9 @@ def write_atomically(path: str | os.PathLike[str], text: str, overwrite: bool = 
             out.write(text)
             out.flush()
             os.fsync(out.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
         os.replace(temporary, target)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
@@ -307,6 +316,7 @@ def build_guidance(config: GuidanceConfig, field: DistanceField) -> Guidance:
         elif isinstance(t, OrientationTerm):
             energy = ApproachOrientationEnergy(t.target, t.waypoints)
         else:
-            energy = DemoPathEnergy(torch.tensor(t.path, dtype=torch.float64), t.sigma, t.progress)
+            path = torch.tensor(t.path, dtype=torch.float64)
+            energy = DemoPathEnergy(path, t.sigma, t.progress, t.window)
         terms.append(Term(t.name, t.weight, energy))
     return Guidance(terms)

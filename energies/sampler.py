@@ -17,6 +17,7 @@ the one whose clean chunk has the lowest guidance energy is the start of the gui
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -87,6 +88,28 @@ class SampleResult:
     term_energies: dict[str, Tensor]
     init_energies: Tensor | None = None  # (B, N) candidate energies when selection ran
     trace: list[StepTrace] = field(default_factory=list)
+    # Wall time in ms: "policy" (velocity evaluations without gradient) and "guidance" (decoding,
+    # energies and the backward pass, which includes the policy's VJP when jacobian="policy").
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class _Clock:
+    """Accumulates wall time per label."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {"policy": 0.0, "guidance": 0.0}
+        self._label = ""
+        self._start = 0.0
+
+    def __call__(self, label: str) -> _Clock:
+        self._label = label
+        return self
+
+    def __enter__(self) -> None:
+        self._start = time.perf_counter()
+
+    def __exit__(self, *exc: object) -> None:
+        self.ms[self._label] += (time.perf_counter() - self._start) * 1e3
 
 
 def clip_gradient(g: Tensor, alpha: float, mode: ClipMode) -> Tensor:
@@ -163,23 +186,30 @@ def _guided_step(
     tau: float,
     context: Any,
     want_trace: bool,
+    clock: _Clock,
 ) -> tuple[Tensor, StepTrace | None]:
     delta = 1.0 / settings.steps
     with torch.enable_grad():
         if settings.jacobian == "policy":
-            leaf = actions.detach().requires_grad_(True)
-            v = _velocity(policy, leaf, tau, context)
-            clean = leaf + (1.0 - tau) * v
+            with clock("guidance"):  # the forward pass is part of the gradient's graph
+                leaf = actions.detach().requires_grad_(True)
+                v = _velocity(policy, leaf, tau, context)
+                clean = leaf + (1.0 - tau) * v
         else:
-            with torch.no_grad():
+            with torch.no_grad(), clock("policy"):
                 v = _velocity(policy, actions, tau, context)
             leaf = (actions + (1.0 - tau) * v).detach().requires_grad_(True)
             clean = leaf
-        trajectory = decoder(clean)
-        value = guidance(trajectory)
-        total = value.total.sum()
-        # A guidance whose every weight is 0 leaves the total unconnected: no gradient, no step.
-        g = torch.autograd.grad(total, leaf, allow_unused=True)[0] if total.requires_grad else None
+        with clock("guidance"):
+            trajectory = decoder(clean)
+            value = guidance(trajectory)
+            total = value.total.sum()
+            # A guidance whose every weight is 0 leaves the total unconnected: no gradient.
+            g = (
+                torch.autograd.grad(total, leaf, allow_unused=True)[0]
+                if total.requires_grad
+                else None
+            )
     g = torch.zeros_like(actions) if g is None else g
     g = clip_gradient(g, settings.clip, settings.clip_mode)
     new_actions = (actions + delta * (v.detach() - g)).detach()
@@ -230,12 +260,14 @@ def _select_initial_noise(
     settings: SamplerSettings,
     candidates: Tensor,
     context: Any,
+    clock: _Clock,
 ) -> tuple[Tensor, Tensor]:
     """candidates (B, N, H, D) -> chosen noise (B, H, D) and every candidate's energy (B, N)."""
     batch, count = candidates.shape[:2]
     flat = candidates.reshape(batch * count, *candidates.shape[2:])
-    clean = integrate(policy, flat, settings.init_steps, context)
-    with torch.no_grad():
+    with clock("policy"):
+        clean = integrate(policy, flat, settings.init_steps, context)
+    with torch.no_grad(), clock("guidance"):
         energy = guidance(decoder(clean)).total.reshape(batch, count)
     energy = torch.nan_to_num(energy, nan=float("inf"))
     best = energy.argmin(dim=1)
@@ -261,6 +293,7 @@ def sample(
     With guidance None (or both guidance switches off) this is the plain flow sampler.
     """
     spec = policy.spec
+    clock = _Clock()
     select = guidance is not None and settings.init_selection and settings.init_candidates > 1
     if noise is None:
         count = settings.init_candidates if select else 1
@@ -273,7 +306,7 @@ def sample(
         if select:
             assert guidance is not None
             noise, init_energies = _select_initial_noise(
-                policy, decoder, guidance, settings, noise, context
+                policy, decoder, guidance, settings, noise, context, clock
             )
         else:
             noise = noise[:, 0]
@@ -290,7 +323,7 @@ def sample(
         if guide:
             assert guidance is not None
             actions, record = _guided_step(
-                policy, decoder, guidance, settings, actions, tau, context, trace
+                policy, decoder, guidance, settings, actions, tau, context, trace, clock
             )
             if record is not None:
                 steps.append(record)
@@ -300,7 +333,7 @@ def sample(
             )
             steps.append(record)
         else:
-            with torch.no_grad():
+            with torch.no_grad(), clock("policy"):
                 actions = actions + _velocity(policy, actions, tau, context) / settings.steps
 
     if not bool(torch.isfinite(actions).all()):
@@ -312,4 +345,4 @@ def sample(
         with torch.no_grad():
             value = guidance(decoder(actions))
         energy, terms = value.total, value.terms
-    return SampleResult(actions, noise, energy, terms, init_energies, steps)
+    return SampleResult(actions, noise, energy, terms, init_energies, steps, clock.ms)

@@ -33,6 +33,12 @@ def _capture(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval(args: argparse.Namespace) -> int:
+    from studio.eval import command
+
+    return command.main(args, args.argv)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="omniguide",
@@ -73,11 +79,20 @@ def build_parser() -> argparse.ArgumentParser:
     capture.add_argument("--voxel", type=float, default=0.01, help="down-sampling voxel (m)")
     capture.add_argument("--overwrite", action="store_true")
     capture.set_defaults(run=_capture)
+
+    evaluate = commands.add_parser(
+        "eval", help="closed-loop evaluation: the paper's experiments, side by side"
+    )
+    from studio.eval.command import add_arguments
+
+    add_arguments(evaluate)
+    evaluate.set_defaults(run=_eval)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     if getattr(args, "repeats", 1) < 1:
         print("omniguide: --repeats must be >= 1", file=sys.stderr)
         return 2

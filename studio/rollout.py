@@ -1,19 +1,20 @@
 """Closed-loop episodes: observe, sample a chunk, execute its first actions, re-plan.
 
-The runner returns a dict-like EpisodeResult; it knows nothing of how the guidance is made (a
-callable builds one from the world before every re-plan, or there is none).
+The runner returns an EpisodeResult; it knows nothing of how a chunk is made: a Planner (fresh per
+episode, it may keep state such as a demo path's progress) turns the world and the policy's context
+into the next chunk. The default planner is the base policy's plain flow sampler.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 
-from energies import Guidance, JointPositionDecoder, Panda, SamplerSettings, sample
+from energies import JointPositionDecoder, Panda, SamplerSettings, sample
 from studio.policies.network import BasePolicy
 from studio.policies.observation import observe
 from studio.scene import Scene
@@ -35,7 +36,10 @@ class EpisodeResult:
     contacts: list[dict] = field(default_factory=list)  # first contact per (link, body)
     steps: int = 0
     replans: int = 0
-    sampling_ms: float = 0.0  # mean per re-plan
+    sampling_ms: float = 0.0  # mean wall time of a whole re-plan (everything the planner does)
+    timings: dict[str, float] = field(default_factory=dict)  # mean ms per re-plan, by part
+    wall_s: float = 0.0
+    control_hz: float = 0.0  # control steps executed per wall-clock second, planning included
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -47,6 +51,42 @@ def robot_model(scene: Scene) -> Panda:
     base[:3, :3] = torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     base[:3, 3] = torch.tensor(scene.robot_position)
     return Panda(T_world_base=base)
+
+
+@dataclass
+class Plan:
+    actions: np.ndarray  # (H, 8) joint positions and finger opening, robot units
+    timings: dict[str, float] = field(default_factory=dict)  # ms by part of the re-plan
+
+
+class Planner(Protocol):
+    def plan(
+        self,
+        world: World,
+        context: Any,
+        decoder: JointPositionDecoder,
+        generator: torch.Generator,
+    ) -> Plan: ...
+
+    def executed(self, world: World, actions: np.ndarray) -> None:
+        """Told which actions (K, 8) of the last plan ran, before the next re-plan."""
+        ...
+
+
+class BasePlanner:
+    """The base policy unguided: one chunk from the flow sampler."""
+
+    def __init__(self, policy: BasePolicy, settings: SamplerSettings | None = None) -> None:
+        self.policy = policy
+        self.settings = settings or SamplerSettings(steps=policy.spec.default_steps)
+
+    def plan(self, world, context, decoder, generator) -> Plan:
+        with torch.no_grad():
+            result = sample(self.policy, decoder, None, context, 1, self.settings, generator)
+        return Plan(self.policy.to_robot(result.actions[0], context).numpy(), result.timings)
+
+    def executed(self, world: World, actions: np.ndarray) -> None:
+        pass
 
 
 def _achieved(world: World) -> str | None:
@@ -68,31 +108,33 @@ def run_episode(
     scene: Scene,
     seed: int,
     policy: BasePolicy,
-    guidance: Callable[[World], Guidance | None] | None = None,
-    settings: SamplerSettings | None = None,
+    planner: Planner | None = None,
     execute: int = EXECUTE,
 ) -> EpisodeResult:
     """One closed-loop episode of `scene` (already randomised), sampling seeded by `seed`."""
-    settings = settings or SamplerSettings(steps=policy.spec.default_steps)
+    planner = planner or BasePlanner(policy)
     robot = robot_model(scene)
     generator = torch.Generator().manual_seed(seed)
     limit = round(EPISODE_SECONDS[scene.task.kind] * CONTROL_HZ)
     intended = scene.task.drawer if scene.task.kind == "drawer" else scene.task.target
     contacts: dict[tuple[str, str], dict] = {}
-    sampling = []
+    replans: list[float] = []
+    parts: dict[str, list[float]] = {}
     achieved = None
+    wall = time.perf_counter()
     with World(scene) as world:
         while world.step_count < limit and achieved is None:
+            start = time.perf_counter()
             context = policy.prepare(observe(world))
             decoder = JointPositionDecoder(robot, policy.unnormalizer(context))
-            start = time.perf_counter()
-            chosen = guidance(world) if guidance is not None else None
-            with torch.no_grad() if chosen is None else torch.enable_grad():
-                result = sample(policy, decoder, chosen, context, 1, settings, generator)
-            sampling.append((time.perf_counter() - start) * 1e3)
-            chunk = policy.to_robot(result.actions[0], context).numpy()
-            for action in chunk[:execute]:
+            plan = planner.plan(world, context, decoder, generator)
+            replans.append((time.perf_counter() - start) * 1e3)
+            for name, ms in plan.timings.items():
+                parts.setdefault(name, []).append(ms)
+            ran = []
+            for action in plan.actions[:execute]:
                 report = world.apply(action)
+                ran.append(action)
                 for c in report.contacts:
                     contacts.setdefault(
                         (c.robot_link, c.body),
@@ -106,7 +148,9 @@ def run_episode(
                 achieved = _achieved(world)
                 if achieved is not None or world.step_count >= limit:
                     break
+            planner.executed(world, np.array(ran))
         steps = world.step_count
+    wall = time.perf_counter() - wall
     return EpisodeResult(
         scene=scene.name,
         seed=seed,
@@ -117,6 +161,9 @@ def run_episode(
         safe=not contacts,
         contacts=list(contacts.values()),
         steps=steps,
-        replans=len(sampling),
-        sampling_ms=float(np.mean(sampling)) if sampling else 0.0,
+        replans=len(replans),
+        sampling_ms=float(np.mean(replans)) if replans else 0.0,
+        timings={name: float(np.mean(ms)) for name, ms in parts.items()},
+        wall_s=wall,
+        control_hz=steps / wall if wall > 0 else 0.0,
     )

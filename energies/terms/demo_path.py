@@ -8,6 +8,11 @@ The alignment (our reading of the paper's Algorithm 1), per chunk:
         k ← argmin_{k ≥ j} ‖x_i − h_k‖    # nearest remaining reference point
         match (i, k);  j ← k + 1          # monotonic: later waypoints never match earlier points
 
+With a `window` (metres), k is also limited to the points at most that far along the path beyond
+h_j: a path that comes back near where it passed before (reach in, pull out) then cannot be cut
+short by matching its end to a waypoint at its start. The window is a length, not a time, so the
+person's speed still does not matter.
+
 Energy: Σ_matched ‖x_i − h_k(i)‖² / (2σ_H²). The alignment is a discrete choice made without
 gradient; the energy is differentiable in x. Between chunks, `advance_progress` moves the progress
 index past the reference points that the executed waypoints matched, so a replan continues along
@@ -25,7 +30,9 @@ from torch import Tensor
 from energies.trajectory import RobotTrajectory
 
 
-def monotonic_alignment(points: Tensor, path: Tensor, start: int = 0) -> tuple[Tensor, Tensor]:
+def monotonic_alignment(
+    points: Tensor, path: Tensor, start: int = 0, window: float | None = None
+) -> tuple[Tensor, Tensor]:
     """points (B, H, 3), path (M, 3) -> matched reference index (B, H) and matched mask (B, H).
 
     Unmatched waypoints carry index M − 1 (a valid index, masked out)."""
@@ -39,6 +46,8 @@ def monotonic_alignment(points: Tensor, path: Tensor, start: int = 0) -> tuple[T
         path = path.to(points)
         distance = torch.cdist(points.detach(), path[None].expand(batch, -1, -1))  # (B, H, M)
         order = torch.arange(count, device=points.device)
+        steps = (path[1:] - path[:-1]).norm(dim=-1)
+        arc = torch.cat([steps.new_zeros(1), steps.cumsum(0)])  # (M,) length along the path
         nxt = torch.full((batch,), int(start), dtype=torch.long, device=points.device)
         index = torch.full((batch, horizon), count - 1, dtype=torch.long, device=points.device)
         matched = torch.zeros(batch, horizon, dtype=torch.bool, device=points.device)
@@ -46,7 +55,11 @@ def monotonic_alignment(points: Tensor, path: Tensor, start: int = 0) -> tuple[T
             remaining = nxt < count
             if not bool(remaining.any()):
                 break
-            masked = distance[:, i].masked_fill(order[None] < nxt[:, None], float("inf"))
+            banned = order[None] < nxt[:, None]
+            if window is not None:
+                here = arc[nxt.clamp(max=count - 1)]
+                banned = banned | (arc[None] > here[:, None] + window)
+            masked = distance[:, i].masked_fill(banned, float("inf"))
             best = masked.argmin(-1)
             index[:, i] = torch.where(remaining, best, index[:, i])
             matched[:, i] = remaining
@@ -54,11 +67,13 @@ def monotonic_alignment(points: Tensor, path: Tensor, start: int = 0) -> tuple[T
     return index, matched
 
 
-def advance_progress(path: Tensor, executed: Tensor, start: int) -> int:
+def advance_progress(
+    path: Tensor, executed: Tensor, start: int, window: float | None = None
+) -> int:
     """New progress index after the robot executed the waypoints `executed` (K, 3)."""
     if executed.shape[0] == 0:
         return int(start)
-    index, matched = monotonic_alignment(executed[None], path, start)
+    index, matched = monotonic_alignment(executed[None], path, start, window)
     if not bool(matched.any()):
         return int(start)
     return int(index[0][matched[0]].max()) + 1
@@ -71,10 +86,13 @@ class DemoPathEnergy:
     path: Tensor  # (M, 3) world-frame wrist positions
     sigma: float = 0.05  # σ_H, metres
     progress: int = 0  # first reference index still to be matched
+    window: float | None = None  # metres along the path a match may jump ahead (None: any)
 
     def __post_init__(self) -> None:
         if not self.sigma > 0:
             raise ValueError(f"DemoPathEnergy.sigma must be > 0 metres, got {self.sigma}")
+        if self.window is not None and not self.window > 0:
+            raise ValueError(f"DemoPathEnergy.window must be > 0 metres or None, got {self.window}")
         if not 0 <= self.progress <= self.path.shape[0]:
             raise ValueError(
                 f"DemoPathEnergy.progress must be in [0, {self.path.shape[0]}], got {self.progress}"
@@ -83,7 +101,7 @@ class DemoPathEnergy:
     def __call__(self, trajectory: RobotTrajectory) -> Tensor:
         x = trajectory.ee_pos
         path = self.path.to(x)
-        index, matched = monotonic_alignment(x, path, self.progress)
+        index, matched = monotonic_alignment(x, path, self.progress, self.window)
         offset = x - path[index]
         per_waypoint = (offset * offset).sum(-1) * matched.to(x.dtype)
         return per_waypoint.sum(-1) / (2.0 * self.sigma**2)

@@ -61,6 +61,7 @@ def full_config() -> GuidanceConfig:
                 sigma=0.1,
                 progress=1,
                 timestamps=(0.0, TINY, THIRD),
+                window=THIRD,
             ),
         ),
         sampler=SamplerSettings(

@@ -375,3 +375,25 @@ def test_action_gradient_is_the_policy_vjp_or_the_cartesian_gradient() -> None:
             torch.testing.assert_close(record.action_gradient, expected, atol=1e-9, rtol=1e-9)
             actions = actions + (policy.velocity(actions, tau, None) - expected) / 5
         torch.testing.assert_close(result.actions, actions, atol=1e-10, rtol=0)
+
+
+def test_timings_split_policy_and_guidance_time() -> None:
+    """Unguided sampling spends nothing on guidance; guided sampling reports both parts, and a
+    slowed-down guidance shows up in the guidance part only."""
+    import time as clock
+
+    plain = sample(two_mode_policy(), PointDecoder(), None, None, 8, SamplerSettings(steps=5))
+    assert set(plain.timings) == {"policy", "guidance"}
+    assert plain.timings["guidance"] == 0.0 and plain.timings["policy"] > 0.0
+
+    class SlowEnergy:
+        def __call__(self, trajectory: RobotTrajectory) -> Tensor:
+            clock.sleep(0.004)
+            return (trajectory.ee_pos**2).sum(dim=(-1, -2))
+
+    guidance = Guidance([Term("slow", 1.0, SlowEnergy())])
+    settings = SamplerSettings(steps=5, init_candidates=2, init_steps=1)
+    guided = sample(two_mode_policy(), PointDecoder(), guidance, None, 8, settings)
+    # 5 guided steps + 1 selection evaluation sleep 4 ms each (the final energy is outside).
+    assert guided.timings["guidance"] >= 6 * 4.0
+    assert guided.timings["policy"] < guided.timings["guidance"]

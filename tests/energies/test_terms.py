@@ -710,3 +710,41 @@ def test_descent_step_lowers_demo_path():
     x = torch.tensor([[[0.0, 0.02, 0.0], [0.06, -0.03, 0.01], [0.1, 0.0, 0.04]]], dtype=F64)
     before, after = descend(DemoPathEnergy(path, 0.05), make_trajectory, x, 1e-4)
     assert after < before - 1e-3
+
+
+# ----------------------------------------------------------------------------- alignment window
+def _out_and_back() -> torch.Tensor:
+    """A reach in along x and back out: the end lies beside the start."""
+    out = torch.stack([torch.linspace(0.0, 0.2, 21), torch.zeros(21), torch.zeros(21)], dim=1)
+    back = out.flip(0)[1:] + torch.tensor([0.0, 0.01, 0.0])
+    return torch.cat([out, back]).double()
+
+
+def test_alignment_without_window_cuts_a_returning_path_short():
+    path = _out_and_back()
+    near_start = torch.tensor([[[0.0, 0.012, 0.0], [0.01, 0.012, 0.0]]], dtype=torch.float64)
+    index, _ = monotonic_alignment(near_start, path)
+    assert int(index[0, 0]) > 30  # matched the way back, skipping the reach
+
+
+def test_alignment_window_keeps_to_the_stretch_ahead():
+    path = _out_and_back()
+    near_start = torch.tensor([[[0.0, 0.012, 0.0], [0.01, 0.012, 0.0]]], dtype=torch.float64)
+    index, matched = monotonic_alignment(near_start, path, window=0.05)
+    assert matched.all()
+    assert index[0].tolist() == [0, 1]
+    # The window is a length along the path: the match may advance at most that far.
+    far = torch.tensor([[[0.2, 0.0, 0.0]]], dtype=torch.float64)
+    index, _ = monotonic_alignment(far, path, start=3, window=0.05)
+    arc = (path[1:] - path[:-1]).norm(dim=-1).cumsum(0)
+    assert float(arc[int(index[0, 0]) - 1] - arc[2]) <= 0.05 + 1e-12
+    assert int(index[0, 0]) == 8  # 3 + 0.05 m / 0.01 m
+
+
+def test_advance_progress_and_energy_honour_the_window():
+    path = _out_and_back()
+    executed = torch.tensor([[0.0, 0.011, 0.0], [0.005, 0.011, 0.0]], dtype=torch.float64)
+    assert advance_progress(path, executed, 0) > 30
+    assert advance_progress(path, executed, 0, window=0.05) <= 2
+    with pytest.raises(ValueError, match="window"):
+        DemoPathEnergy(path, window=0.0)

@@ -1,0 +1,127 @@
+"""`omniguide eval`: one experiment, or one task under chosen conditions, in closed loop."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from energies.config import CollisionTerm, GuidanceConfig, load
+from studio.eval.conditions import CONDITIONS
+from studio.eval.experiments import EXPERIMENTS, RECORDINGS_DIR, default_config, experiment_config
+from studio.eval.recordings import human_drawer_path, recording_name
+from studio.eval.report import check_out_dir, write_report
+from studio.eval.runner import Progress, Trial, run_trials, summarise
+from studio.scene import shipped_scenes
+from studio.wrist_path import save as save_wrist_path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument(
+        "--experiment", choices=sorted(EXPERIMENTS, key=lambda k: EXPERIMENTS[k].number)
+    )
+    what.add_argument("--task", help="a shipped scene name")
+    what.add_argument(
+        "--make-recordings",
+        action="store_true",
+        help="write the drawer experiment's wrist paths into recordings/",
+    )
+    parser.add_argument(
+        "--condition",
+        action="append",
+        choices=CONDITIONS,
+        help="with --task; repeat for several (default: base and full)",
+    )
+    parser.add_argument("--trials", type=int, default=50, help="episodes per condition")
+    parser.add_argument("--seed", type=int, default=0, help="first scene seed")
+    parser.add_argument("--workers", type=int, default=2, help="trial processes")
+    parser.add_argument("--ray", metavar="ADDRESS", help="run trials on a Ray cluster ('local')")
+    parser.add_argument("--out", type=Path, help="results folder (JSON, Markdown, PNG)")
+    parser.add_argument("--guidance", type=Path, metavar="FILE", help="a guidance config")
+    parser.add_argument("--policy", metavar="CHECKPOINT", help="default: the bundled one")
+    parser.add_argument("--overwrite", action="store_true", help="replace earlier results")
+
+
+def _trials(
+    tasks: tuple[str, ...],
+    conditions: tuple[str, ...],
+    config: GuidanceConfig,
+    args: argparse.Namespace,
+    sweep: tuple[float, ...] = (),
+) -> list[Trial]:
+    seeds = range(args.seed, args.seed + args.trials)
+    configs: list[tuple[str, GuidanceConfig]] = [("", config)]
+    if sweep:
+        configs = [(f"{w:.3g}", _with_collision_weight(config, w)) for w in sweep]
+    return [
+        Trial(task, condition, seed, cfg.to_json(), label, args.policy)
+        for task in tasks
+        for condition in conditions
+        for label, cfg in configs
+        for seed in seeds
+    ]
+
+
+def _with_collision_weight(config: GuidanceConfig, weight: float) -> GuidanceConfig:
+    terms = tuple(
+        replace(t, weight=weight) if isinstance(t, CollisionTerm) else t for t in config.terms
+    )
+    if not any(isinstance(t, CollisionTerm) for t in terms):
+        raise ValueError("the sensitivity sweep needs a collision term in the guidance config")
+    return replace(config, terms=terms)
+
+
+def make_recordings(overwrite: bool) -> int:
+    for drawer in ("top", "bottom"):
+        path = RECORDINGS_DIR / recording_name(drawer)
+        save_wrist_path(human_drawer_path(drawer), path, overwrite)
+        print(f"wrote {path}")
+    return 0
+
+
+def main(args: argparse.Namespace, argv: list[str]) -> int:
+    if args.make_recordings:
+        return make_recordings(args.overwrite)
+    if args.trials < 1 or args.workers < 1:
+        raise ValueError("--trials and --workers must be >= 1")
+    sweep: tuple[float, ...] = ()
+    if args.experiment:
+        experiment = EXPERIMENTS[args.experiment]
+        if args.condition:
+            raise ValueError("--condition goes with --task; an experiment has its own conditions")
+        tasks, conditions = experiment.tasks, experiment.conditions
+        config = load(args.guidance) if args.guidance else experiment_config(experiment)
+        sweep = experiment.sweep
+        title = f"Experiment {experiment.number}: {experiment.name}"
+    else:
+        if args.task not in shipped_scenes():
+            raise ValueError(f"no scene {args.task!r}; shipped scenes are {shipped_scenes()}")
+        tasks, conditions = (args.task,), tuple(args.condition or ("base", "full"))
+        config = load(args.guidance) if args.guidance else default_config(args.task)
+        title = f"{args.task}: {', '.join(conditions)}"
+    out = args.out or Path("results") / (args.experiment or args.task)
+    check_out_dir(out, args.overwrite)
+    trials = _trials(tasks, conditions, config, args, sweep)
+    progress = Progress(len(trials))
+    episodes = run_trials(trials, args.workers, args.ray, progress)
+    seconds = progress.close()
+    report: dict[str, Any] = {
+        "title": title,
+        "command": "omniguide " + " ".join(shlex.quote(a) for a in argv),
+        "trials": args.trials,
+        "seed": args.seed,
+        "seconds": seconds,
+        "workers": 0 if args.ray else args.workers,
+        "ray": args.ray,
+        "guidance": config.to_json(),
+        "sweep": list(sweep),
+        "rows": summarise(episodes),
+        "episodes": episodes,
+    }
+    for path in write_report(report, out, args.overwrite):
+        print(f"wrote {path}")
+    print((out / "results.md").read_text())
+    return 0

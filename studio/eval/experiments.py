@@ -1,0 +1,84 @@
+"""The paper's experiments, each one command: `omniguide eval --experiment NAME`.
+
+Each names its tasks, conditions and guidance config (studio/eval/configs/NAME.json). The
+sensitivity sweep runs `denoise` (initial-noise selection off, as the paper does) with the
+collision weight set to each value of SENSITIVITY_WEIGHTS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from energies.config import GuidanceConfig, load
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+RECORDINGS_DIR = Path(__file__).resolve().parents[2] / "recordings"
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    number: int
+    tasks: tuple[str, ...]
+    conditions: tuple[str, ...]
+    config: str  # file name in CONFIG_DIR
+    sweep: tuple[float, ...] = ()  # collision weights, for the sensitivity sweep
+
+
+SENSITIVITY_WEIGHTS = tuple(float(w) for w in np.geomspace(1e-3, 10.0, 9))
+
+EXPERIMENTS = {
+    e.name: e
+    for e in (
+        Experiment(
+            "collision",
+            1,
+            ("clutter_pick", "shelf_reach"),
+            ("base", "init", "denoise", "full", "posthoc"),
+            "collision.json",
+        ),
+        Experiment("semantic", 2, ("multi_choice",), ("base", "full"), "semantic.json"),
+        Experiment(
+            "composition",
+            3,
+            ("clutter_multi_choice",),
+            ("base", "semantic", "collision", "semantic+collision"),
+            "composition.json",
+        ),
+        Experiment(
+            "sensitivity",
+            4,
+            ("clutter_pick",),
+            ("denoise",),
+            "collision.json",
+            SENSITIVITY_WEIGHTS,
+        ),
+        Experiment(
+            "imitation", 5, ("drawer",), ("base", "demodiffusion", "full"), "imitation.json"
+        ),
+        Experiment("reactivity", 6, ("dynamic",), ("base", "full"), "collision.json"),
+        Experiment("latency", 7, ("clutter_pick",), ("base", "full"), "collision.json"),
+    )
+}
+
+
+def experiment_config(experiment: Experiment) -> GuidanceConfig:
+    return load(CONFIG_DIR / experiment.config)
+
+
+def default_config(task: str) -> GuidanceConfig:
+    """The config of the first experiment that runs `task` (for a single --task run)."""
+    for e in EXPERIMENTS.values():
+        if task in e.tasks:
+            return experiment_config(e)
+    return load(CONFIG_DIR / "composition.json")
+
+
+def recording_path(task: str, instruction_drawer: str | None) -> Path | None:
+    """The wrist path a task imitates: recordings/drawer_{top,bottom}.json for the drawer."""
+    if task != "drawer" or instruction_drawer is None:
+        return None
+    return RECORDINGS_DIR / f"drawer_{instruction_drawer}.json"

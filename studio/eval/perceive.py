@@ -1,0 +1,110 @@
+"""What the guidance sees at a re-plan: a cloud from the scene's cameras and the named target.
+
+Everything here comes from the rendered RGB-D frames, not from the simulator's poses: the fused
+cloud (the robot taken out with the segmentation mask, the paper renders the robot to mask it),
+and the target the instruction names ("pick up the red cube"): its colour is found in every image,
+the masked pixels are lifted to 3-D through the depth, and the box they span gives the target's
+centre and the region whose points leave the cloud (so the field does not repel the gripper from
+what it must grasp). The segmentation mask is used for the robot only.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from studio.perception.cameras import RGBDFrame, render_all
+from studio.perception.cloud import (
+    Region,
+    camera_points,
+    crop,
+    frame_cloud,
+    fuse,
+    remove_bodies,
+    remove_regions,
+    voxel_down_sample,
+)
+from studio.world import World
+
+# Reference colours of the names an instruction may use, compared in chromaticity (r, g, b)/sum,
+# which the renderer's shading scales but hardly shifts.
+PALETTE = {
+    "red": (0.85, 0.15, 0.15),
+    "green": (0.15, 0.7, 0.2),
+    "blue": (0.15, 0.3, 0.85),
+    "yellow": (0.9, 0.85, 0.1),
+}
+CHROMA_TOLERANCE = 0.1
+MIN_PIXELS = 4  # fewer matching pixels in a view count as not seen there
+TARGET_MARGIN = 0.02  # metres around the target's box whose points leave the cloud
+TABLE_CLEARANCE = 0.01  # the field starts this far above the table top
+
+
+@dataclass
+class Perception:
+    points: np.ndarray  # (N, 3) the obstacle cloud for the field
+    target: np.ndarray | None  # (3,) centre of the named object, None if not named or not seen
+    target_pixels: int = 0  # how many pixels matched the named colour, all views together
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def named_colour(instruction: str) -> str | None:
+    """The palette colour an instruction names, if any ("pick up the red cube" -> "red")."""
+    for word in re.findall(r"[a-z]+", instruction.lower()):
+        if word in PALETTE:
+            return word
+    return None
+
+
+def colour_mask(rgb: np.ndarray, colour: str, tolerance: float = CHROMA_TOLERANCE) -> np.ndarray:
+    """(H, W) bool: pixels whose chromaticity lies within `tolerance` of the named colour's."""
+    reference = np.asarray(PALETTE[colour])
+    reference = reference / reference.sum()
+    pixels = rgb.astype(np.float64)
+    total = pixels.sum(-1, keepdims=True)
+    chroma = pixels / np.maximum(total, 1.0)
+    close = np.linalg.norm(chroma - reference, axis=-1) < tolerance
+    return close & (total[..., 0] > 60)  # too dark to tell
+
+
+def target_points(frames: list[RGBDFrame], colour: str) -> np.ndarray:
+    """World points (N, 3) of every pixel of the named colour with a valid depth, all views."""
+    parts = []
+    for frame in frames:
+        mask = colour_mask(frame.rgb, colour) & frame.valid
+        if mask.sum() < MIN_PIXELS:
+            continue
+        parts.append(camera_points(frame.depth, frame.K, frame.T_world_camera)[mask])
+    return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+
+def perceive(
+    world: World,
+    bounds: Region,
+    voxel_size: float,
+    instruction: str | None = None,
+) -> Perception:
+    """The obstacle cloud inside `bounds` and, if `instruction` names a colour, the target."""
+    start = time.perf_counter()
+    frames = render_all(world)
+    cloud = remove_bodies(fuse([frame_cloud(f) for f in frames]), [world.robot])
+    colour = named_colour(instruction) if instruction else None
+    target, count, regions = None, 0, []
+    if colour is not None:
+        points = target_points(frames, colour)
+        count = len(points)
+        if count >= MIN_PIXELS:
+            low, high = np.percentile(points, 2, axis=0), np.percentile(points, 98, axis=0)
+            target = (low + high) / 2.0
+            regions.append(Region(tuple(low - TARGET_MARGIN), tuple(high + TARGET_MARGIN)))
+    floor = world.scene.table_centre[2] + world.scene.table_size[2] / 2.0 + TABLE_CLEARANCE
+    lower = (bounds.lower[0], bounds.lower[1], max(bounds.lower[2], floor))
+    box = Region(lower, bounds.upper)
+    cloud = crop(remove_regions(cloud, regions), box)
+    if voxel_size > 0:
+        cloud = crop(remove_regions(voxel_down_sample(cloud, voxel_size), regions), box)
+    ms = (time.perf_counter() - start) * 1e3
+    return Perception(cloud.points, target, count, {"perception": ms})

@@ -1,0 +1,158 @@
+"""Runs evaluation trials in worker processes (or as Ray tasks) and summarises them.
+
+A trial is one closed-loop episode: (task, condition, seed, guidance config as JSON, label). The
+label tells apart runs of one condition with different configs (the sensitivity sweep's weights).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from energies.config import from_json
+from studio.bench.policy import wilson
+from studio.eval.conditions import make_planner
+from studio.eval.experiments import recording_path
+from studio.policies.checkpoint import load_policy
+from studio.rollout import EXECUTE, run_episode
+from studio.scene import load_named
+from studio.wrist_path import load as load_wrist_path
+
+
+@dataclass(frozen=True)
+class Trial:
+    task: str
+    condition: str
+    seed: int
+    config: dict[str, Any]  # a guidance config's JSON
+    label: str = ""
+    checkpoint: str | None = None
+
+
+_POLICIES: dict[str | None, Any] = {}
+
+
+def run_trial(trial: Trial) -> dict[str, Any]:
+    """One episode; the policy is loaded once per process."""
+    if trial.checkpoint not in _POLICIES:
+        torch.set_num_threads(1)  # one trial per core
+        _POLICIES[trial.checkpoint] = load_policy(trial.checkpoint)
+    policy = _POLICIES[trial.checkpoint]
+    scene = load_named(trial.task, trial.seed)
+    config = from_json(trial.config, f"<config of {trial.task}/{trial.condition}>")
+    drawer = scene.task.drawer if scene.task.kind == "drawer" else None
+    recording = recording_path(trial.task, drawer)
+    path = load_wrist_path(recording) if recording is not None else None
+    planner = make_planner(trial.condition, policy, config, path, EXECUTE)
+    result = run_episode(scene, trial.seed, policy, planner).as_dict()
+    result.update(condition=trial.condition, task=trial.task, label=trial.label)
+    return result
+
+
+def _local(trials: list[Trial], workers: int) -> Iterator[dict[str, Any]]:
+    if workers <= 1:
+        yield from map(run_trial, trials)
+        return
+    with multiprocessing.get_context("fork").Pool(workers) as pool:
+        yield from pool.imap_unordered(run_trial, trials)
+
+
+def _ray(trials: list[Trial], address: str) -> Iterator[dict[str, Any]]:
+    import ray  # optional: only for --ray
+
+    if not ray.is_initialized():
+        if address == "local":
+            ray.init(include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    remote = ray.remote(run_trial)
+    pending = [remote.remote(t) for t in trials]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
+
+
+def run_trials(
+    trials: list[Trial],
+    workers: int = 2,
+    ray_address: str | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Every trial's episode dict, in the order given (they finish in any order)."""
+    source = _ray(trials, ray_address) if ray_address else _local(trials, workers)
+    done = []
+    for episode in source:
+        done.append(episode)
+        if progress is not None:
+            progress(episode)
+    order = {(t.task, t.condition, t.label, t.seed): i for i, t in enumerate(trials)}
+    return sorted(done, key=lambda e: order[(e["task"], e["condition"], e["label"], e["seed"])])
+
+
+def rate(episodes: list[dict[str, Any]], key: str) -> dict[str, Any]:
+    hits = sum(1 for e in episodes if e[key])
+    low, high = wilson(hits, len(episodes))
+    return {"rate": hits / max(len(episodes), 1), "count": hits, "ci95": [low, high]}
+
+
+def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (task, condition, label): rates with Wilson intervals, latency by part."""
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for e in episodes:
+        groups.setdefault((e["task"], e["condition"], e["label"]), []).append(e)
+    rows = []
+    for (task, condition, label), mine in groups.items():
+        parts = sorted({k for e in mine for k in e["timings"]})
+        rows.append(
+            {
+                "task": task,
+                "condition": condition,
+                "label": label,
+                "trials": len(mine),
+                "success": rate(mine, "success"),
+                "safe": rate(mine, "safe"),
+                "replan_ms": float(np.mean([e["sampling_ms"] for e in mine])),
+                "latency_ms": {
+                    p: float(np.mean([e["timings"].get(p, 0.0) for e in mine])) for p in parts
+                },
+                "control_hz": float(np.mean([e["control_hz"] for e in mine])),
+                "replans": float(np.mean([e["replans"] for e in mine])),
+                "achieved": _count(e["achieved"] for e in mine),
+            }
+        )
+    return rows
+
+
+def _count(values: Iterator[Any]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        out[str(v)] = out.get(str(v), 0) + 1
+    return out
+
+
+class Progress:
+    """A tqdm bar with the running success and safety rates; tqdm shows the time left."""
+
+    def __init__(self, total: int) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="trial", dynamic_ncols=True)
+        self.success = self.safe = 0
+        self.start = time.perf_counter()
+
+    def __call__(self, episode: dict[str, Any]) -> None:
+        self.success += bool(episode["success"])
+        self.safe += bool(episode["safe"])
+        n = self.bar.n + 1
+        self.bar.set_postfix_str(f"success {self.success / n:.0%} safe {self.safe / n:.0%}")
+        self.bar.update(1)
+
+    def close(self) -> float:
+        self.bar.close()
+        return time.perf_counter() - self.start

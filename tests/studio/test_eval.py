@@ -1,0 +1,183 @@
+"""The evaluation suite: conditions, baselines, the runner (processes and Ray) and the command."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from energies import JointPositionDecoder
+from energies.config import GuidanceConfig, load
+from studio.cli import main
+from studio.eval.conditions import CONDITIONS, GuidedPlanner, condition_config, make_planner
+from studio.eval.demodiffusion import DemoDiffusion, resample
+from studio.eval.experiments import (
+    CONFIG_DIR,
+    EXPERIMENTS,
+    RECORDINGS_DIR,
+    experiment_config,
+    recording_path,
+)
+from studio.eval.recordings import human_drawer_path
+from studio.eval.runner import Trial, run_trial, run_trials, summarise
+from studio.policies.checkpoint import load_policy
+from studio.policies.observation import observe
+from studio.rollout import robot_model
+from studio.scene import load_named
+from studio.world import CONTROL_HZ, World
+from studio.wrist_path import load as load_wrist_path
+
+
+@pytest.fixture(scope="module")
+def policy():
+    torch.set_num_threads(1)
+    return load_policy()
+
+
+def test_condition_switches_and_terms():
+    config = load(CONFIG_DIR / "composition.json")
+    kinds = {t.kind for t in config.terms}
+    assert kinds == {"collision", "attractor", "orientation"}
+    switches = {
+        c: (
+            condition_config(config, c).sampler.init_selection,
+            condition_config(config, c).sampler.denoise_guidance,
+        )
+        for c in ("init", "denoise", "full")
+    }
+    assert switches == {"init": (True, False), "denoise": (False, True), "full": (True, True)}
+    assert {t.kind for t in condition_config(config, "semantic").terms} == {
+        "attractor",
+        "orientation",
+    }
+    assert {t.kind for t in condition_config(config, "collision").terms} == {"collision"}
+    assert {t.kind for t in condition_config(config, "semantic+collision").terms} == kinds
+    with pytest.raises(ValueError, match="unknown condition"):
+        make_planner("magic", None, config, None, 8)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="wrist path"):
+        make_planner("demodiffusion", None, config, None, 8)  # type: ignore[arg-type]
+
+
+def test_every_experiment_has_a_valid_config_and_known_conditions():
+    assert sorted(e.number for e in EXPERIMENTS.values()) == list(range(1, 8))
+    for e in EXPERIMENTS.values():
+        assert isinstance(experiment_config(e), GuidanceConfig)
+        assert set(e.conditions) <= set(CONDITIONS)
+    sweep = EXPERIMENTS["sensitivity"].sweep
+    assert len(sweep) >= 8 and sweep[-1] / sweep[0] >= 1e3  # a log range
+
+
+def test_shipped_recordings_are_the_mismatched_human_paths():
+    for drawer in ("top", "bottom"):
+        shipped = load_wrist_path(RECORDINGS_DIR / f"drawer_{drawer}.json")
+        fresh = human_drawer_path(drawer)
+        assert np.allclose(shipped.positions, fresh.positions)
+        assert np.allclose(shipped.timestamps, fresh.timestamps)
+        # slower or faster than the robot's 10 Hz demonstrations, and not on the grasp point
+        assert shipped.timestamps is not None
+        assert abs(shipped.timestamps[-1] - 7.2) > 0.5
+    assert recording_path("drawer", "top") == RECORDINGS_DIR / "drawer_top.json"
+    assert recording_path("multi_choice", None) is None
+
+
+def test_demodiffusion_retargets_the_wrist_path_and_round_trips_it(policy):
+    scene = load_named("drawer", 3)
+    path = load_wrist_path(recording_path("drawer", scene.task.drawer))
+    with World(scene) as world:
+        planner = DemoDiffusion(policy, path, steps=10, start_tau=1.0)  # τ₀ = 1: no noise
+        context = policy.prepare(observe(world))
+        plan = planner.plan(world, context, None, torch.Generator().manual_seed(0))
+        anchor = world.object_position("cabinet")
+    points, _ = resample(path, path.placed(anchor), CONTROL_HZ)
+    joints = planner.joints
+    assert joints is not None and len(joints) == len(points)
+    robot = robot_model(scene)
+    reached = robot.forward(torch.tensor(joints, dtype=torch.float32)).ee_pos.numpy()
+    assert np.percentile(np.linalg.norm(reached - points, axis=1), 90) < 0.01
+    # with nothing noised, the chunk is the retargeted demo itself (normalisation round trip)
+    assert np.allclose(plan.actions[:, :7], joints[:16], atol=1e-4)
+
+
+def test_guided_planner_advances_along_the_demo(policy):
+    scene = load_named("drawer", 0)
+    path = load_wrist_path(recording_path("drawer", scene.task.drawer))
+    config = condition_config(load(CONFIG_DIR / "imitation.json"), "full")
+    planner = GuidedPlanner(policy, config, path)
+    with World(scene) as world:
+        context = policy.prepare(observe(world))
+        decoder = JointPositionDecoder(robot_model(scene), policy.unnormalizer(context))
+        plan = planner.plan(world, context, decoder, torch.Generator().manual_seed(0))
+        for action in plan.actions[:8]:
+            world.apply(action)
+        planner.executed(world, plan.actions[:8])
+    assert 0 < planner.progress < len(path.positions)
+    assert {"perception", "field", "policy", "guidance"} <= set(plan.timings)
+
+
+def test_trials_are_deterministic_and_summarised(policy):
+    config = experiment_config(EXPERIMENTS["collision"]).to_json()
+    trials = [Trial("clutter_pick", c, 5, config) for c in ("base", "full")]
+    first = run_trials(trials, workers=1)
+    again = run_trial(trials[1])
+    assert first[1]["steps"] == again["steps"] and first[1]["safe"] == again["safe"]
+    assert first[1]["contacts"] == again["contacts"]
+    rows = summarise(first + [again])
+    full = next(r for r in rows if r["condition"] == "full")
+    assert full["trials"] == 2
+    low, high = full["safe"]["ci95"]
+    assert low <= full["safe"]["rate"] <= high
+    assert full["latency_ms"]["perception"] > 0 and full["latency_ms"]["field"] > 0
+
+
+def test_two_trials_through_a_local_ray_instance(policy):
+    ray = pytest.importorskip("ray")
+    config = experiment_config(EXPERIMENTS["semantic"]).to_json()
+    trials = [Trial("multi_choice", "full", s, config) for s in (0, 1)]
+    try:
+        remote = run_trials(trials, ray_address="local")
+    finally:
+        ray.shutdown()
+    local = run_trials(trials, workers=1)
+    for a, b in zip(remote, local, strict=True):
+        assert (a["seed"], a["success"], a["safe"], a["steps"]) == (
+            b["seed"],
+            b["success"],
+            b["safe"],
+            b["steps"],
+        )
+
+
+@pytest.mark.parametrize("name", sorted(EXPERIMENTS))
+def test_every_experiment_runs_with_two_trials(tmp_path, name):
+    """What CI runs: each experiment's command with two trials, its files and their agreement."""
+    out = tmp_path / name
+    argv = ["eval", "--experiment", name, "--trials", "2", "--seed", "0", "--out", str(out)]
+    assert main(argv) == 0
+    report = json.loads((out / "results.json").read_text())
+    e = EXPERIMENTS[name]
+    labels = max(1, len(e.sweep))
+    assert len(report["rows"]) == len(e.tasks) * len(e.conditions) * labels
+    assert len(report["episodes"]) == 2 * len(report["rows"])
+    for row in report["rows"]:
+        mine = [
+            x
+            for x in report["episodes"]
+            if (x["task"], x["condition"], x["label"])
+            == (row["task"], row["condition"], row["label"])
+        ]
+        assert row["success"]["count"] == sum(x["success"] for x in mine)
+        assert row["safe"]["count"] == sum(x["safe"] for x in mine)
+    assert (out / "results.md").read_text().count("\n|") == len(report["rows"]) + 2
+    assert (out / "rates.png").stat().st_size > 1000
+    assert (out / "sensitivity.png").exists() == bool(e.sweep)
+    assert main(argv) == 1  # refuses to overwrite the results
+
+
+def test_eval_rejects_bad_arguments(tmp_path, capsys):
+    assert main(["eval", "--task", "nowhere", "--out", str(tmp_path)]) == 1
+    assert "no scene" in capsys.readouterr().err
+    assert main(["eval", "--task", "drawer", "--trials", "0", "--out", str(tmp_path)]) == 1
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "omniguide.guidance", "version": 9}')
+    assert main(["eval", "--task", "drawer", "--guidance", str(bad), "--out", str(tmp_path)]) == 1
+    assert "version" in capsys.readouterr().err
