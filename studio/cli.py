@@ -12,6 +12,10 @@ def _bench(args: argparse.Namespace) -> int:
         from studio.bench import guidance
 
         return guidance.main(args.json, args.repeats, args.overwrite)
+    if args.target == "studio":
+        from studio.bench import studio
+
+        return studio.main(args.json, args.repeats, args.overwrite)
     from studio.bench import policy
 
     return policy.main(args.trials, args.seed, args.json, args.overwrite, args.policy)
@@ -39,6 +43,14 @@ def _eval(args: argparse.Namespace) -> int:
     return command.main(args, args.argv)
 
 
+def _studio(args: argparse.Namespace) -> int:
+    from studio.app import command
+
+    return command.main(
+        args.host, args.port, args.scene, args.seed, args.cloud, args.policy, args.session
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="omniguide",
@@ -48,8 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="measure the cost of guidance (prints, writes JSON)")
     bench.add_argument(
         "target",
-        choices=["guidance", "policy"],
-        help="guidance: its cost per chunk; policy: the unguided base policy in closed loop",
+        choices=["guidance", "policy", "studio"],
+        help="guidance: its cost per chunk; policy: the unguided base policy in closed loop; "
+        "studio: slider change to scene update",
     )
     bench.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     bench.add_argument(
@@ -66,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", metavar="PATH", help="checkpoint to write (default: the bundled one)"
     )
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--iterations", type=int, default=40_000)
+    train.add_argument("--iterations", type=int, default=160_000)
     train.add_argument("--scale", type=float, default=1.0, help="multiply the demonstration counts")
     train.add_argument("--workers", type=int, default=2, help="processes for the demonstrations")
     train.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint")
@@ -79,6 +92,20 @@ def build_parser() -> argparse.ArgumentParser:
     capture.add_argument("--voxel", type=float, default=0.01, help="down-sampling voxel (m)")
     capture.add_argument("--overwrite", action="store_true")
     capture.set_defaults(run=_capture)
+
+    studio = commands.add_parser("studio", help="serve the guidance studio (Viser web app)")
+    studio.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
+    studio.add_argument("--port", type=int, default=8080)
+    studio.add_argument("--scene", default="tabletop", help="a shipped scene name")
+    studio.add_argument("--seed", type=int, default=0, help="the scene's seed")
+    studio.add_argument("--cloud", metavar="FILE", help="a .ply or .pcd cloud instead of a capture")
+    studio.add_argument(
+        "--policy", metavar="CHECKPOINT|module:factory", help="default: the bundled policy"
+    )
+    studio.add_argument(
+        "--session", metavar="FILE", help="session file (default ~/.omniguide/studio_session.json)"
+    )
+    studio.set_defaults(run=_studio)
 
     evaluate = commands.add_parser(
         "eval", help="closed-loop evaluation: the paper's experiments, side by side"

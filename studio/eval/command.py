@@ -39,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="first scene seed")
     parser.add_argument("--workers", type=int, default=2, help="trial processes")
     parser.add_argument("--ray", metavar="ADDRESS", help="run trials on a Ray cluster ('local')")
-    parser.add_argument("--out", type=Path, help="results folder (JSON, Markdown, PNG)")
+    parser.add_argument(
+        "--out", type=Path, help="results folder (default ~/.omniguide/results/NAME)"
+    )
     parser.add_argument("--guidance", type=Path, metavar="FILE", help="a guidance config")
     parser.add_argument("--policy", metavar="CHECKPOINT", help="default: the bundled one")
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results")
@@ -102,7 +104,7 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         tasks, conditions = (args.task,), tuple(args.condition or ("base", "full"))
         config = load(args.guidance) if args.guidance else default_config(args.task)
         title = f"{args.task}: {', '.join(conditions)}"
-    out = args.out or Path("results") / (args.experiment or args.task)
+    out = args.out or Path.home() / ".omniguide" / "results" / (args.experiment or args.task)
     check_out_dir(out, args.overwrite)
     trials = _trials(tasks, conditions, config, args, sweep)
     progress = Progress(len(trials))

@@ -115,12 +115,15 @@ class GuidedPlanner:
         if self.wrist is not None and self.path is None:
             self.path = self.wrist.placed(_anchor(world, self.wrist))
         semantic = bool(self.kinds & set(SEMANTIC))
-        seen = perceive(
-            world,
-            _bounds(self.config),
-            self.config.field.voxel_size,
-            world.scene.task.instruction if semantic else None,
-        )
+        if semantic or "collision" in self.kinds:
+            seen = perceive(
+                world,
+                _bounds(self.config),
+                self.config.field.voxel_size,
+                world.scene.task.instruction if semantic else None,
+            )
+        else:  # a demo path alone needs no camera
+            seen = Perception(np.zeros((0, 3), np.float32), None)
         start = time.perf_counter()
         cloud = seen.points if "collision" in self.kinds and len(seen.points) else None
         field = build_field(self.config, cloud)

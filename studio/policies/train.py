@@ -23,7 +23,7 @@ STD_FLOOR = 1e-3  # constant features (flags) keep unit scale instead of dividin
 
 @dataclass(frozen=True)
 class TrainSettings:
-    iterations: int = 40_000
+    iterations: int = 160_000
     batch: int = 256
     learning_rate: float = 1e-3
     seed: int = 0

@@ -1,0 +1,1 @@
+"""The guidance studio (Viser web app): `omniguide studio`."""

@@ -1,0 +1,904 @@
+"""The guidance studio: a Viser app to place fields, watch the guidance work, execute, export.
+
+Threads: viser runs GUI callbacks on its own pool. They only edit the session (under a lock) and
+submit work to one LatestWorker, which owns the PyBullet world and the policy: sampling, execution
+and rollouts run there, the newest request replacing any still waiting. Scene and GUI handles are
+server-wide, so every tab sees one state; the session file is rewritten (atomically) on each change.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import viser
+import yourdfpy
+from viser.extras import ViserUrdf
+
+from energies.config import ConfigError, RepellerConfig, build_field, from_json
+from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
+from studio.app.preview import Preview, compute_preview
+from studio.app.state import Attractor, Session, WristTrack, load_session, save_session
+from studio.app.worker import LatestWorker
+from studio.app.wrist_import import parse_wrist_file, resample, smooth
+from studio.perception.cloud import scene_cloud
+from studio.policies.observation import observe
+from studio.rollout import robot_model
+from studio.scene import load_named, shipped_scenes
+from studio.world import World
+from studio.wrist_path import WristPath
+from studio.wrist_path import save as save_wrist_path
+
+TERM_COLOURS = {"collision": (230, 60, 60), "attractor": (60, 200, 90), "demo": (70, 120, 240)}
+RECORD_HZ = 20.0  # wrist gizmo sampling rate while recording
+ARROW_SCALE = 0.02  # metres of arrow per unit of gradient, before the cap
+ARROW_MAX = 0.08
+
+
+NONE: tuple[str, ...] = ("(none)",)  # a dropdown with nothing to choose yet
+
+
+def _ignore(_: object) -> None:
+    """GUI callbacks return None; this drops a helper's return value."""
+
+
+def _vec3(p: Any) -> tuple[float, float, float]:
+    return (float(p[0]), float(p[1]), float(p[2]))
+
+
+def _term_colour(name: str) -> tuple[int, int, int]:
+    if name == "collision":
+        return TERM_COLOURS["collision"]
+    if name.startswith("demo"):
+        return TERM_COLOURS["demo"]
+    if name.endswith(":orientation"):
+        return (240, 190, 40)
+    return TERM_COLOURS["attractor"]
+
+
+def _segments(paths: np.ndarray) -> np.ndarray:
+    """(B, H, 3) polylines -> (B·(H−1), 2, 3) segments."""
+    return np.stack([paths[:, :-1], paths[:, 1:]], axis=2).reshape(-1, 2, 3)
+
+
+def _panda_urdf() -> yourdfpy.URDF:
+    import pybullet_data
+
+    root = Path(pybullet_data.getDataPath()) / "franka_panda"
+
+    def handler(fname: str) -> str:
+        return str(root / fname.removeprefix("package://"))
+
+    return yourdfpy.URDF.load(
+        str(root / "panda.urdf"), filename_handler=handler, load_meshes=True, build_scene_graph=True
+    )
+
+
+class StudioApp:
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        policy: Any,
+        scene: str = "tabletop",
+        seed: int = 0,
+        cloud_path: str | None = None,
+        session_path: str | Path | None = None,
+    ) -> None:
+        self.server = server
+        self.policy = policy
+        self.session_path = Path(session_path) if session_path else None
+        self.lock = threading.RLock()
+        self.worker = LatestWorker()
+        self.session = Session(scene=scene, scene_seed=seed)
+        if self.session_path is not None and self.session_path.exists():
+            try:
+                self.session = load_session(self.session_path)
+            except ConfigError as error:
+                print(f"studio: {error}; starting a fresh session")
+        self.user_cloud: LoadedCloud | None = load_cloud_file(cloud_path) if cloud_path else None
+        self.world: World | None = None  # owned by the worker thread
+        self.cloud = np.zeros((0, 3), np.float32)
+        self.cloud_ids: np.ndarray | None = None
+        self.preview: Preview | None = None
+        self.previews = 0  # previews drawn
+        self.last_sent = 0.0  # perf_counter when the last preview finished sending
+        self.joint_history: list[np.ndarray] = []
+        self.recording: list[tuple[float, np.ndarray]] | None = None
+        self.drawing: list[np.ndarray] | None = None
+        self.report = ""
+        self._field_cache: tuple[Any, Any] | None = None
+        self._gizmos: dict[str, Any] = {}
+        self.urdf = ViserUrdf(server, _panda_urdf(), root_node_name="/robot")
+        self.ghost = ViserUrdf(
+            server,
+            _panda_urdf(),
+            root_node_name="/ghost",
+            mesh_color_override=(0.6, 0.7, 1.0, 0.35),
+        )
+        server.initial_camera.position = (1.45, -1.05, 0.95)
+        server.initial_camera.look_at = (0.45, 0.0, 0.15)
+        self._build_gui()
+        self._sync_fields()
+        self._run(self._load_scene_job)
+
+    # ------------------------------------------------------------------------------ plumbing
+    def _run(self, job: Any) -> None:
+        self.worker.submit(job)
+
+    def notify(self, title: str, body: str, error: bool = False) -> None:
+        for client in self.server.get_clients().values():
+            client.add_notification(
+                title, body, color="red" if error else None, auto_close_seconds=8.0
+            )
+        if error:
+            self.report = f"{title}: {body}"
+
+    def _persist(self) -> None:
+        if self.session_path is not None:
+            with self.lock:
+                save_session(self.session, self.session_path)
+
+    def edit(self, **changes: Any) -> None:
+        """Change the session, save it and re-sample."""
+        with self.lock:  # a change is never visible without its preview already queued
+            self.session = replace(self.session, **changes)
+            self.request_preview()
+        self._persist()
+
+    def set_knob(self, name: str, value: Any) -> None:
+        with self.lock:
+            knobs = replace(self.session.knobs, **{name: value})
+        self.edit(knobs=knobs)
+
+    # ------------------------------------------------------------------------------ GUI
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        k = self.session.knobs
+        with gui.add_folder("Scene"):
+            self.scene_dropdown = gui.add_dropdown(
+                "Scene", tuple(shipped_scenes()), initial_value=self.session.scene
+            )
+            self.seed_number = gui.add_number("Scene seed", self.session.scene_seed, step=1)
+            self.cloud_upload = gui.add_upload_button("Load cloud (.ply/.pcd)", icon=None)
+            self.cloud_text = gui.add_markdown("Cloud: —")
+            self.show_shell = gui.add_checkbox("Show barrier shell", False)
+            self.relevant_dropdown = gui.add_dropdown("Task-relevant object", NONE)
+            self.relevant_button = gui.add_button("Mark task-relevant")
+        with gui.add_folder("Fields"):
+            self.add_attractor_button = gui.add_button("Add attractor")
+            self.add_repeller_button = gui.add_button("Add repeller")
+            self.click_mode = gui.add_dropdown(
+                "Click on the cloud",
+                ("does nothing", "drops attractor", "drops repeller", "marks relevant"),
+            )
+            self.field_dropdown = gui.add_dropdown("Selected field", NONE)
+            self.field_size = gui.add_slider("σ_S / radius (m)", 0.01, 0.5, 0.01, 0.1)
+            self.field_orientation = gui.add_checkbox("Approach orientation", False)
+            self.delete_field_button = gui.add_button("Delete field")
+        with gui.add_folder("Wrist path"):
+            self.record_button = gui.add_button("Record (drag the wrist gizmo)")
+            self.draw_button = gui.add_button("Draw (click points)")
+            self.path_upload = gui.add_upload_button("Import (.json/.csv/.npy)")
+            self.path_dropdown = gui.add_dropdown("Active path", NONE)
+            self.smooth_button = gui.add_button("Smooth")
+            self.resample_button = gui.add_button("Resample (1 cm)")
+            self.path_name = gui.add_text("Save as", "wrist_path")
+            self.save_path_button = gui.add_button("Save to recordings/")
+            self.delete_path_button = gui.add_button("Delete path")
+        with gui.add_folder("Guidance"):
+            self.sliders = {
+                "collision_weight": gui.add_slider(
+                    "λ collision", 0.0, 10.0, 0.01, k.collision_weight
+                ),
+                "attractor_weight": gui.add_slider(
+                    "λ attractor", 0.0, 20.0, 0.1, k.attractor_weight
+                ),
+                "orientation_weight": gui.add_slider(
+                    "λ orientation", 0.0, 2.0, 0.01, k.orientation_weight
+                ),
+                "demo_weight": gui.add_slider("λ demo", 0.0, 5.0, 0.01, k.demo_weight),
+                "barrier": gui.add_slider("barrier d (m)", 0.01, 0.4, 0.01, k.barrier),
+                "sigma_h": gui.add_slider("σ_H (m)", 0.01, 0.3, 0.01, k.sigma_h),
+                "clip": gui.add_slider("clip α", 0.1, 50.0, 0.1, k.clip),
+                "steps": gui.add_slider("steps", 1, 30, 1, k.steps),
+                "candidates": gui.add_slider("initial candidates N", 1, 32, 1, k.candidates),
+                "seed": gui.add_slider("seed", 0, 999, 1, k.seed),
+            }
+            self.switches = {
+                "init_selection": gui.add_checkbox("Initial-noise selection", k.init_selection),
+                "denoise_guidance": gui.add_checkbox("Denoising guidance", k.denoise_guidance),
+                "through_policy": gui.add_checkbox("Gradient through the policy", k.through_policy),
+            }
+            self.samples_slider = gui.add_slider("samples", 1, 16, 1, self.session.samples)
+        with gui.add_folder("Watch"):
+            self.step_slider = gui.add_slider(
+                "denoising step", 0, max(0, k.steps - 1), 1, max(0, k.steps - 1)
+            )
+            self.play_button = gui.add_button("Play")
+            self.energy_text = gui.add_markdown("Energies: —")
+            self.energy_plot = gui.add_uplot(
+                (np.zeros(1), np.zeros(1)),
+                ({"label": "step"}, {"label": "energy", "stroke": "red"}),
+                title="chosen sample's energy per step",
+                scales={"x": {"time": False}},  # type: ignore[dict-item]
+                aspect=1.6,
+            )
+        with gui.add_folder("Execute"):
+            self.execute_steps = gui.add_slider("actions to execute h", 1, 16, 1, 8)
+            self.execute_button = gui.add_button("Execute chosen sample")
+            self.rollout_chunks = gui.add_slider("rollout chunks", 1, 12, 1, 6)
+            self.rollout_button = gui.add_button("Closed-loop rollout")
+            self.reset_button = gui.add_button("Reset arm")
+            self.status = gui.add_markdown("Ready.")
+        with gui.add_folder("Config"):
+            self.export_button = gui.add_button("Export guidance config")
+            self.import_upload = gui.add_upload_button("Import guidance config")
+            self.save_beside_button = gui.add_button("Save config beside the scene")
+        self._wire()
+
+    def _wire(self) -> None:
+        for name, handle in self.sliders.items():
+            handle.on_update(
+                self._knob_handler(name, integer=name in ("steps", "candidates", "seed"))
+            )
+        for name, handle in self.switches.items():
+            handle.on_update(self._knob_handler(name, boolean=True))
+        self.samples_slider.on_update(lambda _: self.edit(samples=int(self.samples_slider.value)))
+        self.scene_dropdown.on_update(
+            lambda _: self.switch_scene(self.scene_dropdown.value, int(self.seed_number.value))
+        )
+        self.seed_number.on_update(
+            lambda _: self.switch_scene(self.scene_dropdown.value, int(self.seed_number.value))
+        )
+        self.cloud_upload.on_upload(lambda _: self._upload_cloud())
+        self.show_shell.on_update(lambda _: self._run(self._draw_shell))
+        self.relevant_button.on_click(lambda _: self.mark_relevant(self.relevant_dropdown.value))
+        self.add_attractor_button.on_click(lambda _: _ignore(self.add_attractor((0.5, 0, 0.15))))
+        self.add_repeller_button.on_click(
+            lambda _: _ignore(self.add_repeller((0.45, 0, 0.3), 0.05))
+        )
+        self.field_dropdown.on_update(lambda _: self._select_field())
+        self.field_size.on_update(
+            lambda _: self.resize_field(self.field_dropdown.value, float(self.field_size.value))
+        )
+        self.field_orientation.on_update(lambda _: self._set_orientation())
+        self.delete_field_button.on_click(lambda _: self.delete_field(self.field_dropdown.value))
+        self.record_button.on_click(lambda _: self._toggle_record())
+        self.draw_button.on_click(lambda _: self._toggle_draw())
+        self.path_upload.on_upload(lambda _: self._upload_path())
+        self.path_dropdown.on_update(lambda _: self.activate_path(self.path_dropdown.value))
+        self.smooth_button.on_click(lambda _: self.transform_path(smooth))
+        self.resample_button.on_click(lambda _: self.transform_path(resample))
+        self.save_path_button.on_click(lambda _: _ignore(self.save_path(self.path_name.value)))
+        self.delete_path_button.on_click(lambda _: self.delete_path(self.path_dropdown.value))
+        self.step_slider.on_update(lambda _: self._draw_step())
+        self.play_button.on_click(
+            lambda _: threading.Thread(target=self._play, daemon=True).start()
+        )
+        self.execute_button.on_click(lambda _: self.execute(int(self.execute_steps.value)))
+        self.rollout_button.on_click(lambda _: self.rollout(int(self.rollout_chunks.value)))
+        self.reset_button.on_click(lambda _: self._run(self._load_scene_job))
+        self.export_button.on_click(self._export)
+        self.import_upload.on_upload(lambda _: self._import_upload())
+        self.save_beside_button.on_click(lambda _: _ignore(self.save_beside_scene()))
+        self.server.scene.on_click()(self._on_click)
+
+    def _knob_handler(self, name: str, integer: bool = False, boolean: bool = False) -> Any:
+        def handler(event: Any) -> None:
+            value = event.target.value
+            self.set_knob(name, bool(value) if boolean else int(value) if integer else float(value))
+
+        return handler
+
+    def _refresh_gui(self) -> None:
+        """Puts the session's values into the widgets (after an import or a restart)."""
+        s = self.session
+        for name, handle in self.sliders.items():
+            value = getattr(s.knobs, name)
+            if handle.value != value:
+                handle.value = value
+        for name, handle in self.switches.items():
+            if handle.value != getattr(s.knobs, name):
+                handle.value = getattr(s.knobs, name)
+        names = tuple(a.name for a in s.attractors) + tuple(r.name for r in s.repellers)
+        self.field_dropdown.options = names or ("(none)",)
+        paths = tuple(s.paths) or ("(none)",)
+        self.path_dropdown.options = paths
+        if s.active_path in s.paths:
+            self.path_dropdown.value = s.active_path
+
+    # ------------------------------------------------------------------------------ scene
+    def switch_scene(self, name: str, seed: int) -> None:
+        if name not in shipped_scenes():
+            self.notify("Scene", f"no scene {name!r}", error=True)
+            return
+        with self.lock:
+            self.session = replace(self.session, scene=name, scene_seed=seed, task_relevant=())
+        self.user_cloud = None
+        self._persist()
+        self._run(self._load_scene_job)
+
+    def _load_scene_job(self) -> None:
+        s = self.session
+        if self.world is not None:
+            self.world.close()
+        self.world = World(load_named(s.scene, s.scene_seed))
+        self._field_cache = None
+        self._capture()
+        self._show_robot()
+        self.joint_history = [self.world.joint_state()[0]]
+        self.relevant_dropdown.options = ("(none)",) + tuple(
+            o.name for o in self.world.scene.objects
+        )
+        self.server.scene.add_point_cloud(
+            "/contacts", np.zeros((0, 3)), (255, 0, 0), point_size=0.02
+        )
+        self._compute_and_draw()
+
+    def _capture(self) -> None:
+        assert self.world is not None
+        if self.user_cloud is not None:
+            loaded = self.user_cloud
+            self.cloud, self.cloud_ids = loaded.points, None
+            shown, colours, count = (
+                loaded.display_points,
+                loaded.display_colours,
+                loaded.original_count,
+            )
+        else:
+            removed = [n for n in self.session.task_relevant if n in self.world.bodies]
+            captured = scene_cloud(self.world, 0.01, remove=removed)
+            self.cloud, self.cloud_ids = captured.points, captured.body_ids
+            shown, colours, count = captured.points, captured.colours, len(captured)
+        self.server.scene.add_point_cloud("/cloud", shown, colours, point_size=0.006)
+        self.cloud_text.content = (
+            f"Cloud: {count} points ({len(shown)} shown, {len(self.cloud)} in the field)"
+        )
+
+    def _show_robot(self) -> None:
+        assert self.world is not None
+        q, finger = self.world.joint_state()
+        self.urdf.update_cfg(np.concatenate([q, [finger]]))
+
+    def _upload_cloud(self) -> None:
+        file = self.cloud_upload.value
+        try:
+            loaded = load_cloud_bytes(file.name, file.content)
+        except ValueError as error:
+            self.notify("Cloud not loaded", str(error), error=True)
+            return
+        self.user_cloud = loaded
+        self._run(self._reload_cloud_job)
+
+    def set_cloud(self, loaded: LoadedCloud) -> None:
+        self.user_cloud = loaded
+        self._run(self._reload_cloud_job)
+
+    def _reload_cloud_job(self) -> None:
+        self._field_cache = None
+        self._capture()
+        self._compute_and_draw()
+
+    def mark_relevant(self, name: str) -> None:
+        with self.lock:
+            if name in ("(none)", *self.session.task_relevant):
+                return
+            relevant = (*self.session.task_relevant, name)
+        self.edit(task_relevant=relevant)
+        self._run(self._reload_cloud_job)
+
+    def _draw_shell(self) -> None:
+        """The barrier shell: cloud-free voxel centres whose distance is about d."""
+        if not self.show_shell.value or self._field_cache is None:
+            self.server.scene.add_point_cloud(
+                "/shell", np.zeros((0, 3)), (255, 150, 0), point_size=0.01
+            )
+            return
+        field = self._field_cache[1]
+        d = self.session.knobs.barrier
+        lo = np.array(self.session.field.lower)
+        hi = np.array(self.session.field.upper)
+        axes = [np.arange(lo[i], hi[i], 0.02) for i in range(3)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+        with torch.no_grad():
+            distance = field(torch.from_numpy(grid)).numpy()
+        shell = grid[np.abs(distance - d) < 0.01]
+        self.server.scene.add_point_cloud("/shell", shell, (255, 150, 0), point_size=0.01)
+
+    # ------------------------------------------------------------------------------ fields
+    def _unique(self, stem: str) -> str:
+        taken = {a.name for a in self.session.attractors} | {r.name for r in self.session.repellers}
+        k = 1
+        while f"{stem}{k}" in taken:
+            k += 1
+        return f"{stem}{k}"
+
+    def add_attractor(self, position: tuple[float, float, float], sigma: float = 0.2) -> str:
+        with self.lock:
+            name = self._unique("attractor")
+            attractors = (
+                *self.session.attractors,
+                Attractor(name, _vec3(position), sigma),
+            )  # type: ignore[arg-type]
+        self.edit(attractors=attractors)
+        self._sync_fields()
+        return name
+
+    def add_repeller(self, centre: tuple[float, float, float], radius: float) -> str:
+        with self.lock:
+            name = self._unique("repeller")
+            repellers = (
+                *self.session.repellers,
+                RepellerConfig(name, _vec3(centre), radius),
+            )  # type: ignore[arg-type]
+        self.edit(repellers=repellers)
+        self._sync_fields()
+        return name
+
+    def move_field(self, name: str, position: tuple[float, float, float]) -> None:
+        p = _vec3(position)
+        with self.lock:
+            attractors = tuple(
+                replace(a, position=p) if a.name == name else a for a in self.session.attractors
+            )
+            repellers = tuple(
+                replace(r, centre=p) if r.name == name else r for r in self.session.repellers
+            )
+        self.edit(attractors=attractors, repellers=repellers)  # type: ignore[arg-type]
+        self._draw_field_markers()
+
+    def resize_field(self, name: str, size: float) -> None:
+        with self.lock:
+            attractors = tuple(
+                replace(a, sigma=size) if a.name == name else a for a in self.session.attractors
+            )
+            repellers = tuple(
+                replace(r, radius=size) if r.name == name else r for r in self.session.repellers
+            )
+            if attractors == self.session.attractors and repellers == self.session.repellers:
+                return
+        self.edit(attractors=attractors, repellers=repellers)
+        self._draw_field_markers()
+
+    def _set_orientation(self) -> None:
+        name, on = self.field_dropdown.value, bool(self.field_orientation.value)
+        with self.lock:
+            attractors = tuple(
+                replace(a, orientation=on) if a.name == name else a for a in self.session.attractors
+            )
+            if attractors == self.session.attractors:
+                return
+        self.edit(attractors=attractors)
+
+    def delete_field(self, name: str) -> None:
+        with self.lock:
+            attractors = tuple(a for a in self.session.attractors if a.name != name)
+            repellers = tuple(r for r in self.session.repellers if r.name != name)
+        self.edit(attractors=attractors, repellers=repellers)
+        self._sync_fields()
+
+    def _select_field(self) -> None:
+        name = self.field_dropdown.value
+        for a in self.session.attractors:
+            if a.name == name:
+                self.field_size.value = a.sigma
+                self.field_orientation.value = a.orientation
+        for r in self.session.repellers:
+            if r.name == name:
+                self.field_size.value = r.radius
+
+    def _sync_fields(self) -> None:
+        """One gizmo per field; gizmos of deleted fields go."""
+        s = self.session
+        wanted = {a.name: a.position for a in s.attractors} | {
+            r.name: r.centre for r in s.repellers
+        }
+        for name in list(self._gizmos):
+            if name not in wanted:
+                self._gizmos.pop(name).remove()
+                self.server.scene.remove_by_name(f"/fields/{name}/marker")
+        for name, position in wanted.items():
+            if name not in self._gizmos:
+                gizmo = self.server.scene.add_transform_controls(
+                    f"/fields/{name}", scale=0.12, disable_rotations=True, position=position
+                )
+                gizmo.on_update(self._gizmo_handler(name))
+                self._gizmos[name] = gizmo
+            else:
+                self._gizmos[name].position = position
+        self._draw_field_markers()
+        self._refresh_gui()
+
+    def _gizmo_handler(self, name: str) -> Any:
+        def handler(event: Any) -> None:
+            self.move_field(name, tuple(event.target.position))
+
+        return handler
+
+    def _draw_field_markers(self) -> None:
+        for a in self.session.attractors:
+            self.server.scene.add_icosphere(
+                f"/fields/{a.name}/marker", radius=0.02, color=(60, 200, 90), opacity=0.9
+            )
+        for r in self.session.repellers:
+            self.server.scene.add_icosphere(
+                f"/fields/{r.name}/marker", radius=r.radius, color=(230, 60, 60), opacity=0.35
+            )
+
+    def _on_click(self, event: Any) -> None:
+        if self.drawing is not None:
+            hit = self._ray_hit(event)
+            if hit is not None:
+                self.drawing.append(hit)
+                self._draw_paths(extra=np.array(self.drawing))
+            return
+        mode = self.click_mode.value
+        if mode == "does nothing":
+            return
+        hit = self._ray_hit(event)
+        if hit is None:
+            return
+        if mode == "drops attractor":
+            self.add_attractor(tuple(hit))
+        elif mode == "drops repeller":
+            self.add_repeller(tuple(hit), 0.05)
+        elif mode == "marks relevant" and self.cloud_ids is not None and self.world is not None:
+            body = int(self.cloud_ids[self._nearest_index(hit)])
+            names = [n for n, b in self.world.bodies.items() if b == body]
+            if names:
+                self.mark_relevant(names[0])
+
+    def _nearest_index(self, point: np.ndarray) -> int:
+        return int(np.argmin(np.linalg.norm(self.cloud - point, axis=1)))
+
+    def _ray_hit(self, event: Any) -> np.ndarray | None:
+        """The cloud point nearest the click ray (within 2 cm of it), nearest the camera first."""
+        if event.ray_origin is None or event.ray_direction is None or len(self.cloud) == 0:
+            return None
+        origin, direction = np.asarray(event.ray_origin), np.asarray(event.ray_direction)
+        direction = direction / np.linalg.norm(direction)
+        rel = self.cloud - origin
+        along = rel @ direction
+        off = np.linalg.norm(rel - along[:, None] * direction, axis=1)
+        near = (off < 0.02) & (along > 0)
+        if not near.any():
+            return None
+        index = np.flatnonzero(near)[np.argmin(along[near])]
+        return self.cloud[index].astype(np.float64)
+
+    # ------------------------------------------------------------------------------ paths
+    def _toggle_record(self) -> None:
+        if self.recording is None:
+            self.recording = []
+            self.record_button.label = "Stop recording"
+            gizmo = self.server.scene.add_transform_controls(
+                "/wrist", scale=0.15, disable_rotations=True, position=(0.4, 0.0, 0.4)
+            )
+            start = time.perf_counter()
+
+            def sample_gizmo() -> None:
+                while self.recording is not None:
+                    self.recording.append((time.perf_counter() - start, np.array(gizmo.position)))
+                    if len(self.recording) > 1:
+                        self._draw_paths(extra=np.array([p for _, p in self.recording]))
+                    time.sleep(1.0 / RECORD_HZ)
+
+            threading.Thread(target=sample_gizmo, daemon=True).start()
+            return
+        samples, self.recording = self.recording, None
+        self.record_button.label = "Record (drag the wrist gizmo)"
+        self.server.scene.remove_by_name("/wrist")
+        self._finish_path(samples)
+
+    def _finish_path(self, samples: list[tuple[float, np.ndarray]]) -> None:
+        # drop the samples where the gizmo stood still, so a recording is the motion only
+        kept = [samples[0]] if samples else []
+        for t, p in samples[1:]:
+            if np.linalg.norm(p - kept[-1][1]) > 1e-4:
+                kept.append((t, p))
+        if len(kept) < 2:
+            self.notify(
+                "Path not kept", "a wrist path needs at least 2 distinct points", error=True
+            )
+            self._draw_paths()
+            return
+        times = np.array([t for t, _ in kept])
+        self.add_path(np.array([p for _, p in kept]), times - times[0])
+
+    def _toggle_draw(self) -> None:
+        if self.drawing is None:
+            self.drawing = []
+            self.draw_button.label = "Finish drawing"
+            return
+        points, self.drawing = self.drawing, None
+        self.draw_button.label = "Draw (click points)"
+        if len(points) < 2:
+            self.notify("Path not kept", "click at least 2 points to draw a path", error=True)
+            self._draw_paths()
+            return
+        self.add_path(np.array(points), None)
+
+    def add_path(
+        self, positions: np.ndarray, timestamps: np.ndarray | None, name: str | None = None
+    ) -> str:
+        with self.lock:
+            name = name or f"path{len(self.session.paths) + 1}"
+            track = WristTrack(
+                tuple(tuple(map(float, p)) for p in positions),  # type: ignore[misc]
+                None if timestamps is None else tuple(float(t) for t in timestamps),
+            )
+            paths = {**self.session.paths, name: track}
+        self.edit(paths=paths, active_path=name)
+        self._refresh_gui()
+        self._draw_paths()
+        return name
+
+    def _upload_path(self) -> None:
+        file = self.path_upload.value
+        try:
+            path = parse_wrist_file(file.name, file.content)
+        except (ValueError, ConfigError) as error:
+            self.notify("Path not imported", str(error), error=True)
+            return
+        self.add_path(path.positions, path.timestamps, Path(file.name).stem)
+
+    def activate_path(self, name: str) -> None:
+        if name not in self.session.paths or name == self.session.active_path:
+            return
+        self.edit(active_path=name)
+        self._draw_paths()
+
+    def transform_path(self, how: Any) -> None:
+        name = self.session.active_path
+        if name is None:
+            return
+        positions = how(np.array(self.session.paths[name].positions))
+        self.add_path(positions, None, name)  # resampled points lose their timestamps
+
+    def save_path(self, name: str) -> Path | None:
+        active = self.session.active_path
+        if active is None:
+            self.notify("Nothing to save", "no active wrist path", error=True)
+            return None
+        track = self.session.paths[active]
+        target = Path(__file__).resolve().parents[2] / "recordings" / f"{name}.json"
+        stamps = None if track.timestamps is None else np.array(track.timestamps)
+        try:
+            save_wrist_path(
+                WristPath(np.array(track.positions), stamps, scene=self.session.scene), target
+            )
+        except (FileExistsError, ValueError) as error:
+            self.notify("Path not saved", str(error), error=True)
+            return None
+        self.notify("Saved", str(target))
+        return target
+
+    def delete_path(self, name: str) -> None:
+        with self.lock:
+            paths = {k: v for k, v in self.session.paths.items() if k != name}
+            active = self.session.active_path if self.session.active_path != name else None
+        self.edit(paths=paths, active_path=active)
+        self._refresh_gui()
+        self._draw_paths()
+
+    def _draw_paths(self, extra: np.ndarray | None = None) -> None:
+        scene = self.server.scene
+        for name, track in self.session.paths.items():
+            points = np.array(track.positions)
+            colour = (70, 120, 240) if name == self.session.active_path else (150, 160, 190)
+            scene.add_line_segments(
+                f"/paths/{name}", _segments(points[None]), colour, thickness=0.004
+            )
+        for node in list(getattr(self, "_drawn_paths", set()) - set(self.session.paths)):
+            scene.remove_by_name(f"/paths/{node}")
+        self._drawn_paths = set(self.session.paths)
+        if extra is not None and len(extra) > 1:
+            scene.add_line_segments(
+                "/paths/_live", _segments(extra[None]), (250, 120, 200), thickness=0.005
+            )
+        else:
+            scene.remove_by_name("/paths/_live")
+
+    # ------------------------------------------------------------------------------ preview
+    def request_preview(self) -> None:
+        self._run(self._compute_and_draw)
+
+    def _compute_and_draw(self) -> None:
+        if self.world is None:
+            return
+        with self.lock:
+            session = self.session
+        config = session.guidance_config()
+        robot = robot_model(self.world.scene)
+        context = self.policy.prepare(observe(self.world))
+        key = (id(self.cloud), config.field, config.repellers)
+        if self._field_cache is None or self._field_cache[0] != key:
+            self._field_cache = (key, build_field(config, self.cloud if len(self.cloud) else None))
+        field = self._field_cache[1]
+        preview = compute_preview(
+            self.policy, robot, context, config, self.cloud, session.samples, field
+        )
+        self.preview = preview
+        self._draw_preview()
+
+    def _draw_preview(self) -> None:
+        preview = self.preview
+        if preview is None:
+            return
+        steps = len(preview.taus)
+        with self.server.atomic():
+            self.step_slider.max = max(0, steps - 1)
+            if self.step_slider.value > steps - 1:
+                self.step_slider.value = steps - 1
+            self._draw_step(preview)
+            final = preview.final_paths
+            scene = self.server.scene
+            scene.add_line_segments(
+                "/traj/chosen",
+                _segments(final[preview.chosen][None]),
+                (255, 220, 0),
+                thickness=0.006,
+            )
+            chunk = preview.chunk
+            self.ghost.update_cfg(np.concatenate([chunk[-1, :7], [chunk[-1, 7]]]))
+            x = np.arange(steps, dtype=np.float64)
+            series = [{"label": "step"}]
+            data = [x]
+            for name, values in preview.energies.items():
+                r, g, b = _term_colour(name)
+                series.append({"label": name, "stroke": f"#{r:02x}{g:02x}{b:02x}"})
+                data.append(values.astype(np.float64))
+            if len(data) == 1:
+                data.append(np.zeros(steps))
+                series.append({"label": "energy", "stroke": "gray"})
+            self.energy_plot.data = tuple(data)
+            self.energy_plot.series = tuple(series)  # type: ignore[assignment]
+            lines = [f"{name}: {values[-1]:.3g}" for name, values in preview.energies.items()]
+            self.energy_text.content = "Energies (chosen sample, last step): " + (
+                ", ".join(lines) or "none"
+            )
+        self.previews += 1
+        self.last_sent = time.perf_counter()
+        self._draw_shell()
+
+    def _draw_step(self, preview: Preview | None = None) -> None:
+        preview = preview or self.preview
+        if preview is None:
+            return
+        k = int(min(self.step_slider.value, len(preview.taus) - 1))
+        scene = self.server.scene
+        guided = preview.guided_paths[k]
+        colours = np.array([[40, 170, 255], [160, 90, 255], [40, 220, 170], [255, 140, 60]])
+        seg = _segments(guided)
+        per = guided.shape[1] - 1
+        seg_colours = np.repeat(colours[np.arange(len(guided)) % len(colours)], per, axis=0)
+        scene.add_line_segments(
+            "/traj/guided", seg, seg_colours[:, None, :].repeat(2, 1), thickness=0.004
+        )
+        scene.add_line_segments(
+            "/traj/unguided", _segments(preview.unguided_paths[k]), (150, 150, 150), thickness=0.003
+        )
+        for name, gradient in preview.gradients.items():
+            g = -gradient[k].reshape(-1, 3)  # the descent direction: where the term pushes
+            length = np.linalg.norm(g, axis=1, keepdims=True)
+            scaled = g * np.minimum(ARROW_SCALE, ARROW_MAX / np.maximum(length, 1e-12))
+            start = guided.reshape(-1, 3)
+            points = np.stack([start, start + scaled], axis=1)
+            scene.add_arrows(
+                f"/arrows/{name}",
+                points,
+                _term_colour(name),
+                shaft_radius=0.002,
+                head_radius=0.005,
+                head_length=0.01,
+            )
+
+    def _play(self) -> None:
+        if self.preview is None:
+            return
+        for k in range(len(self.preview.taus)):
+            self.step_slider.value = k  # its on_update redraws that step
+            time.sleep(0.25)
+
+    # ------------------------------------------------------------------------------ execution
+    def _set_busy(self, busy: bool) -> None:
+        for handle in (
+            self.execute_button,
+            self.rollout_button,
+            self.reset_button,
+            self.scene_dropdown,
+            self.seed_number,
+        ):
+            handle.disabled = busy
+
+    def execute(self, count: int) -> None:
+        self._set_busy(True)
+        self.status.content = f"Executing {count} actions…"
+        self._run(lambda: self._execute_job(count, chunks=1))
+
+    def rollout(self, chunks: int) -> None:
+        self._set_busy(True)
+        self.status.content = f"Rollout of {chunks} chunks…"
+        self._run(lambda: self._execute_job(8, chunks=chunks))
+
+    def _execute_job(self, count: int, chunks: int) -> None:
+        try:
+            assert self.world is not None
+            contacts = []
+            for c in range(chunks):
+                if c > 0 or self.preview is None:
+                    self._compute_and_draw()
+                assert self.preview is not None
+                for action in self.preview.chunk[:count]:
+                    report = self.world.apply(action)
+                    self.joint_history.append(report.q)
+                    self.urdf.update_cfg(np.concatenate([report.q, [report.finger]]))
+                    contacts.extend(report.contacts)
+                    if contacts:
+                        markers = np.array([ct.position for ct in contacts])
+                        self.server.scene.add_point_cloud(
+                            "/contacts", markers, (255, 0, 0), point_size=0.02
+                        )
+                    time.sleep(0.02)
+                if self.world.success():
+                    break
+            safe = not contacts
+            success = self.world.success()
+            bodies = sorted({ct.body for ct in contacts})
+            safety = "safe" if safe else "contact with " + ", ".join(bodies)
+            self.report = f"success: {'yes' if success else 'no'}; safety: {safety}"
+            self.status.content = self.report
+            self._compute_and_draw()
+        finally:
+            self._set_busy(False)
+
+    # ------------------------------------------------------------------------------ configs
+    def _export(self, event: Any) -> None:
+        text = json.dumps(self.session.guidance_config().to_json(), indent=2) + "\n"
+        if event.client is not None:
+            event.client.send_file_download("guidance.json", text.encode(), save_immediately=True)
+
+    def import_config_text(self, text: str, source: str) -> bool:
+        try:
+            config = from_json(json.loads(text), source)
+            with self.lock:
+                session = self.session.with_config(config, source)
+        except (ConfigError, json.JSONDecodeError) as error:
+            self.notify("Config not imported", str(error), error=True)
+            return False
+        with self.lock:
+            self.session = session
+            self.request_preview()
+        self._persist()
+        self._sync_fields()
+        self._draw_paths()
+        return True
+
+    def _import_upload(self) -> None:
+        file = self.import_upload.value
+        self.import_config_text(file.content.decode("utf-8", errors="replace"), file.name)
+
+    def save_beside_scene(self) -> Path | None:
+        target = (
+            Path(__file__).resolve().parents[2] / "scenes" / f"{self.session.scene}.guidance.json"
+        )
+        from energies.config import save
+
+        try:
+            save(self.session.guidance_config(), target)
+        except FileExistsError as error:
+            self.notify("Config not saved", str(error), error=True)
+            return None
+        self.notify("Saved", str(target))
+        return target
+
+    def close(self) -> None:
+        self.worker.stop()
+        if self.world is not None:
+            self.world.close()

@@ -1,0 +1,64 @@
+"""`omniguide studio`: serve the guidance studio on http://127.0.0.1:8080."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+from typing import Any
+
+SESSION = Path.home() / ".omniguide" / "studio_session.json"
+
+
+def load_any_policy(spec: str | None) -> Any:
+    """A checkpoint of ours (a path, default the bundled one) or `package.module:factory`."""
+    if spec and ":" in spec and not Path(spec).exists():
+        module_name, _, factory = spec.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as error:
+            raise ValueError(f"--policy {spec}: cannot import {module_name!r} ({error})") from None
+        make = getattr(module, factory, None)
+        if make is None:
+            raise ValueError(f"--policy {spec}: {module_name} has no {factory!r}")
+        policy = make()
+        for needed in ("velocity", "spec", "prepare"):
+            if not hasattr(policy, needed):
+                raise ValueError(f"--policy {spec}: the policy lacks {needed!r} (see FlowPolicy)")
+        return policy
+    from studio.policies.checkpoint import load_policy
+
+    return load_policy(spec)
+
+
+def main(
+    host: str,
+    port: int,
+    scene: str,
+    seed: int,
+    cloud: str | None,
+    policy: str | None,
+    session: str | None,
+) -> int:
+    import viser
+
+    from studio.app.app import StudioApp
+
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        print(
+            f"omniguide studio: serving on {host}: the studio has no authentication; "
+            "anyone who can reach this address can drive it",
+            file=sys.stderr,
+        )
+    chosen = load_any_policy(policy)
+    server = viser.ViserServer(host=host, port=port, label="OmniGuide Studio")
+    app = StudioApp(server, chosen, scene, seed, cloud, session or SESSION)
+    print(f"OmniGuide Studio on http://{host}:{server.get_port()} (Ctrl+C stops it)")
+    try:
+        server.sleep_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.close()
+        server.stop()
+    return 0

@@ -1,0 +1,107 @@
+"""One preview: guided samples with their per-step trace, and unguided samples from the same noise.
+
+Everything the studio draws comes out of here as numpy arrays, so the GUI thread never touches
+torch or the simulator: per denoising step the guided end-effector paths, each term's Cartesian
+gradient on the predicted waypoints (collision gradients summed over a waypoint's spheres), the
+per-term energies, and at the end the chosen sample (lowest energy) with its joint chunk.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from energies import JointPositionDecoder, SamplerSettings, sample
+from energies.config import GuidanceConfig, build_field, build_guidance
+from energies.robot import Panda
+
+
+@dataclass
+class Preview:
+    taus: np.ndarray  # (K,) flow time of each step
+    guided_paths: np.ndarray  # (K, B, H, 3) Tweedie estimate's end-effector path per step
+    unguided_paths: np.ndarray  # (K, B, H, 3) the same noise, no guidance
+    gradients: dict[str, np.ndarray]  # term -> (K, B, H, 3) ∇(λ L) at the waypoints
+    energies: dict[str, np.ndarray]  # term -> (K,) unweighted energy of the chosen sample
+    final_paths: np.ndarray  # (B, H, 3) clean guided paths
+    final_energy: np.ndarray  # (B,) weighted total
+    chosen: int  # index of the lowest-energy sample
+    chunk: np.ndarray  # (H, 8) the chosen sample in robot units
+    chunks: np.ndarray  # (B, H, 8) every guided sample in robot units
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def _robot_units(policy: Any, actions: torch.Tensor, context: Any) -> torch.Tensor:
+    to_robot = getattr(policy, "to_robot", None)
+    return to_robot(actions, context) if to_robot is not None else actions
+
+
+def decoder_for(policy: Any, robot: Panda, context: Any) -> JointPositionDecoder:
+    """Our policies un-normalise relative to the observed pose; a plain one acts in joints."""
+    unnormalizer = getattr(policy, "unnormalizer", None)
+    return JointPositionDecoder(robot, unnormalizer(context) if unnormalizer else None)
+
+
+def compute_preview(
+    policy: Any,
+    robot: Panda,
+    context: Any,
+    config: GuidanceConfig,
+    cloud: np.ndarray | None,
+    samples: int,
+    field_value: Any = None,
+) -> Preview:
+    """`field_value`: a field already built from this cloud and config (the studio caches it)."""
+    start = time.perf_counter()
+    if field_value is None:
+        field_value = build_field(config, cloud if cloud is not None and len(cloud) else None)
+    field_ms = (time.perf_counter() - start) * 1e3
+    guidance = build_guidance(config, field_value)
+    decoder = decoder_for(policy, robot, context)
+    spec = policy.spec
+    generator = torch.Generator().manual_seed(config.seed)
+    settings: SamplerSettings = config.sampler
+    count = settings.init_candidates if settings.init_selection else 1
+    noise = torch.randn((samples, count, spec.horizon, spec.action_dim), generator=generator)
+    start = time.perf_counter()
+    guided = sample(policy, decoder, guidance, context, samples, settings, noise=noise, trace=True)
+    plain = sample(
+        policy, decoder, None, context, samples, settings, noise=guided.noise, trace=True
+    )
+    sample_ms = (time.perf_counter() - start) * 1e3
+    chosen = int(torch.argmin(guided.energy))
+    names = [t.name for t in guidance.terms]
+    gradients: dict[str, np.ndarray] = {}
+    for name in names:
+        per_step = []
+        for step in guided.trace:
+            g = step.gradients.get(name)
+            if g is None:
+                per_step.append(np.zeros((samples, spec.horizon, 3)))
+                continue
+            per_step.append((g.ee_pos + g.sphere_centres.sum(dim=2)).numpy())
+        gradients[name] = np.stack(per_step)
+    energies = {
+        name: np.array([float(s.term_energies[name][chosen]) for s in guided.trace])
+        for name in names
+    }
+    with torch.no_grad():
+        final = decoder(guided.actions).ee_pos.numpy()
+        chunks = _robot_units(policy, guided.actions, context).numpy()
+    return Preview(
+        taus=np.array([s.tau for s in guided.trace]),
+        guided_paths=np.stack([s.trajectory.ee_pos.numpy() for s in guided.trace]),
+        unguided_paths=np.stack([s.trajectory.ee_pos.numpy() for s in plain.trace]),
+        gradients=gradients,
+        energies=energies,
+        final_paths=final,
+        final_energy=guided.energy.numpy(),
+        chosen=chosen,
+        chunk=chunks[chosen],
+        chunks=chunks,
+        timings={"field": field_ms, "sampling": sample_ms, **guided.timings},
+    )

@@ -1,0 +1,236 @@
+"""The studio's session: every field, path and slider, as one value that saves and restores.
+
+The guidance part is the core's versioned guidance config (what Export downloads and what
+`omniguide eval --guidance` runs); the session file adds what a config does not hold: the scene
+and its seed, every recorded wrist path (the config holds only the active one), the objects
+marked task-relevant and the number of samples drawn.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from energies.config import (
+    AttractorTerm,
+    CollisionTerm,
+    DemoPathTerm,
+    FieldConfig,
+    GuidanceConfig,
+    OrientationTerm,
+    RepellerConfig,
+    from_json,
+    write_atomically,
+)
+from energies.sampler import SamplerSettings
+from energies.validation import ConfigError, JsonReader, Vec3, read_json_file
+
+SESSION_FORMAT = "omniguide.studio_session"
+SESSION_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Attractor:
+    name: str
+    position: Vec3
+    sigma: float = 0.1
+    orientation: bool = False  # also pull the approach direction towards it
+
+
+@dataclass(frozen=True)
+class Knobs:
+    """The sliders and switches."""
+
+    collision_weight: float = 1.0
+    barrier: float = 0.15
+    attractor_weight: float = 5.0
+    orientation_weight: float = 0.1
+    demo_weight: float = 0.3
+    sigma_h: float = 0.05
+    clip: float = 10.0
+    steps: int = 10
+    candidates: int = 8
+    seed: int = 0
+    init_selection: bool = True
+    denoise_guidance: bool = True
+    through_policy: bool = False
+
+
+@dataclass(frozen=True)
+class WristTrack:
+    positions: tuple[Vec3, ...]
+    timestamps: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Session:
+    scene: str = "tabletop"
+    scene_seed: int = 0
+    attractors: tuple[Attractor, ...] = ()
+    repellers: tuple[RepellerConfig, ...] = ()
+    paths: dict[str, WristTrack] = field(default_factory=dict)
+    active_path: str | None = None
+    knobs: Knobs = Knobs()
+    task_relevant: tuple[str, ...] = ()  # objects whose points leave the collision field
+    samples: int = 4
+    field: FieldConfig = FieldConfig(
+        voxel_size=0.02, lower=(-0.2, -0.7, 0.0), upper=(1.1, 0.7, 0.9)
+    )
+
+    def guidance_config(self) -> GuidanceConfig:
+        k = self.knobs
+        terms: list[Any] = [CollisionTerm(weight=k.collision_weight, barrier=k.barrier)]
+        for a in self.attractors:
+            terms.append(
+                AttractorTerm(a.position, name=a.name, weight=k.attractor_weight, sigma=a.sigma)
+            )
+            if a.orientation:
+                terms.append(
+                    OrientationTerm(
+                        a.position, name=f"{a.name}:orientation", weight=k.orientation_weight
+                    )
+                )
+        track = self.paths.get(self.active_path or "")
+        if track is not None:
+            terms.append(
+                DemoPathTerm(
+                    track.positions,
+                    name=f"demo:{self.active_path}",
+                    weight=k.demo_weight,
+                    sigma=k.sigma_h,
+                    timestamps=track.timestamps,
+                    window=0.05,
+                )
+            )
+        sampler = SamplerSettings(
+            steps=k.steps,
+            init_selection=k.init_selection,
+            init_candidates=k.candidates,
+            denoise_guidance=k.denoise_guidance,
+            clip=k.clip,
+            jacobian="policy" if k.through_policy else "identity",
+        )
+        return GuidanceConfig(tuple(terms), sampler, self.field, self.repellers, k.seed)
+
+    def with_config(self, config: GuidanceConfig, source: str = "<config>") -> Session:
+        """This session with every field, path and slider of `config` (an import)."""
+        collision = [t for t in config.terms if isinstance(t, CollisionTerm)]
+        attractors = [t for t in config.terms if isinstance(t, AttractorTerm)]
+        oriented = {
+            t.name.removesuffix(":orientation")
+            for t in config.terms
+            if isinstance(t, OrientationTerm)
+        }
+        orientation = [t for t in config.terms if isinstance(t, OrientationTerm)]
+        demos = [t for t in config.terms if isinstance(t, DemoPathTerm)]
+        if len(collision) > 1 or len(demos) > 1:
+            raise ConfigError(f"{source}: terms: the studio edits one collision and one demo term")
+        if len({t.weight for t in attractors}) > 1:
+            raise ConfigError(f"{source}: terms: the studio gives all attractors one weight")
+        s = config.sampler
+        knobs = Knobs(
+            collision_weight=collision[0].weight if collision else 0.0,
+            barrier=collision[0].barrier if collision else self.knobs.barrier,
+            attractor_weight=attractors[0].weight if attractors else self.knobs.attractor_weight,
+            orientation_weight=orientation[0].weight
+            if orientation
+            else self.knobs.orientation_weight,
+            demo_weight=demos[0].weight if demos else self.knobs.demo_weight,
+            sigma_h=demos[0].sigma if demos else self.knobs.sigma_h,
+            clip=s.clip,
+            steps=s.steps,
+            candidates=s.init_candidates,
+            seed=config.seed,
+            init_selection=s.init_selection,
+            denoise_guidance=s.denoise_guidance,
+            through_policy=s.jacobian == "policy",
+        )
+        paths = dict(self.paths)
+        active = None
+        if demos:
+            active = demos[0].name.removeprefix("demo:")
+            paths[active] = WristTrack(demos[0].path, demos[0].timestamps)
+        return replace(
+            self,
+            attractors=tuple(
+                Attractor(t.name, t.target, t.sigma, t.name in oriented) for t in attractors
+            ),
+            repellers=config.repellers,
+            paths=paths,
+            active_path=active,
+            knobs=knobs,
+            field=config.field,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "format": SESSION_FORMAT,
+            "version": SESSION_VERSION,
+            "scene": self.scene,
+            "scene_seed": self.scene_seed,
+            "samples": self.samples,
+            "task_relevant": list(self.task_relevant),
+            "paths": {
+                name: {
+                    "positions": [list(p) for p in track.positions],
+                    "timestamps": None if track.timestamps is None else list(track.timestamps),
+                }
+                for name, track in self.paths.items()
+            },
+            "guidance": self.guidance_config().to_json(),
+        }
+
+
+def session_from_json(data: Any, source: str) -> Session:
+    r = JsonReader(data, "", source)
+    r.unknown(
+        {
+            "format",
+            "version",
+            "scene",
+            "scene_seed",
+            "samples",
+            "task_relevant",
+            "paths",
+            "guidance",
+        }
+    )
+    if r.raw("format") != SESSION_FORMAT or r.raw("version") != SESSION_VERSION:
+        r.fail("format", f"must be {SESSION_FORMAT!r} version {SESSION_VERSION}", r.raw("format"))
+    relevant = r.raw("task_relevant", [])
+    if not isinstance(relevant, list) or not all(isinstance(n, str) for n in relevant):
+        r.fail("task_relevant", "must be a list of object names", relevant)
+    raw_paths = r.raw("paths", {})
+    if not isinstance(raw_paths, dict):
+        r.fail("paths", "must be an object of name -> {positions, timestamps}", raw_paths)
+    paths = {}
+    for name, value in raw_paths.items():
+        p = JsonReader(value, f"paths.{name}", source)
+        points = p.raw("positions")
+        if not isinstance(points, list) or len(points) < 2:
+            p.fail(f"paths.{name}.positions", "must list at least 2 [x, y, z] points", points)
+        positions = tuple(
+            p.vec3("", value=v, where=f"paths.{name}.positions[{i}]") for i, v in enumerate(points)
+        )
+        stamps = p.raw("timestamps", None)
+        timestamps = None if stamps is None else p.vector("timestamps", len(positions))
+        paths[name] = WristTrack(positions, timestamps)
+    base = Session(
+        scene=r.text("scene"),
+        scene_seed=r.integer("scene_seed", 0),
+        samples=r.integer("samples", 4, minimum=1),
+        task_relevant=tuple(relevant),
+        paths=paths,
+    )
+    session = base.with_config(from_json(r.raw("guidance"), f"{source}: guidance"), source)
+    return replace(session, paths={**paths, **session.paths})
+
+
+def save_session(session: Session, path: str | os.PathLike[str]) -> None:
+    write_atomically(path, json.dumps(session.to_json(), indent=1) + "\n", overwrite=True)
+
+
+def load_session(path: str | os.PathLike[str]) -> Session:
+    return session_from_json(read_json_file(path), str(path))

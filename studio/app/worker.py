@@ -1,0 +1,72 @@
+"""A worker thread where only the latest request is computed.
+
+viser runs GUI callbacks on a thread pool, concurrently and out of order; heavy work (sampling,
+rollouts) goes here instead. `submit` replaces any request still waiting, so while a slider is
+dragged no queue builds up: the worker finishes what it is doing, then takes the newest request.
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+
+class LatestWorker:
+    def __init__(self, name: str = "studio-worker") -> None:
+        self._condition = threading.Condition()
+        self._pending: tuple[Callable[[], Any], Callable[[Any], None] | None] | None = None
+        self._busy = False
+        self._stopped = False
+        self.completed = 0  # requests computed
+        self.dropped = 0  # requests replaced before they started
+        self.last_error: str | None = None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, job: Callable[[], Any], done: Callable[[Any], None] | None = None) -> None:
+        with self._condition:
+            if self._pending is not None:
+                self.dropped += 1
+            self._pending = (job, done)
+            self._condition.notify()
+
+    def idle(self) -> bool:
+        with self._condition:
+            return self._pending is None and not self._busy
+
+    def wait_idle(self, timeout: float = 30.0) -> bool:
+        with self._condition:
+            return self._condition.wait_for(
+                lambda: self._pending is None and not self._busy, timeout
+            )
+
+    def stop(self) -> None:
+        with self._condition:
+            self._stopped = True
+            self._condition.notify_all()
+        self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._condition:
+                self._condition.wait_for(lambda: self._pending is not None or self._stopped)
+                if self._stopped:
+                    return
+                assert self._pending is not None
+                job, done = self._pending
+                self._pending = None
+                self._busy = True
+            try:
+                result = job()
+                if done is not None:
+                    done(result)
+                self.last_error = None
+            except Exception:  # a failed request must not kill the worker
+                self.last_error = traceback.format_exc()
+            finally:
+                with self._condition:
+                    self._busy = False
+                    self.completed += 1
+                    self._condition.notify_all()

@@ -1,0 +1,126 @@
+"""The studio end to end, in a real headless Chromium driven by Playwright.
+
+Open the page, wait for it to connect, add an attractor from the GUI, move a slider, check on the
+server that the guided trajectories and arrows changed, execute a chunk and see the joint states
+change, export the config and load it back, save a screenshot (copied to $OMNIGUIDE_SCREENSHOT
+when that is set: how studio/assets/studio.png is made).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import viser
+
+CHROMIUM = "/usr/bin/chromium"  # Debian's; never `playwright install`
+FLAGS = [
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+]
+
+
+def _wait(predicate, timeout: float = 60.0, what: str = "") -> None:
+    end = time.perf_counter() + timeout
+    while time.perf_counter() < end:
+        if predicate():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture()
+def studio(tmp_path):
+    from studio.app.app import StudioApp
+    from studio.policies.checkpoint import load_policy
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    app = StudioApp(server, load_policy(), session_path=tmp_path / "session.json")
+    assert app.worker.wait_idle(120)
+    yield app, f"http://127.0.0.1:{server.get_port()}"
+    app.close()
+    server.stop()
+
+
+def test_studio_in_a_real_browser(studio, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    app, url = studio
+    assert Path(CHROMIUM).exists(), "Debian's chromium is needed: apt-get install -y chromium"
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        page = browser.new_page(viewport={"width": 1400, "height": 900}, accept_downloads=True)
+        page.goto(url)
+        _wait(lambda: len(app.server.get_clients()) > 0, what="the page to connect")
+        page.get_by_text("Connected").wait_for(timeout=60_000)
+
+        before = app.preview
+        assert before is not None
+        page.get_by_role("button", name="Add attractor").click()
+        _wait(lambda: len(app.session.attractors) == 1, what="the attractor")
+        assert app.worker.wait_idle(60)
+        with_attractor = app.preview
+        assert with_attractor is not before
+        assert not np.allclose(with_attractor.final_paths, before.final_paths)
+        pull = with_attractor.gradients["attractor1"]
+        assert np.abs(pull).max() > 0  # the attractor's arrows exist and are not zero
+
+        weight = app.session.knobs.collision_weight
+        label = page.get_by_text("λ collision", exact=True)
+        slider = page.locator(f'[id="{label.evaluate("e => e.htmlFor")}"]')
+        thumb = slider.get_by_role("slider")
+        thumb.focus()
+        for _ in range(30):  # drag by keyboard: 30 steps of 0.01
+            thumb.press("ArrowRight")
+        _wait(
+            lambda: abs(app.session.knobs.collision_weight - (weight + 0.3)) < 1e-6,
+            what="the slider's last value",
+        )
+        assert app.worker.wait_idle(60)
+        moved = app.preview
+        assert moved is not with_attractor
+        # the latest request wins: fewer previews were computed than slider values were sent
+        assert app.worker.dropped > 0 or app.worker.completed < 30
+        changed = [
+            not np.allclose(moved.gradients[k], with_attractor.gradients[k])
+            for k in moved.gradients
+        ]
+        assert any(changed)  # the arrows follow the new weight
+        assert not np.allclose(moved.guided_paths, with_attractor.guided_paths)
+
+        q_before = app.world.joint_state()[0].copy()
+        page.get_by_role("button", name="Execute chosen sample").click()
+        _wait(lambda: "success" in app.report, what="the execution report")
+        assert app.worker.wait_idle(60)
+        assert np.abs(app.world.joint_state()[0] - q_before).max() > 0.01
+
+        with page.expect_download() as download:
+            page.get_by_role("button", name="Export guidance config").click()
+        exported = tmp_path / "exported.json"
+        download.value.save_as(exported)
+        text = json.loads(exported.read_text())
+        assert text == app.session.guidance_config().to_json()
+
+        app.set_knob("barrier", 0.31)  # disturb, then load the export back
+        assert app.worker.wait_idle(60)
+        with page.expect_file_chooser() as chooser:
+            page.get_by_role("button", name="Import guidance config").click()
+        chooser.value.set_files(str(exported))
+        _wait(lambda: app.session.knobs.barrier != 0.31, what="the import")
+        assert app.session.guidance_config().to_json() == text
+        assert app.worker.wait_idle(60)
+
+        time.sleep(1.0)  # let the browser draw the last update
+        shot = tmp_path / "studio.png"
+        page.screenshot(path=str(shot))
+        browser.close()
+    assert shot.stat().st_size > 20_000
+    if os.environ.get("OMNIGUIDE_SCREENSHOT"):
+        shutil.copyfile(shot, os.environ["OMNIGUIDE_SCREENSHOT"])
