@@ -358,8 +358,11 @@ def load(path: str | os.PathLike[str]) -> Scene:
     return from_json(read_json_file(path), str(path))
 
 
+GUIDANCE_SUFFIX = ".guidance.json"  # a guidance config saved beside its scene, not a scene
+
+
 def shipped_scenes() -> list[str]:
-    return sorted(p.stem for p in SCENES_DIR.glob("*.json"))
+    return sorted(p.stem for p in SCENES_DIR.glob("*.json") if not p.name.endswith(GUIDANCE_SUFFIX))
 
 
 def load_named(name: str, seed: int | None = None) -> Scene:

@@ -148,6 +148,24 @@ class World:
         pb.changeDynamics(body, -1, lateralFriction=1.0, physicsClientId=c)
         return body
 
+    def add_static_mesh(self, name: str, vertices: np.ndarray, faces: np.ndarray) -> int:
+        """A fixed concave triangle mesh (e.g. rebuilt from a cloud) that counts for safety."""
+        if name in self.bodies:
+            raise ValueError(f"the world already has a body named {name!r}")
+        c = self.client
+        shape = pb.createCollisionShape(
+            pb.GEOM_MESH,
+            vertices=vertices.astype(float).tolist(),
+            indices=faces.astype(int).reshape(-1).tolist(),
+            flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+            physicsClientId=c,
+        )
+        body = pb.createMultiBody(0.0, shape, -1, (0.0, 0.0, 0.0), physicsClientId=c)
+        self.bodies[name] = body
+        self.static[name] = body
+        self.start_positions[name] = self.object_position(name)
+        return body
+
     # ----------------------------------------------------------------------------- state
     def set_configuration(self, q: np.ndarray, finger: float) -> None:
         """Teleports the arm (no physics) and sets the motor targets to hold it there."""
@@ -217,8 +235,9 @@ class World:
     # ----------------------------------------------------------------------------- checks
     def contacts(self) -> list[Contact]:
         found = []
+        roles = {o.name: o.role for o in self.scene.objects}
         for name, body in self.static.items():
-            articulated = name != "table" and self.scene.object(name).role == "articulated"
+            articulated = roles.get(name) == "articulated"
             for point in pb.getContactPoints(self.robot, body, physicsClientId=self.client):
                 robot_link, other_link = point[3], point[4]
                 if robot_link == -1 or (articulated and other_link >= 0):
@@ -234,6 +253,8 @@ class World:
 
     def success(self) -> bool:
         task = self.scene.task
+        if task.target not in self.bodies:
+            return False  # a world rebuilt from a cloud has no task objects
         if task.kind == "pick":
             return self.lifted(task.target) >= task.lift
         if task.kind == "drawer":

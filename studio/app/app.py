@@ -22,6 +22,7 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from energies.config import ConfigError, RepellerConfig, build_field, from_json
+from studio.app.cloud_world import cloud_obstacles, voxel_mesh
 from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
 from studio.app.preview import Preview, compute_preview
 from studio.app.state import Attractor, Session, WristTrack, load_session, save_session
@@ -30,7 +31,7 @@ from studio.app.wrist_import import parse_wrist_file, resample, smooth
 from studio.perception.cloud import scene_cloud
 from studio.policies.observation import observe
 from studio.rollout import robot_model
-from studio.scene import load_named, shipped_scenes
+from studio.scene import GUIDANCE_SUFFIX, SCENES_DIR, Scene, load_named, shipped_scenes
 from studio.world import World
 from studio.wrist_path import WristPath
 from studio.wrist_path import save as save_wrist_path
@@ -328,7 +329,7 @@ class StudioApp:
         s = self.session
         if self.world is not None:
             self.world.close()
-        self.world = World(load_named(s.scene, s.scene_seed))
+        self.world = self._make_world(load_named(s.scene, s.scene_seed))
         self._field_cache = None
         self._capture()
         self._show_robot()
@@ -340,6 +341,21 @@ class StudioApp:
             "/contacts", np.zeros((0, 3)), (255, 0, 0), point_size=0.02
         )
         self._compute_and_draw()
+
+    def _make_world(self, scene: Scene) -> World:
+        """The scene's world; with an uploaded cloud, its table and robot only, and the cloud
+        rebuilt as voxel boxes so that contacts with what the cloud shows are still detected."""
+        if self.user_cloud is None:
+            return World(scene)
+        bare = replace(
+            scene, objects=(), placements=(), target_from=(), drawer_from=(), dynamic=None
+        )
+        world = World(bare)
+        top = scene.table_centre[2] + scene.table_size[2] / 2.0
+        solid = cloud_obstacles(self.user_cloud.points, top)
+        if len(solid):
+            world.add_static_mesh("cloud", *voxel_mesh(solid))
+        return world
 
     def _capture(self) -> None:
         assert self.world is not None
@@ -374,11 +390,11 @@ class StudioApp:
             self.notify("Cloud not loaded", str(error), error=True)
             return
         self.user_cloud = loaded
-        self._run(self._reload_cloud_job)
+        self._run(self._load_scene_job)
 
     def set_cloud(self, loaded: LoadedCloud) -> None:
         self.user_cloud = loaded
-        self._run(self._reload_cloud_job)
+        self._run(self._load_scene_job)
 
     def _reload_cloud_job(self) -> None:
         self._field_cache = None
@@ -580,6 +596,7 @@ class StudioApp:
             gizmo = self.server.scene.add_transform_controls(
                 "/wrist", scale=0.15, disable_rotations=True, position=(0.4, 0.0, 0.4)
             )
+            self.wrist_gizmo = gizmo
             start = time.perf_counter()
 
             def sample_gizmo() -> None:
@@ -885,9 +902,7 @@ class StudioApp:
         self.import_config_text(file.content.decode("utf-8", errors="replace"), file.name)
 
     def save_beside_scene(self) -> Path | None:
-        target = (
-            Path(__file__).resolve().parents[2] / "scenes" / f"{self.session.scene}.guidance.json"
-        )
+        target = SCENES_DIR / f"{self.session.scene}{GUIDANCE_SUFFIX}"
         from energies.config import save
 
         try:

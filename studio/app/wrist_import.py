@@ -69,13 +69,13 @@ def parse_wrist_file(name: str, content: bytes) -> WristPath:
 
 
 def smooth(positions: np.ndarray, window: int = 5) -> np.ndarray:
-    """Moving average over `window` points; the ends stay where they were."""
-    if len(positions) < 3 or window < 2:
-        return positions.copy()
-    kernel = np.ones(window) / window
-    padded = np.pad(positions, ((window // 2, window - 1 - window // 2), (0, 0)), mode="edge")
-    out = np.stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(3)], axis=1)
-    out[0], out[-1] = positions[0], positions[-1]
+    """Centred moving average over `window` points, narrowed near the ends so that it stays
+    symmetric (a straight, evenly sampled path is left exactly as it was; the ends stay put)."""
+    n = len(positions)
+    out = positions.astype(np.float64).copy()
+    for i in range(n):
+        half = min(window // 2, i, n - 1 - i)
+        out[i] = positions[i - half : i + half + 1].mean(axis=0)
     return out
 
 

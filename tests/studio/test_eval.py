@@ -111,7 +111,8 @@ def test_guided_planner_advances_along_the_demo(policy):
             world.apply(action)
         planner.executed(world, plan.actions[:8])
     assert 0 < planner.progress < len(path.positions)
-    assert {"perception", "field", "policy", "guidance"} <= set(plan.timings)
+    assert {"field", "policy", "guidance"} <= set(plan.timings)
+    assert "perception" not in plan.timings  # a demo path alone needs no camera
 
 
 def test_trials_are_deterministic_and_summarised(policy):

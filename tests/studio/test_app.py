@@ -1,0 +1,260 @@
+"""The studio's state and handlers on a real viser server (port 0), no browser."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import viser
+
+from energies.config import ConfigError
+from studio.app.clouds import MAX_POINTS, load_cloud_bytes, prepare_cloud
+from studio.app.command import load_any_policy
+from studio.app.state import Attractor, Knobs, Session, WristTrack, session_from_json
+from studio.app.worker import LatestWorker
+from studio.app.wrist_import import parse_wrist_file, resample, smooth
+from studio.perception.cloud import Cloud
+
+
+# ----------------------------------------------------------------------------- pure state
+def _session() -> Session:
+    return Session(
+        scene="tabletop",
+        scene_seed=3,
+        attractors=(
+            Attractor("a1", (0.5, 0.1, 0.1), 0.15, True),
+            Attractor("a2", (0.4, -0.2, 0.2)),
+        ),
+        paths={
+            "p": WristTrack(((0.3, 0.0, 0.4), (0.4, 0.0, 0.3)), (0.0, 0.5)),
+            "q": WristTrack(((0.1, 0.1, 0.1), (0.2, 0.2, 0.2))),
+        },
+        active_path="p",
+        knobs=Knobs(collision_weight=0.7, barrier=0.12, clip=3.0, steps=7, seed=11),
+        task_relevant=("red_cube",),
+        samples=6,
+    )
+
+
+def test_config_import_restores_every_field_path_and_slider():
+    session = _session()
+    config = session.guidance_config()
+    fresh = Session().with_config(config)
+    assert fresh.guidance_config() == config
+    assert fresh.knobs == session.knobs
+    assert fresh.attractors == session.attractors
+    assert fresh.paths["p"] == session.paths["p"] and fresh.active_path == "p"
+
+
+def test_session_file_round_trip_keeps_what_a_config_does_not():
+    session = _session()
+    back = session_from_json(session.to_json(), "<test>")
+    assert back.guidance_config() == session.guidance_config()
+    assert (back.scene, back.scene_seed, back.samples) == ("tabletop", 3, 6)
+    assert back.task_relevant == ("red_cube",) and set(back.paths) == {"p", "q"}
+    bad = session.to_json()
+    bad["guidance"]["version"] = 2
+    with pytest.raises(ConfigError, match="version"):
+        session_from_json(bad, "<test>")
+
+
+def test_latest_worker_drops_stale_requests():
+    worker = LatestWorker()
+    results: list[int] = []
+    gate = threading.Event()
+    worker.submit(lambda: gate.wait(5), None)
+    time.sleep(0.05)  # the first job is running; the next 20 pile up
+    for k in range(20):
+        worker.submit(lambda k=k: k, results.append)
+    gate.set()
+    assert worker.wait_idle(5)
+    assert results == [19]  # only the newest ran
+    assert worker.dropped == 19
+    worker.submit(lambda: 1 / 0)
+    assert worker.wait_idle(5) and "ZeroDivisionError" in (worker.last_error or "")
+    worker.submit(lambda: 5, results.append)
+    assert worker.wait_idle(5) and results[-1] == 5  # a failure does not stop the worker
+    worker.stop()
+
+
+def test_bad_clouds_are_refused_with_the_file_name(tmp_path):
+    with pytest.raises(ValueError, match="cloud.ply"):
+        load_cloud_bytes("cloud.ply", b"not a ply file")
+    header = b"ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\n"
+    with pytest.raises(ValueError, match="empty.ply"):
+        load_cloud_bytes("empty.ply", header + b"property float z\nend_header\n")
+    body = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
+    body += b"property float z\nend_header\n0 0 0\nnan 1 1\n"
+    with pytest.raises(ValueError, match="nan.ply"):
+        load_cloud_bytes("nan.ply", body)
+    with pytest.raises(ValueError, match="expected a .ply or .pcd"):
+        load_cloud_bytes("cloud.txt", b"")
+    huge = Cloud(np.zeros((MAX_POINTS + 1, 3), np.float32), np.zeros((MAX_POINTS + 1, 3), np.uint8))
+    with pytest.raises(ValueError, match="points; at most"):
+        prepare_cloud(huge, "huge.ply")
+
+
+def test_large_cloud_is_down_sampled_for_display_and_field():
+    rng = np.random.default_rng(0)
+    points = rng.uniform(0, 1, (300_000, 3)).astype(np.float32)
+    loaded = prepare_cloud(Cloud(points, np.zeros((len(points), 3), np.uint8)), "big.ply")
+    assert loaded.original_count == 300_000
+    assert len(loaded.display_points) == 200_000
+    assert len(loaded.points) <= 101**3 and len(loaded.points) < 300_000  # on the 1 cm grid
+
+
+def test_wrist_files_json_csv_npy_and_their_errors(tmp_path):
+    csv = b"x,y,z,t\n0,0,0,0\n0.1,0,0,0.5\n0.2,0,0,1.0\n"
+    path = parse_wrist_file("hand.csv", csv)
+    assert path.positions.shape == (3, 3) and np.allclose(path.timestamps, [0, 0.5, 1.0])
+    with pytest.raises(ValueError, match="x, y, z"):
+        parse_wrist_file("hand.csv", b"1,2\n3,4\n")  # wrong columns
+    with pytest.raises(ValueError, match="at least 2 points"):
+        parse_wrist_file("hand.json", b"[[0.1, 0.2, 0.3]]")  # one point
+    import io
+
+    buffer = io.BytesIO()
+    np.save(buffer, np.array([[0, 0, 0], [0.1, 0.1, 0.1]]))
+    assert parse_wrist_file("hand.npy", buffer.getvalue()).timestamps is None
+    with pytest.raises(ValueError, match="json, .csv or .npy"):
+        parse_wrist_file("hand.txt", b"")
+
+
+def test_smoothing_keeps_a_straight_line_and_resampling_spaces_points():
+    line = np.linspace([0.0, 0.0, 0.0], [0.3, 0.0, 0.0], 31)
+    assert np.allclose(smooth(line), line)
+    noisy = line + np.random.default_rng(1).normal(0, 0.005, line.shape)
+    assert np.abs(smooth(noisy) - line)[2:-2].std() < np.abs(noisy - line)[2:-2].std()
+    uneven = np.array([[0.0, 0, 0], [0.02, 0, 0], [0.1, 0, 0], [0.3, 0, 0]])
+    even = resample(uneven, 0.01)
+    gaps = np.linalg.norm(np.diff(even, axis=0), axis=1)
+    assert np.allclose(gaps, 0.01) and np.allclose(even[[0, -1]], uneven[[0, -1]])
+
+
+def test_policy_from_a_factory_and_bad_specs():
+    policy = load_any_policy("studio.policies.checkpoint:load_policy")
+    assert hasattr(policy, "velocity") and policy.spec.horizon == 16
+    with pytest.raises(ValueError, match="cannot import"):
+        load_any_policy("no_such_module:make")
+    with pytest.raises(ValueError, match="has no"):
+        load_any_policy("studio.policies.checkpoint:nothing_here")
+
+
+# ----------------------------------------------------------------------------- the app
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    from studio.app.app import StudioApp
+    from studio.policies.checkpoint import load_policy
+
+    folder = tmp_path_factory.mktemp("studio")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    studio = StudioApp(server, load_policy(), session_path=folder / "session.json")
+    assert studio.worker.wait_idle(120)
+    yield studio
+    studio.close()
+    server.stop()
+
+
+def test_attractor_arrows_point_at_the_attractor(app):
+    target = np.array([0.55, 0.2, 0.1])
+    name = app.add_attractor(tuple(target))
+    assert app.worker.wait_idle(60)
+    preview = app.preview
+    k = len(preview.taus) - 1
+    pull = -preview.gradients[name][k].reshape(-1, 3)  # drawn arrows: the descent direction
+    towards = target - preview.guided_paths[k].reshape(-1, 3)
+    cosine = (pull * towards).sum(1) / (
+        np.linalg.norm(pull, axis=1) * np.linalg.norm(towards, axis=1) + 1e-12
+    )
+    assert np.all(cosine > 0.999)  # ∇ of ‖x − x*‖²/(2σ²) is exactly along x − x*
+    app.delete_field(name)
+    assert app.worker.wait_idle(60)
+    assert name not in app.preview.gradients
+
+
+def test_slider_changes_resample_and_persist(app):
+    before = app.previews
+    app.set_knob("collision_weight", 3.0)
+    assert app.worker.wait_idle(60)
+    assert app.previews > before
+    saved = session_from_json(
+        __import__("json").loads(app.session_path.read_text()), str(app.session_path)
+    )
+    assert saved.knobs.collision_weight == 3.0
+
+
+def test_bad_config_import_leaves_the_session_as_it_was(app):
+    before = app.session
+    assert not app.import_config_text('{"format": "omniguide.guidance", "version": 7}', "x.json")
+    assert not app.import_config_text("{not json", "y.json")
+    assert app.session == before and "version" not in app.report or "Config" in app.report
+
+
+def test_import_of_an_export_restores_it(app):
+    exported = app.session.guidance_config().to_json()
+    app.set_knob("barrier", 0.33)
+    assert app.worker.wait_idle(60)
+    import json
+
+    assert app.import_config_text(json.dumps(exported), "exported.json")
+    assert app.session.guidance_config().to_json() == exported
+
+
+def test_recorded_wrist_path_has_timestamps(app):
+    app._toggle_record()
+    for k in range(8):  # drag the wrist gizmo, as a person would in the browser
+        app.wrist_gizmo.position = (0.4 + 0.02 * k, 0.0, 0.4 - 0.01 * k)
+        time.sleep(0.12)
+    app._toggle_record()
+    assert app.worker.wait_idle(60)
+    track = app.session.paths[app.session.active_path]
+    assert 6 <= len(track.positions) <= 9  # standing still between moves is dropped
+    assert track.timestamps is not None and track.timestamps[0] == 0.0
+    assert all(b > a for a, b in zip(track.timestamps, track.timestamps[1:], strict=False))
+    assert np.allclose(track.positions[-1], (0.54, 0.0, 0.33))
+    assert any(name.startswith("demo:") for name in app.preview.gradients)
+
+
+def test_execute_moves_the_arm_and_reports(app):
+    q = app.world.joint_state()[0].copy()
+    app.execute(8)
+    assert app.execute_button.disabled  # a rollout disables what would disturb it
+    assert app.worker.wait_idle(120)
+    assert not app.execute_button.disabled
+    assert np.abs(app.world.joint_state()[0] - q).max() > 0.01
+    assert app.report.startswith("success:")
+
+
+def test_restart_restores_the_session(app):
+    from studio.app.app import StudioApp
+
+    app.add_repeller((0.45, 0.1, 0.3), 0.07)
+    assert app.worker.wait_idle(60)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    again = StudioApp(server, app.policy, session_path=app.session_path)
+    try:
+        assert again.worker.wait_idle(120)
+        assert again.session.guidance_config() == app.session.guidance_config()
+        assert replace(again.session, paths={}) == replace(app.session, paths={})
+        assert again.session.paths == app.session.paths
+    finally:
+        again.close()
+        server.stop()
+
+
+def test_config_saved_beside_the_scene_is_no_scene(app, tmp_path, monkeypatch):
+    import studio.app.app as module
+    import studio.scene as scenes
+    from energies.config import load
+
+    monkeypatch.setattr(module, "SCENES_DIR", tmp_path)
+    monkeypatch.setattr(scenes, "SCENES_DIR", tmp_path)
+    (tmp_path / "tabletop.json").write_text("{}")
+    target = app.save_beside_scene()
+    assert target == tmp_path / "tabletop.guidance.json"
+    assert load(target) == app.session.guidance_config()
+    assert app.save_beside_scene() is None  # never over an existing file
+    assert scenes.shipped_scenes() == ["tabletop"]
