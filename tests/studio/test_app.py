@@ -258,3 +258,34 @@ def test_config_saved_beside_the_scene_is_no_scene(app, tmp_path, monkeypatch):
     assert load(target) == app.session.guidance_config()
     assert app.save_beside_scene() is None  # never over an existing file
     assert scenes.shipped_scenes() == ["tabletop"]
+
+
+def test_voxel_mesh_covers_every_point():
+    from studio.app.cloud_world import voxel_mesh
+
+    points = np.random.default_rng(2).uniform(-0.2, 0.2, (500, 3))
+    vertices, faces = voxel_mesh(points, 0.05)
+    boxes = vertices.reshape(-1, 8, 3)
+    lo, hi = boxes.min(1), boxes.max(1)
+    inside = ((points[:, None] >= lo[None]) & (points[:, None] <= hi[None])).all(-1)
+    assert inside.any(1).all()
+    assert len(boxes) == len(np.unique(np.floor(points / 0.05), axis=0))
+    assert faces.max() == len(vertices) - 1
+    with pytest.raises(ValueError, match="empty"):
+        voxel_mesh(np.zeros((0, 3)))
+
+
+def test_uploaded_cloud_builds_a_static_world_that_detects_contact(app):
+    wall = np.random.default_rng(3).uniform([0.45, -0.1, 0.0], [0.55, 0.1, 0.7], (4000, 3))
+    app.set_cloud(prepare_cloud(Cloud(wall.astype(np.float32), np.zeros((4000, 3), np.uint8)), "w"))
+    assert app.worker.wait_idle(60)
+    assert "cloud" in app.world.static and app.world.scene.objects == ()
+    q = app.world.joint_state()[0]
+    touched = []
+    for k in range(40):  # sweep the arm forward into the wall
+        action = np.concatenate([q + np.array([0, 0.02 * k, 0, 0.02 * k, 0, 0, 0]), [0.04]])
+        touched += [c.body for c in app.world.apply(action).contacts]
+    assert "cloud" in touched
+    app.switch_scene("tabletop", 0)  # back to the scene's own world
+    assert app.worker.wait_idle(60)
+    assert "cloud" not in app.world.static
