@@ -231,6 +231,9 @@ class StudioApp:
                 aspect=1.6,
             )
         with gui.add_folder("Execute"):
+            self.sample_dropdown = gui.add_dropdown(
+                "Sample", ("lowest energy", *(str(k) for k in range(1, 17)))
+            )
             self.execute_steps = gui.add_slider("actions to execute h", 1, 16, 1, 8)
             self.execute_button = gui.add_button("Execute chosen sample")
             self.rollout_chunks = gui.add_slider("rollout chunks", 1, 12, 1, 6)
@@ -279,6 +282,7 @@ class StudioApp:
         self.save_path_button.on_click(lambda _: _ignore(self.save_path(self.path_name.value)))
         self.delete_path_button.on_click(lambda _: self.delete_path(self.path_dropdown.value))
         self.step_slider.on_update(lambda _: self._draw_step())
+        self.sample_dropdown.on_update(lambda _: self._run(self._draw_preview))
         self.play_button.on_click(
             lambda _: threading.Thread(target=self._play, daemon=True).start()
         )
@@ -756,13 +760,14 @@ class StudioApp:
             self._draw_step(preview)
             final = preview.final_paths
             scene = self.server.scene
+            picked = self.picked(preview)
             scene.add_line_segments(
                 "/traj/chosen",
-                _segments(final[preview.chosen][None]),
+                _segments(final[picked][None]),
                 (255, 220, 0),
                 thickness=0.006,
             )
-            chunk = preview.chunk
+            chunk = preview.chunks[picked]
             self.ghost.update_cfg(np.concatenate([chunk[-1, :7], [chunk[-1, 7]]]))
             x = np.arange(steps, dtype=np.float64)
             series = [{"label": "step"}]
@@ -844,6 +849,13 @@ class StudioApp:
         self.status.content = f"Rollout of {chunks} chunks…"
         self._run(lambda: self._execute_job(8, chunks=chunks))
 
+    def picked(self, preview: Preview) -> int:
+        """The sample to show and execute: the one chosen in the GUI, else the lowest energy."""
+        choice = self.sample_dropdown.value
+        if choice.isdigit() and int(choice) <= len(preview.chunks):
+            return int(choice) - 1
+        return preview.chosen
+
     def _execute_job(self, count: int, chunks: int) -> None:
         try:
             assert self.world is not None
@@ -852,7 +864,10 @@ class StudioApp:
                 if c > 0 or self.preview is None:
                     self._compute_and_draw()
                 assert self.preview is not None
-                for action in self.preview.chunk[:count]:
+                chunk = self.preview.chunks[
+                    self.picked(self.preview) if c == 0 else self.preview.chosen
+                ]
+                for action in chunk[:count]:
                     report = self.world.apply(action)
                     self.joint_history.append(report.q)
                     self.urdf.update_cfg(np.concatenate([report.q, [report.finger]]))

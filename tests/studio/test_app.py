@@ -289,3 +289,18 @@ def test_uploaded_cloud_builds_a_static_world_that_detects_contact(app):
     app.switch_scene("tabletop", 0)  # back to the scene's own world
     assert app.worker.wait_idle(60)
     assert "cloud" not in app.world.static
+
+
+def test_a_picked_sample_is_the_one_executed(app):
+    assert app.worker.wait_idle(60)
+    app.sample_dropdown.value = "2"
+    preview = app.preview
+    assert app.picked(preview) == 1
+    start = app.world.joint_state()[0].copy()
+    app.execute(1)
+    assert app.worker.wait_idle(60)
+    # one action of sample 2 was commanded: the arm moved towards it, not to sample 1's
+    first = preview.chunks[1][0, :7]
+    assert np.abs(app.world.joint_state()[0] - first).max() < np.abs(start - first).max()
+    app.sample_dropdown.value = "lowest energy"
+    assert app.picked(app.preview) == app.preview.chosen
