@@ -728,7 +728,7 @@ class StudioApp:
 
     # ------------------------------------------------------------------------------ preview
     def request_preview(self) -> None:
-        self._run(self._compute_and_draw)
+        self.worker.submit(self._compute_and_draw, key="preview")
 
     def _compute_and_draw(self) -> None:
         if self.world is None:

@@ -1,22 +1,28 @@
 """A worker thread where only the latest request is computed.
 
 viser runs GUI callbacks on a thread pool, concurrently and out of order; heavy work (sampling,
-rollouts) goes here instead. `submit` replaces any request still waiting, so while a slider is
-dragged no queue builds up: the worker finishes what it is doing, then takes the newest request.
+rollouts) goes here instead. A request with a key replaces the waiting request of the same key
+(a preview replaces a stale preview), so while a slider is dragged no queue builds up: the worker
+finishes what it is doing, then takes the newest one. Requests without a key (execute, load a
+scene) are never dropped; all run in the order they were first submitted.
 """
 
 from __future__ import annotations
 
+import itertools
 import threading
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from typing import Any
+
+Job = tuple[Callable[[], Any], Callable[[Any], None] | None]
 
 
 class LatestWorker:
     def __init__(self, name: str = "studio-worker") -> None:
         self._condition = threading.Condition()
-        self._pending: tuple[Callable[[], Any], Callable[[Any], None] | None] | None = None
+        self._pending: dict[Hashable, Job] = {}  # insertion-ordered
+        self._unique = itertools.count()
         self._busy = False
         self._stopped = False
         self.completed = 0  # requests computed
@@ -25,22 +31,27 @@ class LatestWorker:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
-    def submit(self, job: Callable[[], Any], done: Callable[[Any], None] | None = None) -> None:
+    def submit(
+        self,
+        job: Callable[[], Any],
+        done: Callable[[Any], None] | None = None,
+        key: Hashable | None = None,
+    ) -> None:
         with self._condition:
-            if self._pending is not None:
+            if key is None:
+                key = ("unique", next(self._unique))
+            elif key in self._pending:
                 self.dropped += 1
-            self._pending = (job, done)
+            self._pending[key] = (job, done)
             self._condition.notify()
 
     def idle(self) -> bool:
         with self._condition:
-            return self._pending is None and not self._busy
+            return not self._pending and not self._busy
 
     def wait_idle(self, timeout: float = 30.0) -> bool:
         with self._condition:
-            return self._condition.wait_for(
-                lambda: self._pending is None and not self._busy, timeout
-            )
+            return self._condition.wait_for(lambda: not self._pending and not self._busy, timeout)
 
     def stop(self) -> None:
         with self._condition:
@@ -51,12 +62,11 @@ class LatestWorker:
     def _run(self) -> None:
         while True:
             with self._condition:
-                self._condition.wait_for(lambda: self._pending is not None or self._stopped)
+                self._condition.wait_for(lambda: bool(self._pending) or self._stopped)
                 if self._stopped:
                     return
-                assert self._pending is not None
-                job, done = self._pending
-                self._pending = None
+                first = next(iter(self._pending))
+                job, done = self._pending.pop(first)
                 self._busy = True
             try:
                 result = job()

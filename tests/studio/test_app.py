@@ -68,10 +68,12 @@ def test_latest_worker_drops_stale_requests():
     worker.submit(lambda: gate.wait(5), None)
     time.sleep(0.05)  # the first job is running; the next 20 pile up
     for k in range(20):
-        worker.submit(lambda k=k: k, results.append)
+        worker.submit(lambda k=k: k, results.append, key="preview")
+        if k == 5:
+            worker.submit(lambda: "execute", results.append)  # keyless: never dropped
     gate.set()
     assert worker.wait_idle(5)
-    assert results == [19]  # only the newest ran
+    assert results == [19, "execute"]  # the newest preview (queued first) and the execution
     assert worker.dropped == 19
     worker.submit(lambda: 1 / 0)
     assert worker.wait_idle(5) and "ZeroDivisionError" in (worker.last_error or "")
