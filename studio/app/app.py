@@ -91,6 +91,9 @@ class StudioApp:
         cloud_path: str | None = None,
         session_path: str | Path | None = None,
     ) -> None:
+        # The studio's batches are small: one intra-op thread beats two here (bench studio:
+        # 63 ms vs 105 ms from a slider change to the update sent, on this 2-core machine).
+        torch.set_num_threads(1)
         self.server = server
         self.policy = policy
         self.session_path = Path(session_path) if session_path else None
