@@ -88,6 +88,7 @@ class GuidedPlanner:
         self.kinds = {t.kind for t in config.terms}
         self.progress = 0
         demo = [t for t in config.terms if isinstance(t, DemoPathTerm)]
+        self.demo = demo[0] if demo else None
         self.window = demo[0].window if demo else None
         self.path: np.ndarray | None = None
         self.robot = None
@@ -112,8 +113,11 @@ class GuidedPlanner:
         return tuple(terms)
 
     def plan(self, world, context, decoder, generator) -> Plan:
-        if self.wrist is not None and self.path is None:
-            self.path = self.wrist.placed(_anchor(world, self.wrist))
+        if self.path is None:
+            if self.wrist is not None:  # the task's recording, placed with its anchor
+                self.path = self.wrist.placed(_anchor(world, self.wrist))
+            elif self.demo is not None:  # else the config's own path, as it is
+                self.path = np.array(self.demo.path, dtype=np.float64)
         semantic = bool(self.kinds & set(SEMANTIC))
         if semantic or "collision" in self.kinds:
             seen = perceive(
