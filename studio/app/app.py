@@ -225,6 +225,7 @@ class StudioApp:
                 "denoising step", 0, max(0, k.steps - 1), 1, max(0, k.steps - 1)
             )
             self.play_button = gui.add_button("Play")
+            self.ghost_slider = gui.add_slider("ghost at waypoint", 1, 16, 1, 16)
             self.energy_text = gui.add_markdown("Energies: —")
             self.energy_plot = gui.add_uplot(
                 (np.zeros(1), np.zeros(1)),
@@ -286,6 +287,7 @@ class StudioApp:
         self.delete_path_button.on_click(lambda _: self.delete_path(self.path_dropdown.value))
         self.step_slider.on_update(lambda _: self._draw_step())
         self.sample_dropdown.on_update(lambda _: self._run(self._draw_preview))
+        self.ghost_slider.on_update(lambda _: self._draw_ghost())
         self.play_button.on_click(
             lambda _: threading.Thread(target=self._play, daemon=True).start()
         )
@@ -770,8 +772,7 @@ class StudioApp:
                 (255, 220, 0),
                 thickness=0.006,
             )
-            chunk = preview.chunks[picked]
-            self.ghost.update_cfg(np.concatenate([chunk[-1, :7], [chunk[-1, 7]]]))
+            self._draw_ghost(preview)
             x = np.arange(steps, dtype=np.float64)
             series = [{"label": "step"}]
             data = [x]
@@ -791,6 +792,15 @@ class StudioApp:
         self.previews += 1
         self.last_sent = time.perf_counter()
         self._draw_shell()
+
+    def _draw_ghost(self, preview: Preview | None = None) -> None:
+        """The picked sample's arm at one waypoint of its path (the slider walks along it)."""
+        preview = preview or self.preview
+        if preview is None:
+            return
+        chunk = preview.chunks[self.picked(preview)]
+        k = int(min(self.ghost_slider.value, len(chunk))) - 1
+        self.ghost.update_cfg(np.concatenate([chunk[k, :7], [chunk[k, 7]]]))
 
     def _draw_step(self, preview: Preview | None = None) -> None:
         preview = preview or self.preview

@@ -2,7 +2,8 @@
 
 Open the page, wait for it to connect, add an attractor from the GUI, move a slider, check on the
 server that the guided trajectories and arrows changed, execute a chunk and see the joint states
-change, export the config and load it back, save a screenshot (copied to $OMNIGUIDE_SCREENSHOT
+change, export the config and load it back, drop an attractor by clicking the cloud, save a
+screenshot (copied to $OMNIGUIDE_SCREENSHOT
 when that is set: how studio/assets/studio.png is made).
 """
 
@@ -115,6 +116,18 @@ def test_studio_in_a_real_browser(studio, tmp_path):
         chooser.value.set_files(str(exported))
         _wait(lambda: app.session.knobs.barrier != 0.31, what="the import")
         assert app.session.guidance_config().to_json() == text
+        assert app.worker.wait_idle(60)
+
+        # Click-to-drop: a click on the cloud puts an attractor on the clicked point.
+        label = page.get_by_text("Click on the cloud", exact=True)
+        page.locator(f'[id="{label.evaluate("e => e.htmlFor")}"]').click()
+        page.get_by_role("option", name="drops attractor").click()
+        _wait(lambda: app.click_mode.value == "drops attractor", what="the click mode")
+        count = len(app.session.attractors)
+        page.mouse.click(680, 640)  # on the table, in front of the robot
+        _wait(lambda: len(app.session.attractors) == count + 1, what="the dropped attractor")
+        dropped = np.array(app.session.attractors[-1].position)
+        assert np.linalg.norm(app.cloud - dropped, axis=1).min() < 1e-6  # a point of the cloud
         assert app.worker.wait_idle(60)
 
         time.sleep(1.0)  # let the browser draw the last update
