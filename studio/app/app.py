@@ -418,22 +418,20 @@ class StudioApp:
         self.edit(task_relevant=relevant)
         self._run(self._reload_cloud_job)
 
-    def _draw_shell(self) -> None:
-        """The barrier shell: cloud-free voxel centres whose distance is about d."""
-        if not self.show_shell.value or self._field_cache is None:
-            self.server.scene.add_point_cloud(
-                "/shell", np.zeros((0, 3)), (255, 150, 0), point_size=0.01
-            )
-            return
+    def shell_points(self, spacing: float = 0.02) -> np.ndarray:
+        """The barrier shell: grid points where the field's distance is d (± 1 cm)."""
+        if self._field_cache is None:
+            return np.zeros((0, 3), np.float32)
         field = self._field_cache[1]
-        d = self.session.knobs.barrier
-        lo = np.array(self.session.field.lower)
-        hi = np.array(self.session.field.upper)
-        axes = [np.arange(lo[i], hi[i], 0.02) for i in range(3)]
+        lo, hi = np.array(self.session.field.lower), np.array(self.session.field.upper)
+        axes = [np.arange(lo[i], hi[i], spacing) for i in range(3)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
         with torch.no_grad():
             distance = field(torch.from_numpy(grid)).numpy()
-        shell = grid[np.abs(distance - d) < 0.01]
+        return grid[np.abs(distance - self.session.knobs.barrier) < 0.01]
+
+    def _draw_shell(self) -> None:
+        shell = self.shell_points() if self.show_shell.value else np.zeros((0, 3), np.float32)
         self.server.scene.add_point_cloud("/shell", shell, (255, 150, 0), point_size=0.01)
 
     # ------------------------------------------------------------------------------ fields

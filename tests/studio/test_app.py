@@ -306,3 +306,20 @@ def test_a_picked_sample_is_the_one_executed(app):
     assert np.abs(app.world.joint_state()[0] - first).max() < np.abs(start - first).max()
     app.sample_dropdown.value = "lowest energy"
     assert app.picked(app.preview) == app.preview.chosen
+
+
+def test_barrier_shell_lies_at_distance_d_from_the_cloud(app):
+    from scipy.spatial import cKDTree
+
+    app.set_knob("barrier", 0.1)
+    assert app.worker.wait_idle(60)
+    shell = app.shell_points()
+    assert len(shell) > 100
+    repellers = app.session.repellers
+    if repellers:  # keep the points whose nearest obstacle is the cloud
+        centres = np.array([r.centre for r in repellers])
+        radii = np.array([r.radius for r in repellers])
+        gap = np.linalg.norm(shell[:, None] - centres[None], axis=-1) - radii[None]
+        shell = shell[gap.min(1) > 0.12]
+    distance, _ = cKDTree(app.cloud).query(shell)  # independent of the voxel field
+    assert np.percentile(np.abs(distance - 0.1), 95) < 0.03
