@@ -12,8 +12,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 
+from studio.open3d_import import o3d
 from studio.perception.cameras import RGBDFrame, render_all
 from studio.world import World
 

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import open3d as o3d
 
+from studio.open3d_import import o3d
 from studio.perception.cloud import Cloud
 
 NonFinite = Literal["reject", "drop"]
