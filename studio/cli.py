@@ -96,8 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     studio = commands.add_parser("studio", help="serve the guidance studio (Viser web app)")
     studio.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
     studio.add_argument("--port", type=int, default=8080)
-    studio.add_argument("--scene", default="tabletop", help="a shipped scene name")
-    studio.add_argument("--seed", type=int, default=0, help="the scene's seed")
+    studio.add_argument(
+        "--scene", help="a shipped scene name (default: the saved session's, else tabletop)"
+    )
+    studio.add_argument(
+        "--seed", type=int, help="the scene's seed (default: the session's, else 0)"
+    )
     studio.add_argument("--cloud", metavar="FILE", help="a .ply or .pcd cloud instead of a capture")
     studio.add_argument(
         "--policy", metavar="CHECKPOINT|module:factory", help="default: the bundled policy"

@@ -86,8 +86,8 @@ class StudioApp:
         self,
         server: viser.ViserServer,
         policy: Any,
-        scene: str = "tabletop",
-        seed: int = 0,
+        scene: str | None = None,
+        seed: int | None = None,
         cloud_path: str | None = None,
         session_path: str | Path | None = None,
     ) -> None:
@@ -98,14 +98,22 @@ class StudioApp:
         self.policy = policy
         self.session_path = Path(session_path) if session_path else None
         self.lock = threading.RLock()
-        self.worker = LatestWorker()
-        self.session = Session(scene=scene, scene_seed=seed)
+        self.session = Session()
         if self.session_path is not None and self.session_path.exists():
             try:
                 self.session = load_session(self.session_path)
             except ConfigError as error:
                 print(f"studio: {error}; starting a fresh session")
+        if scene is not None or seed is not None:  # asked for on the command line: it wins
+            if scene is not None and scene not in shipped_scenes():
+                raise ValueError(f"no scene {scene!r}; shipped scenes are {shipped_scenes()}")
+            self.session = replace(
+                self.session,
+                scene=scene if scene is not None else self.session.scene,
+                scene_seed=seed if seed is not None else self.session.scene_seed,
+            )
         self.user_cloud: LoadedCloud | None = load_cloud_file(cloud_path) if cloud_path else None
+        self.worker = LatestWorker()  # after the checks above, so a refused start leaves no thread
         self.world: World | None = None  # owned by the worker thread
         self.cloud = np.zeros((0, 3), np.float32)
         self.cloud_ids: np.ndarray | None = None

@@ -34,8 +34,8 @@ def load_any_policy(spec: str | None) -> Any:
 def main(
     host: str,
     port: int,
-    scene: str,
-    seed: int,
+    scene: str | None,
+    seed: int | None,
     cloud: str | None,
     policy: str | None,
     session: str | None,

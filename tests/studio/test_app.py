@@ -323,3 +323,22 @@ def test_barrier_shell_lies_at_distance_d_from_the_cloud(app):
         shell = shell[gap.min(1) > 0.12]
     distance, _ = cKDTree(app.cloud).query(shell)  # independent of the voxel field
     assert np.percentile(np.abs(distance - 0.1), 95) < 0.03
+
+
+def test_command_line_scene_overrides_the_saved_one(app):
+    from studio.app.app import StudioApp
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        with pytest.raises(ValueError, match="no scene"):
+            StudioApp(server, app.policy, scene="nowhere", session_path=app.session_path)
+        again = StudioApp(server, app.policy, scene="single_pick", session_path=app.session_path)
+        try:
+            assert again.worker.wait_idle(120)
+            assert again.session.scene == "single_pick"
+            assert again.world.scene.name == "single_pick"
+            assert again.session.attractors == app.session.attractors  # the rest is kept
+        finally:
+            again.close()
+    finally:
+        server.stop()
