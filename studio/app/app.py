@@ -1,5 +1,9 @@
 """The guidance studio: a Viser app to place fields, watch the guidance work, execute, export.
 
+This file builds the GUI and wires it, loads scenes and clouds, computes previews, executes and
+handles configs; fields (fields.py), wrist paths (paths.py) and drawing (drawing.py) are mixins
+over the shared core (core.py).
+
 Threads: viser runs GUI callbacks on its own pool. They only edit the session (under a lock) and
 submit work to one LatestWorker, which owns the PyBullet world and the policy: sampling, execution
 and rollouts run there, the newest request replacing any still waiting. Scene and GUI handles are
@@ -21,51 +25,27 @@ import viser
 import yourdfpy
 from viser.extras import ViserUrdf
 
-from energies.config import ConfigError, RepellerConfig, build_field, from_json
+from energies.config import ConfigError, build_field, from_json
 from studio.app.cloud_world import cloud_obstacles, voxel_mesh
 from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
+from studio.app.drawing import DrawingMixin
+from studio.app.fields import FieldsMixin
+from studio.app.paths import PathsMixin
 from studio.app.preview import Preview, compute_preview
-from studio.app.state import Attractor, Session, WristTrack, load_session, save_session
+from studio.app.state import Session, load_session
 from studio.app.worker import LatestWorker
-from studio.app.wrist_import import parse_wrist_file, resample, smooth
+from studio.app.wrist_import import resample, smooth
 from studio.perception.cloud import scene_cloud
 from studio.policies.observation import observe
 from studio.rollout import robot_model
 from studio.scene import GUIDANCE_SUFFIX, SCENES_DIR, Scene, load_named, shipped_scenes
 from studio.world import World
-from studio.wrist_path import WristPath
-from studio.wrist_path import save as save_wrist_path
-
-TERM_COLOURS = {"collision": (230, 60, 60), "attractor": (60, 200, 90), "demo": (70, 120, 240)}
-RECORD_HZ = 20.0  # wrist gizmo sampling rate while recording
-ARROW_SCALE = 0.02  # metres of arrow per unit of gradient, before the cap
-ARROW_MAX = 0.08
-
 
 NONE: tuple[str, ...] = ("(none)",)  # a dropdown with nothing to choose yet
 
 
 def _ignore(_: object) -> None:
     """GUI callbacks return None; this drops a helper's return value."""
-
-
-def _vec3(p: Any) -> tuple[float, float, float]:
-    return (float(p[0]), float(p[1]), float(p[2]))
-
-
-def _term_colour(name: str) -> tuple[int, int, int]:
-    if name == "collision":
-        return TERM_COLOURS["collision"]
-    if name.startswith("demo"):
-        return TERM_COLOURS["demo"]
-    if name.endswith(":orientation"):
-        return (240, 190, 40)
-    return TERM_COLOURS["attractor"]
-
-
-def _segments(paths: np.ndarray) -> np.ndarray:
-    """(B, H, 3) polylines -> (B·(H−1), 2, 3) segments."""
-    return np.stack([paths[:, :-1], paths[:, 1:]], axis=2).reshape(-1, 2, 3)
 
 
 def _panda_urdf() -> yourdfpy.URDF:
@@ -81,7 +61,7 @@ def _panda_urdf() -> yourdfpy.URDF:
     )
 
 
-class StudioApp:
+class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
     def __init__(
         self,
         server: viser.ViserServer,
@@ -138,35 +118,6 @@ class StudioApp:
         self._build_gui()
         self._sync_fields()
         self._run(self._load_scene_job)
-
-    # ------------------------------------------------------------------------------ plumbing
-    def _run(self, job: Any) -> None:
-        self.worker.submit(job)
-
-    def notify(self, title: str, body: str, error: bool = False) -> None:
-        for client in self.server.get_clients().values():
-            client.add_notification(
-                title, body, color="red" if error else None, auto_close_seconds=8.0
-            )
-        if error:
-            self.report = f"{title}: {body}"
-
-    def _persist(self) -> None:
-        if self.session_path is not None:
-            with self.lock:
-                save_session(self.session, self.session_path)
-
-    def edit(self, **changes: Any) -> None:
-        """Change the session, save it and re-sample."""
-        with self.lock:  # a change is never visible without its preview already queued
-            self.session = replace(self.session, **changes)
-            self.request_preview()
-        self._persist()
-
-    def set_knob(self, name: str, value: Any) -> None:
-        with self.lock:
-            knobs = replace(self.session.knobs, **{name: value})
-        self.edit(knobs=knobs)
 
     # ------------------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
@@ -442,304 +393,7 @@ class StudioApp:
         shell = self.shell_points() if self.show_shell.value else np.zeros((0, 3), np.float32)
         self.server.scene.add_point_cloud("/shell", shell, (255, 150, 0), point_size=0.01)
 
-    # ------------------------------------------------------------------------------ fields
-    def _unique(self, stem: str) -> str:
-        taken = {a.name for a in self.session.attractors} | {r.name for r in self.session.repellers}
-        k = 1
-        while f"{stem}{k}" in taken:
-            k += 1
-        return f"{stem}{k}"
-
-    def add_attractor(self, position: tuple[float, float, float], sigma: float = 0.2) -> str:
-        with self.lock:
-            name = self._unique("attractor")
-            attractors = (
-                *self.session.attractors,
-                Attractor(name, _vec3(position), sigma),
-            )  # type: ignore[arg-type]
-        self.edit(attractors=attractors)
-        self._sync_fields()
-        return name
-
-    def add_repeller(self, centre: tuple[float, float, float], radius: float) -> str:
-        with self.lock:
-            name = self._unique("repeller")
-            repellers = (
-                *self.session.repellers,
-                RepellerConfig(name, _vec3(centre), radius),
-            )  # type: ignore[arg-type]
-        self.edit(repellers=repellers)
-        self._sync_fields()
-        return name
-
-    def move_field(self, name: str, position: tuple[float, float, float]) -> None:
-        p = _vec3(position)
-        with self.lock:
-            attractors = tuple(
-                replace(a, position=p) if a.name == name else a for a in self.session.attractors
-            )
-            repellers = tuple(
-                replace(r, centre=p) if r.name == name else r for r in self.session.repellers
-            )
-        self.edit(attractors=attractors, repellers=repellers)  # type: ignore[arg-type]
-        self._draw_field_markers()
-
-    def resize_field(self, name: str, size: float) -> None:
-        with self.lock:
-            attractors = tuple(
-                replace(a, sigma=size) if a.name == name else a for a in self.session.attractors
-            )
-            repellers = tuple(
-                replace(r, radius=size) if r.name == name else r for r in self.session.repellers
-            )
-            if attractors == self.session.attractors and repellers == self.session.repellers:
-                return
-        self.edit(attractors=attractors, repellers=repellers)
-        self._draw_field_markers()
-
-    def _set_orientation(self) -> None:
-        name, on = self.field_dropdown.value, bool(self.field_orientation.value)
-        with self.lock:
-            attractors = tuple(
-                replace(a, orientation=on) if a.name == name else a for a in self.session.attractors
-            )
-            if attractors == self.session.attractors:
-                return
-        self.edit(attractors=attractors)
-
-    def delete_field(self, name: str) -> None:
-        with self.lock:
-            attractors = tuple(a for a in self.session.attractors if a.name != name)
-            repellers = tuple(r for r in self.session.repellers if r.name != name)
-        self.edit(attractors=attractors, repellers=repellers)
-        self._sync_fields()
-
-    def _select_field(self) -> None:
-        name = self.field_dropdown.value
-        for a in self.session.attractors:
-            if a.name == name:
-                self.field_size.value = a.sigma
-                self.field_orientation.value = a.orientation
-        for r in self.session.repellers:
-            if r.name == name:
-                self.field_size.value = r.radius
-
-    def _sync_fields(self) -> None:
-        """One gizmo per field; gizmos of deleted fields go."""
-        s = self.session
-        wanted = {a.name: a.position for a in s.attractors} | {
-            r.name: r.centre for r in s.repellers
-        }
-        for name in list(self._gizmos):
-            if name not in wanted:
-                self._gizmos.pop(name).remove()
-                self.server.scene.remove_by_name(f"/fields/{name}/marker")
-        for name, position in wanted.items():
-            if name not in self._gizmos:
-                gizmo = self.server.scene.add_transform_controls(
-                    f"/fields/{name}", scale=0.12, disable_rotations=True, position=position
-                )
-                gizmo.on_update(self._gizmo_handler(name))
-                self._gizmos[name] = gizmo
-            else:
-                self._gizmos[name].position = position
-        self._draw_field_markers()
-        self._refresh_gui()
-
-    def _gizmo_handler(self, name: str) -> Any:
-        def handler(event: Any) -> None:
-            self.move_field(name, tuple(event.target.position))
-
-        return handler
-
-    def _draw_field_markers(self) -> None:
-        for a in self.session.attractors:
-            self.server.scene.add_icosphere(
-                f"/fields/{a.name}/marker", radius=0.02, color=(60, 200, 90), opacity=0.9
-            )
-        for r in self.session.repellers:
-            self.server.scene.add_icosphere(
-                f"/fields/{r.name}/marker", radius=r.radius, color=(230, 60, 60), opacity=0.35
-            )
-
-    def _on_click(self, event: Any) -> None:
-        if self.drawing is not None:
-            hit = self._ray_hit(event)
-            if hit is not None:
-                self.drawing.append(hit)
-                self._draw_paths(extra=np.array(self.drawing))
-            return
-        mode = self.click_mode.value
-        if mode == "does nothing":
-            return
-        hit = self._ray_hit(event)
-        if hit is None:
-            return
-        if mode == "drops attractor":
-            self.add_attractor(tuple(hit))
-        elif mode == "drops repeller":
-            self.add_repeller(tuple(hit), 0.05)
-        elif mode == "marks relevant" and self.cloud_ids is not None and self.world is not None:
-            body = int(self.cloud_ids[self._nearest_index(hit)])
-            names = [n for n, b in self.world.bodies.items() if b == body]
-            if names:
-                self.mark_relevant(names[0])
-
-    def _nearest_index(self, point: np.ndarray) -> int:
-        return int(np.argmin(np.linalg.norm(self.cloud - point, axis=1)))
-
-    def _ray_hit(self, event: Any) -> np.ndarray | None:
-        """The cloud point nearest the click ray (within 2 cm of it), nearest the camera first."""
-        if event.ray_origin is None or event.ray_direction is None or len(self.cloud) == 0:
-            return None
-        origin, direction = np.asarray(event.ray_origin), np.asarray(event.ray_direction)
-        direction = direction / np.linalg.norm(direction)
-        rel = self.cloud - origin
-        along = rel @ direction
-        off = np.linalg.norm(rel - along[:, None] * direction, axis=1)
-        near = (off < 0.02) & (along > 0)
-        if not near.any():
-            return None
-        index = np.flatnonzero(near)[np.argmin(along[near])]
-        return self.cloud[index].astype(np.float64)
-
-    # ------------------------------------------------------------------------------ paths
-    def _toggle_record(self) -> None:
-        if self.recording is None:
-            self.recording = []
-            self.record_button.label = "Stop recording"
-            gizmo = self.server.scene.add_transform_controls(
-                "/wrist", scale=0.15, disable_rotations=True, position=(0.4, 0.0, 0.4)
-            )
-            self.wrist_gizmo = gizmo
-            start = time.perf_counter()
-
-            def sample_gizmo() -> None:
-                while self.recording is not None:
-                    self.recording.append((time.perf_counter() - start, np.array(gizmo.position)))
-                    if len(self.recording) > 1:
-                        self._draw_paths(extra=np.array([p for _, p in self.recording]))
-                    time.sleep(1.0 / RECORD_HZ)
-
-            threading.Thread(target=sample_gizmo, daemon=True).start()
-            return
-        samples, self.recording = self.recording, None
-        self.record_button.label = "Record (drag the wrist gizmo)"
-        self.server.scene.remove_by_name("/wrist")
-        self._finish_path(samples)
-
-    def _finish_path(self, samples: list[tuple[float, np.ndarray]]) -> None:
-        # drop the samples where the gizmo stood still, so a recording is the motion only
-        kept = [samples[0]] if samples else []
-        for t, p in samples[1:]:
-            if np.linalg.norm(p - kept[-1][1]) > 1e-4:
-                kept.append((t, p))
-        if len(kept) < 2:
-            self.notify(
-                "Path not kept", "a wrist path needs at least 2 distinct points", error=True
-            )
-            self._draw_paths()
-            return
-        times = np.array([t for t, _ in kept])
-        self.add_path(np.array([p for _, p in kept]), times - times[0])
-
-    def _toggle_draw(self) -> None:
-        if self.drawing is None:
-            self.drawing = []
-            self.draw_button.label = "Finish drawing"
-            return
-        points, self.drawing = self.drawing, None
-        self.draw_button.label = "Draw (click points)"
-        if len(points) < 2:
-            self.notify("Path not kept", "click at least 2 points to draw a path", error=True)
-            self._draw_paths()
-            return
-        self.add_path(np.array(points), None)
-
-    def add_path(
-        self, positions: np.ndarray, timestamps: np.ndarray | None, name: str | None = None
-    ) -> str:
-        with self.lock:
-            name = name or f"path{len(self.session.paths) + 1}"
-            track = WristTrack(
-                tuple(tuple(map(float, p)) for p in positions),  # type: ignore[misc]
-                None if timestamps is None else tuple(float(t) for t in timestamps),
-            )
-            paths = {**self.session.paths, name: track}
-        self.edit(paths=paths, active_path=name)
-        self._refresh_gui()
-        self._draw_paths()
-        return name
-
-    def _upload_path(self) -> None:
-        file = self.path_upload.value
-        try:
-            path = parse_wrist_file(file.name, file.content)
-        except (ValueError, ConfigError) as error:
-            self.notify("Path not imported", str(error), error=True)
-            return
-        self.add_path(path.positions, path.timestamps, Path(file.name).stem)
-
-    def activate_path(self, name: str) -> None:
-        if name not in self.session.paths or name == self.session.active_path:
-            return
-        self.edit(active_path=name)
-        self._draw_paths()
-
-    def transform_path(self, how: Any) -> None:
-        name = self.session.active_path
-        if name is None:
-            return
-        positions = how(np.array(self.session.paths[name].positions))
-        self.add_path(positions, None, name)  # resampled points lose their timestamps
-
-    def save_path(self, name: str) -> Path | None:
-        active = self.session.active_path
-        if active is None:
-            self.notify("Nothing to save", "no active wrist path", error=True)
-            return None
-        track = self.session.paths[active]
-        target = Path(__file__).resolve().parents[2] / "recordings" / f"{name}.json"
-        stamps = None if track.timestamps is None else np.array(track.timestamps)
-        try:
-            save_wrist_path(
-                WristPath(np.array(track.positions), stamps, scene=self.session.scene), target
-            )
-        except (FileExistsError, ValueError) as error:
-            self.notify("Path not saved", str(error), error=True)
-            return None
-        self.notify("Saved", str(target))
-        return target
-
-    def delete_path(self, name: str) -> None:
-        with self.lock:
-            paths = {k: v for k, v in self.session.paths.items() if k != name}
-            active = self.session.active_path if self.session.active_path != name else None
-        self.edit(paths=paths, active_path=active)
-        self._refresh_gui()
-        self._draw_paths()
-
-    def _draw_paths(self, extra: np.ndarray | None = None) -> None:
-        scene = self.server.scene
-        for name, track in self.session.paths.items():
-            points = np.array(track.positions)
-            colour = (70, 120, 240) if name == self.session.active_path else (150, 160, 190)
-            scene.add_line_segments(
-                f"/paths/{name}", _segments(points[None]), colour, thickness=0.004
-            )
-        for node in list(getattr(self, "_drawn_paths", set()) - set(self.session.paths)):
-            scene.remove_by_name(f"/paths/{node}")
-        self._drawn_paths = set(self.session.paths)
-        if extra is not None and len(extra) > 1:
-            scene.add_line_segments(
-                "/paths/_live", _segments(extra[None]), (250, 120, 200), thickness=0.005
-            )
-        else:
-            scene.remove_by_name("/paths/_live")
-
     # ------------------------------------------------------------------------------ preview
-    def request_preview(self) -> None:
-        self.worker.submit(self._compute_and_draw, key="preview")
 
     def _compute_and_draw(self) -> None:
         if self.world is None:
@@ -758,94 +412,6 @@ class StudioApp:
         )
         self.preview = preview
         self._draw_preview()
-
-    def _draw_preview(self) -> None:
-        preview = self.preview
-        if preview is None:
-            return
-        steps = len(preview.taus)
-        with self.server.atomic():
-            self.step_slider.max = max(0, steps - 1)
-            if self.step_slider.value > steps - 1:
-                self.step_slider.value = steps - 1
-            self._draw_step(preview)
-            final = preview.final_paths
-            scene = self.server.scene
-            picked = self.picked(preview)
-            scene.add_line_segments(
-                "/traj/chosen",
-                _segments(final[picked][None]),
-                (255, 220, 0),
-                thickness=0.006,
-            )
-            self._draw_ghost(preview)
-            x = np.arange(steps, dtype=np.float64)
-            series = [{"label": "step"}]
-            data = [x]
-            for name, values in preview.energies.items():
-                r, g, b = _term_colour(name)
-                series.append({"label": name, "stroke": f"#{r:02x}{g:02x}{b:02x}"})
-                data.append(values.astype(np.float64))
-            if len(data) == 1:
-                data.append(np.zeros(steps))
-                series.append({"label": "energy", "stroke": "gray"})
-            self.energy_plot.data = tuple(data)
-            self.energy_plot.series = tuple(series)  # type: ignore[assignment]
-            lines = [f"{name}: {values[-1]:.3g}" for name, values in preview.energies.items()]
-            self.energy_text.content = "Energies (chosen sample, last step): " + (
-                ", ".join(lines) or "none"
-            )
-        self.previews += 1
-        self.last_sent = time.perf_counter()
-        self._draw_shell()
-
-    def _draw_ghost(self, preview: Preview | None = None) -> None:
-        """The picked sample's arm at one waypoint of its path (the slider walks along it)."""
-        preview = preview or self.preview
-        if preview is None:
-            return
-        chunk = preview.chunks[self.picked(preview)]
-        k = int(min(self.ghost_slider.value, len(chunk))) - 1
-        self.ghost.update_cfg(np.concatenate([chunk[k, :7], [chunk[k, 7]]]))
-
-    def _draw_step(self, preview: Preview | None = None) -> None:
-        preview = preview or self.preview
-        if preview is None:
-            return
-        k = int(min(self.step_slider.value, len(preview.taus) - 1))
-        scene = self.server.scene
-        guided = preview.guided_paths[k]
-        colours = np.array([[40, 170, 255], [160, 90, 255], [40, 220, 170], [255, 140, 60]])
-        seg = _segments(guided)
-        per = guided.shape[1] - 1
-        seg_colours = np.repeat(colours[np.arange(len(guided)) % len(colours)], per, axis=0)
-        scene.add_line_segments(
-            "/traj/guided", seg, seg_colours[:, None, :].repeat(2, 1), thickness=0.004
-        )
-        scene.add_line_segments(
-            "/traj/unguided", _segments(preview.unguided_paths[k]), (150, 150, 150), thickness=0.003
-        )
-        for name, gradient in preview.gradients.items():
-            g = -gradient[k].reshape(-1, 3)  # the descent direction: where the term pushes
-            length = np.linalg.norm(g, axis=1, keepdims=True)
-            scaled = g * np.minimum(ARROW_SCALE, ARROW_MAX / np.maximum(length, 1e-12))
-            start = guided.reshape(-1, 3)
-            points = np.stack([start, start + scaled], axis=1)
-            scene.add_arrows(
-                f"/arrows/{name}",
-                points,
-                _term_colour(name),
-                shaft_radius=0.002,
-                head_radius=0.005,
-                head_length=0.01,
-            )
-
-    def _play(self) -> None:
-        if self.preview is None:
-            return
-        for k in range(len(self.preview.taus)):
-            self.step_slider.value = k  # its on_update redraws that step
-            time.sleep(0.25)
 
     # ------------------------------------------------------------------------------ execution
     def _set_busy(self, busy: bool) -> None:
@@ -867,13 +433,6 @@ class StudioApp:
         self._set_busy(True)
         self.status.content = f"Rollout of {chunks} chunks…"
         self._run(lambda: self._execute_job(8, chunks=chunks))
-
-    def picked(self, preview: Preview) -> int:
-        """The sample to show and execute: the one chosen in the GUI, else the lowest energy."""
-        choice = self.sample_dropdown.value
-        if choice.isdigit() and int(choice) <= len(preview.chunks):
-            return int(choice) - 1
-        return preview.chosen
 
     def _execute_job(self, count: int, chunks: int) -> None:
         try:

@@ -1,0 +1,80 @@
+"""What every part of the studio shares: the session, the server, the worker and the plumbing.
+
+StudioApp is put together from this core and three mixins (fields, wrist paths, preview drawing),
+each in its own file; the attributes they use are declared here so each part reads on its own.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+
+from studio.app.preview import Preview
+from studio.app.state import Session, save_session
+from studio.app.worker import LatestWorker
+from studio.world import World
+
+
+class StudioCore:
+    server: viser.ViserServer
+    policy: Any
+    session: Session
+    session_path: Path | None
+    lock: threading.RLock
+    worker: LatestWorker
+    world: World | None  # owned by the worker thread
+    cloud: np.ndarray  # (N, 3) what the field is built from
+    cloud_ids: np.ndarray | None  # body id per cloud point (captured scenes only)
+    preview: Preview | None
+    report: str
+
+    def _run(self, job: Any) -> None:
+        self.worker.submit(job)
+
+    def request_preview(self) -> None:
+        self.worker.submit(self._compute_and_draw, key="preview")
+
+    def _compute_and_draw(self) -> None:
+        raise NotImplementedError
+
+    def _refresh_gui(self) -> None:
+        raise NotImplementedError
+
+    def _draw_paths(self, extra: np.ndarray | None = None) -> None:
+        raise NotImplementedError
+
+    def _draw_shell(self) -> None:
+        raise NotImplementedError
+
+    def mark_relevant(self, name: str) -> None:
+        raise NotImplementedError
+
+    def notify(self, title: str, body: str, error: bool = False) -> None:
+        for client in self.server.get_clients().values():
+            client.add_notification(
+                title, body, color="red" if error else None, auto_close_seconds=8.0
+            )
+        if error:
+            self.report = f"{title}: {body}"
+
+    def _persist(self) -> None:
+        if self.session_path is not None:
+            with self.lock:
+                save_session(self.session, self.session_path)
+
+    def edit(self, **changes: Any) -> None:
+        """Change the session, save it and re-sample."""
+        with self.lock:  # a change is never visible without its preview already queued
+            self.session = replace(self.session, **changes)
+            self.request_preview()
+        self._persist()
+
+    def set_knob(self, name: str, value: Any) -> None:
+        with self.lock:
+            knobs = replace(self.session.knobs, **{name: value})
+        self.edit(knobs=knobs)
