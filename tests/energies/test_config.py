@@ -459,3 +459,12 @@ def test_loaded_config_builds_the_same_guidance(tmp_path):
     reloaded = build_guidance(reloaded_config, build_field(reloaded_config, cloud, dtype=F64))
     value = reloaded(trajectory)
     torch.testing.assert_close(value.total, original.total, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("window", [-0.1, 0, "far", [0.1]])
+def test_demo_window_must_be_positive_metres_or_null(window):
+    doc = GuidanceConfig(terms=(DemoPathTerm(path=((0.0, 0.0, 0.0), (0.1, 0.0, 0.0))),)).to_json()
+    assert doc["terms"][0]["window"] is None
+    doc["terms"][0]["window"] = window
+    with pytest.raises(ConfigError, match=r"terms\[0\]\.window"):
+        from_json(doc, "w.json")
