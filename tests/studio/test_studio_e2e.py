@@ -2,8 +2,8 @@
 
 Open the page, wait for it to connect, add an attractor from the GUI, move a slider, check on the
 server that the guided trajectories and arrows changed, execute a chunk and see the joint states
-change, export the config and load it back, drop an attractor by clicking the cloud, save a
-screenshot (copied to $OMNIGUIDE_SCREENSHOT
+change, see the same state in a second tab and after a reload, export the config and load it
+back, drop an attractor by clicking the cloud, save a screenshot (copied to $OMNIGUIDE_SCREENSHOT
 when that is set: how studio/assets/studio.png is made).
 """
 
@@ -95,6 +95,23 @@ def test_studio_in_a_real_browser(studio, tmp_path):
         ]
         assert any(changed)  # the arrows follow the new weight
         assert not np.allclose(moved.guided_paths, with_attractor.guided_paths)
+
+        # A second tab, and a reload, show the same state: the slider's number box reads the
+        # server's value.
+        def shown_weight(tab) -> float:
+            label = tab.get_by_text("λ collision", exact=True)
+            root = tab.locator(f'[id="{label.evaluate("e => e.htmlFor")}"]')
+            box = root.locator("xpath=..").locator("input.mantine-NumberInput-input")
+            return float(box.input_value())
+
+        other = browser.new_page(viewport={"width": 1400, "height": 900})
+        other.goto(url)
+        other.get_by_text("Connected").wait_for(timeout=60_000)
+        assert shown_weight(other) == pytest.approx(app.session.knobs.collision_weight)
+        other.reload()
+        other.get_by_text("Connected").wait_for(timeout=60_000)
+        assert shown_weight(other) == pytest.approx(app.session.knobs.collision_weight)
+        other.close()
 
         q_before = app.world.joint_state()[0].copy()
         page.get_by_role("button", name="Execute chosen sample").click()
