@@ -45,6 +45,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--guidance", type=Path, metavar="FILE", help="a guidance config")
     parser.add_argument("--policy", metavar="CHECKPOINT", help="default: the bundled one")
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results")
+    parser.add_argument(
+        "--trace",
+        type=int,
+        metavar="SEED",
+        help="with --task and one guided --condition: trace that one episode re-plan by re-plan",
+    )
 
 
 def _trials(
@@ -105,6 +111,14 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         config = load(args.guidance) if args.guidance else default_config(args.task)
         title = f"{args.task}: {', '.join(conditions)}"
     out = args.out or Path.home() / ".omniguide" / "results" / (args.experiment or args.task)
+    if args.trace is not None:
+        if args.experiment or len(conditions) != 1:
+            raise ValueError("--trace goes with --task and exactly one --condition")
+        from studio.eval import trace
+
+        return trace.main(
+            tasks[0], conditions[0], args.trace, config, args.policy, out, args.overwrite
+        )
     check_out_dir(out, args.overwrite)
     trials = _trials(tasks, conditions, config, args, sweep)
     progress = Progress(len(trials))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import torch
@@ -78,6 +79,31 @@ def _anchor(world: World, path: WristPath | None) -> np.ndarray | None:
     return world.object_position(path.anchor)
 
 
+def _replan_record(
+    world: World, seen: Perception, field: Any, decoder: Any, result: Any
+) -> dict[str, Any]:
+    """What one guided re-plan saw and did: for tracing a failing episode."""
+    with torch.no_grad():
+        chunk = decoder(result.actions)
+        clearance = (field(chunk.sphere_centres) - chunk.sphere_radii).amin(dim=-1)[0]
+    return {
+        "step": world.step_count,
+        "ee": world.ee_pose()[0].round(4).tolist(),
+        "target": None if seen.target is None else seen.target.round(4).tolist(),
+        "cloud_points": len(seen.points),
+        "energy": float(result.energy[0]),
+        "term_energies": {k: float(v[0]) for k, v in result.term_energies.items()},
+        "init_energies": None
+        if result.init_energies is None
+        else result.init_energies[0].round(decimals=3).tolist(),
+        "step_gradient_norms": [
+            float(s.action_gradient.flatten(1).norm(dim=-1)[0]) for s in result.trace
+        ],
+        "min_clearance_per_waypoint": clearance.round(decimals=4).tolist(),
+        "planned_ee": chunk.ee_pos[0].round(decimals=3).tolist(),
+    }
+
+
 class GuidedPlanner:
     """init / denoise / full and the per-term variants."""
 
@@ -92,6 +118,7 @@ class GuidedPlanner:
         self.window = demo[0].window if demo else None
         self.path: np.ndarray | None = None
         self.robot = None
+        self.records: list[dict[str, Any]] | None = None  # per re-plan details when tracing
 
     def _terms(self, world: World, seen: Perception) -> tuple[TermConfig, ...]:
         terms: list[TermConfig] = []
@@ -133,8 +160,20 @@ class GuidedPlanner:
         field = build_field(self.config, cloud)
         field_ms = (time.perf_counter() - start) * 1e3
         guidance = build_guidance(replace(self.config, terms=self._terms(world, seen)), field)
-        result = sample(self.policy, decoder, guidance, context, 1, self.config.sampler, generator)
+        tracing = self.records is not None
+        result = sample(
+            self.policy,
+            decoder,
+            guidance,
+            context,
+            1,
+            self.config.sampler,
+            generator,
+            trace=tracing,
+        )
         timings = {**seen.timings, "field": field_ms, **result.timings}
+        if self.records is not None:
+            self.records.append(_replan_record(world, seen, field, decoder, result))
         return Plan(self.policy.to_robot(result.actions[0], context).numpy(), timings)
 
     def executed(self, world: World, actions: np.ndarray) -> None:

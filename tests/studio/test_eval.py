@@ -182,3 +182,26 @@ def test_eval_rejects_bad_arguments(tmp_path, capsys):
     bad.write_text('{"format": "omniguide.guidance", "version": 9}')
     assert main(["eval", "--task", "drawer", "--guidance", str(bad), "--out", str(tmp_path)]) == 1
     assert "version" in capsys.readouterr().err
+
+
+def test_trace_of_one_episode(tmp_path, capsys):
+    argv = ["eval", "--task", "clutter_pick", "--condition", "full", "--trace", "0"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    trace = json.loads((tmp_path / "trace.json").read_text())
+    episode, replans = trace["episode"], trace["replans"]
+    assert len(replans) == episode["replans"] > 0
+    assert [r["step"] for r in replans] == list(range(0, 8 * len(replans), 8))
+    config = load(CONFIG_DIR / "collision.json")
+    for r in replans:
+        assert len(r["step_gradient_norms"]) == config.sampler.steps
+        # the sampler clips each step's gradient to α (per-chunk L2 norm)
+        assert max(r["step_gradient_norms"]) <= config.sampler.clip * (1 + 1e-5)
+        assert len(r["min_clearance_per_waypoint"]) == 16 and len(r["init_energies"]) == 8
+        # zero collision energy exactly when every planned sphere is beyond the barrier d
+        beyond = min(r["min_clearance_per_waypoint"]) >= config.terms[0].barrier - 1e-4
+        assert beyond == (r["term_energies"]["collision"] == 0.0)
+    printed = capsys.readouterr().out
+    assert all(f"contact at step {c['step']}" in printed for c in episode["contacts"])
+    assert main([*argv, "--out", str(tmp_path)]) == 1  # no silent overwrite
+    assert main(["eval", "--task", "clutter_pick", "--condition", "base", "--trace", "0",
+                 "--out", str(tmp_path / "b")]) == 1  # fmt: skip
