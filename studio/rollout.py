@@ -45,12 +45,17 @@ class EpisodeResult:
         return asdict(self)
 
 
-def robot_model(scene: Scene) -> Panda:
+def robot_base(scene: Scene) -> np.ndarray:
+    """T_world_base (4, 4) float64 of the scene's Panda: its position and yaw."""
     c, s = np.cos(scene.robot_yaw), np.sin(scene.robot_yaw)
-    base = torch.eye(4, dtype=torch.float64)
-    base[:3, :3] = torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    base[:3, 3] = torch.tensor(scene.robot_position)
-    return Panda(T_world_base=base)
+    base = np.eye(4)
+    base[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    base[:3, 3] = scene.robot_position
+    return base
+
+
+def robot_model(scene: Scene) -> Panda:
+    return Panda(T_world_base=torch.from_numpy(robot_base(scene)))
 
 
 @dataclass

@@ -100,6 +100,8 @@ class World:
             for name, body in self.bodies.items()
             if name == "table" or scene.object(name).role in STATIC_ROLES
         }
+        # Bodies whose moving links (drawers) may be touched; looked up once, not every sub-step.
+        self.articulated = {o.name for o in scene.objects if o.role == "articulated"}
         self.start_positions = {n: self.object_position(n) for n in self.bodies}
         if scene.dynamic is not None:
             self._place(scene.dynamic.object, HIDDEN)
@@ -235,9 +237,8 @@ class World:
     # ----------------------------------------------------------------------------- checks
     def contacts(self) -> list[Contact]:
         found = []
-        roles = {o.name: o.role for o in self.scene.objects}
         for name, body in self.static.items():
-            articulated = roles.get(name) == "articulated"
+            articulated = name in self.articulated
             for point in pb.getContactPoints(self.robot, body, physicsClientId=self.client):
                 robot_link, other_link = point[3], point[4]
                 if robot_link == -1 or (articulated and other_link >= 0):

@@ -100,7 +100,6 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.preview: Preview | None = None
         self.previews = 0  # previews drawn
         self.last_sent = 0.0  # perf_counter when the last preview finished sending
-        self.joint_history: list[np.ndarray] = []
         self.recording: list[tuple[float, np.ndarray]] | None = None
         self.drawing: list[np.ndarray] | None = None
         self.report = ""
@@ -301,7 +300,6 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self._field_cache = None
         self._capture()
         self._show_robot()
-        self.joint_history = [self.world.joint_state()[0]]
         self.relevant_dropdown.options = ("(none)",) + tuple(
             o.name for o in self.world.scene.objects
         )
@@ -357,8 +355,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         except ValueError as error:
             self.notify("Cloud not loaded", str(error), error=True)
             return
-        self.user_cloud = loaded
-        self._run(self._load_scene_job)
+        self.set_cloud(loaded)
 
     def set_cloud(self, loaded: LoadedCloud) -> None:
         self.user_cloud = loaded
@@ -447,7 +444,6 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
                 ]
                 for action in chunk[:count]:
                     report = self.world.apply(action)
-                    self.joint_history.append(report.q)
                     self.urdf.update_cfg(np.concatenate([report.q, [report.finger]]))
                     contacts.extend(report.contacts)
                     if contacts:

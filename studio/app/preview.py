@@ -30,7 +30,6 @@ class Preview:
     final_paths: np.ndarray  # (B, H, 3) clean guided paths
     final_energy: np.ndarray  # (B,) weighted total
     chosen: int  # index of the lowest-energy sample
-    chunk: np.ndarray  # (H, 8) the chosen sample in robot units
     chunks: np.ndarray  # (B, H, 8) every guided sample in robot units
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -101,7 +100,6 @@ def compute_preview(
         final_paths=final,
         final_energy=guided.energy.numpy(),
         chosen=chosen,
-        chunk=chunks[chosen],
         chunks=chunks,
         timings={"field": field_ms, "sampling": sample_ms, **guided.timings},
     )

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from studio.expert import InverseKinematics
 from studio.policies.network import BasePolicy
-from studio.rollout import Plan
+from studio.rollout import Plan, robot_base
 from studio.world import CONTROL_HZ, World
 from studio.wrist_path import WristPath
 
@@ -49,12 +49,7 @@ class DemoDiffusion:
     def _retarget(self, world: World) -> np.ndarray:
         anchor = None if self.path.anchor is None else world.object_position(self.path.anchor)
         points, turns = resample(self.path, self.path.placed(anchor), CONTROL_HZ)
-        scene = world.scene
-        c, s = np.cos(scene.robot_yaw), np.sin(scene.robot_yaw)
-        base = np.eye(4)
-        base[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-        base[:3, 3] = scene.robot_position
-        ik = InverseKinematics(base)
+        ik = InverseKinematics(robot_base(world.scene))
         q = world.joint_state()[0]
         joints = []
         for k in range(len(points)):

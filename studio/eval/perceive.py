@@ -17,16 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from studio.perception.cameras import RGBDFrame, render_all
-from studio.perception.cloud import (
-    Region,
-    camera_points,
-    crop,
-    frame_cloud,
-    fuse,
-    remove_bodies,
-    remove_regions,
-    voxel_down_sample,
-)
+from studio.perception.cloud import Region, camera_points, scene_cloud
 from studio.world import World
 
 # Reference colours of the names an instruction may use, compared in chromaticity (r, g, b)/sum,
@@ -90,7 +81,6 @@ def perceive(
     """The obstacle cloud inside `bounds` and, if `instruction` names a colour, the target."""
     start = time.perf_counter()
     frames = render_all(world)
-    cloud = remove_bodies(fuse([frame_cloud(f) for f in frames]), [world.robot])
     colour = named_colour(instruction) if instruction else None
     target, count, regions = None, 0, []
     if colour is not None:
@@ -103,8 +93,6 @@ def perceive(
     floor = world.scene.table_centre[2] + world.scene.table_size[2] / 2.0 + TABLE_CLEARANCE
     lower = (bounds.lower[0], bounds.lower[1], max(bounds.lower[2], floor))
     box = Region(lower, bounds.upper)
-    cloud = crop(remove_regions(cloud, regions), box)
-    if voxel_size > 0:
-        cloud = crop(remove_regions(voxel_down_sample(cloud, voxel_size), regions), box)
+    cloud = scene_cloud(world, voxel_size, remove_inside=regions, bounds=box, frames=frames)
     ms = (time.perf_counter() - start) * 1e3
     return Perception(cloud.points, target, count, {"perception": ms})

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import multiprocessing
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -16,7 +17,7 @@ import numpy as np
 import torch
 
 from energies.config import from_json
-from studio.bench.policy import wilson
+from studio.bench.policy import rate
 from studio.eval.conditions import make_planner
 from studio.eval.experiments import recording_path
 from studio.policies.checkpoint import load_policy
@@ -95,12 +96,6 @@ def run_trials(
     return sorted(done, key=lambda e: order[(e["task"], e["condition"], e["label"], e["seed"])])
 
 
-def rate(episodes: list[dict[str, Any]], key: str) -> dict[str, Any]:
-    hits = sum(1 for e in episodes if e[key])
-    low, high = wilson(hits, len(episodes))
-    return {"rate": hits / max(len(episodes), 1), "count": hits, "ci95": [low, high]}
-
-
 def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (task, condition, label): rates with Wilson intervals, latency by part."""
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
@@ -123,17 +118,10 @@ def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 },
                 "control_hz": float(np.mean([e["control_hz"] for e in mine])),
                 "replans": float(np.mean([e["replans"] for e in mine])),
-                "achieved": _count(e["achieved"] for e in mine),
+                "achieved": dict(Counter(str(e["achieved"]) for e in mine)),
             }
         )
     return rows
-
-
-def _count(values: Iterator[Any]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for v in values:
-        out[str(v)] = out.get(str(v), 0) + 1
-    return out
 
 
 class Progress:

@@ -179,8 +179,11 @@ def scene_cloud(
     bounds: Region | None = None,
     keep_robot: bool = False,
     max_depth: float | None = None,
+    frames: Sequence[RGBDFrame] | None = None,
 ) -> Cloud:
     """Renders every scene camera, fuses, takes out the robot and `remove`, then down-samples.
+
+    `frames`: views already rendered from `world` (render_all), used instead of rendering again.
 
     `remove` names bodies (keys of `world.bodies`) or gives PyBullet body ids; `remove_inside`
     drops points inside boxes; `bounds` keeps only points inside one box (both hold for the
@@ -196,7 +199,8 @@ def scene_cloud(
         cloud = remove_regions(remove_bodies(cloud, ids), regions)
         return crop(cloud, bounds) if bounds is not None else cloud
 
-    cloud = cut(fuse([frame_cloud(f, max_depth) for f in render_all(world)]))
+    views = render_all(world) if frames is None else frames
+    cloud = cut(fuse([frame_cloud(f, max_depth) for f in views]))
     if voxel_size == 0:
         return cloud
     # Cut before down-sampling, so no removed point pulls a voxel's mean, and after it, because
