@@ -16,6 +16,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 from energies.config import write_atomically  # noqa: E402
 
 OUTPUTS = ("results.json", "results.md", "rates.png", "sensitivity.png")
+# the three rates of a row, as (key, legend label, colour); safe success is the paper's headline
+RATES = (
+    ("success", "success", "#3a7"),
+    ("safe", "safety", "#37a"),
+    ("safe_success", "safe success", "#a53"),
+)
 
 
 def check_out_dir(out: Path, overwrite: bool) -> None:
@@ -32,6 +38,16 @@ def _pct(rate: dict[str, Any]) -> str:
     return f"{rate['rate']:.0%} [{low:.0%}, {high:.0%}]"
 
 
+def _error_bars(rate: dict[str, Any]) -> tuple[float, float]:
+    """Distances from the rate down and up to its interval's ends, never negative.
+
+    The Wilson bounds at a 0% or 100% rate come out of floating point a hair inside the rate
+    (1 - 1e-16, or 1e-17), which matplotlib refuses as a negative error bar.
+    """
+    low, high = rate["ci95"]
+    return (max(0.0, rate["rate"] - low), max(0.0, high - rate["rate"]))
+
+
 def markdown(report: dict[str, Any]) -> str:
     lines = [
         f"# {report['title']}",
@@ -39,9 +55,9 @@ def markdown(report: dict[str, Any]) -> str:
         f"`{report['command']}` — {report['trials']} trials per row, seeds "
         f"{report['seed']}–{report['seed'] + report['trials'] - 1}, {report['seconds']:.0f} s.",
         "",
-        "| task | condition | success (95% CI) | safety (95% CI) | re-plan ms | "
-        "perception / field / policy / guidance / other ms | achieved |",
-        "|---|---|---|---|---|---|---|",
+        "| task | condition | success (95% CI) | safety (95% CI) | safe success (95% CI) | "
+        "re-plan ms | perception / field / policy / guidance / other ms | achieved |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for row in report["rows"]:
         lat = row["latency_ms"]
@@ -52,7 +68,7 @@ def markdown(report: dict[str, Any]) -> str:
         achieved = ", ".join(f"{k}: {v}" for k, v in sorted(row["achieved"].items()))
         lines.append(
             f"| {row['task']} | {label} | {_pct(row['success'])} | {_pct(row['safe'])} | "
-            f"{row['replan_ms']:.0f} | {split} | {achieved} |"
+            f"{_pct(row['safe_success'])} | {row['replan_ms']:.0f} | {split} | {achieved} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -73,18 +89,24 @@ def _save_figure(figure: Any, path: Path, overwrite: bool) -> None:
 
 
 def rates_plot(rows: list[dict[str, Any]], path: Path, overwrite: bool) -> None:
-    """Success and safety per (task, condition) with their 95% Wilson intervals."""
+    """Success, safety and safe success per (task, condition) with their 95% Wilson intervals."""
     labels = [
         f"{r['task']}\n{r['condition']}{' ' + r['label'] if r['label'] else ''}" for r in rows
     ]
-    figure, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(rows)), 4.0))
-    width = 0.38
-    for offset, key, colour in ((-width / 2, "success", "#3a7"), (width / 2, "safe", "#37a")):
-        values = [r[key]["rate"] for r in rows]
-        low = [r[key]["rate"] - r[key]["ci95"][0] for r in rows]
-        high = [r[key]["ci95"][1] - r[key]["rate"] for r in rows]
-        xs = [i + offset for i in range(len(rows))]
-        ax.bar(xs, values, width, yerr=[low, high], capsize=3, color=colour, label=key)
+    figure, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(rows)), 4.0))
+    width = 0.27
+    for k, (key, name, colour) in enumerate(RATES):
+        bars = [_error_bars(r[key]) for r in rows]
+        xs = [i + (k - 1) * width for i in range(len(rows))]
+        ax.bar(
+            xs,
+            [r[key]["rate"] for r in rows],
+            width,
+            yerr=[[b[0] for b in bars], [b[1] for b in bars]],
+            capsize=3,
+            color=colour,
+            label=name,
+        )
     ax.set_xticks(range(len(rows)), labels, fontsize=7)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("rate (95% Wilson interval)")
@@ -93,11 +115,11 @@ def rates_plot(rows: list[dict[str, Any]], path: Path, overwrite: bool) -> None:
 
 
 def sensitivity_plot(rows: list[dict[str, Any]], path: Path, overwrite: bool) -> None:
-    """Success and safety against the collision weight λ_C, semi-log."""
+    """Success, safety and safe success against the collision weight λ_C, semi-log."""
     rows = sorted(rows, key=lambda r: float(r["label"]))
     weights = [float(r["label"]) for r in rows]
     figure, ax = plt.subplots(figsize=(6.0, 4.0))
-    for key, colour in (("success", "#3a7"), ("safe", "#37a")):
+    for key, name, colour in RATES:
         rate = [r[key]["rate"] for r in rows]
         ax.fill_between(
             weights,
@@ -106,7 +128,7 @@ def sensitivity_plot(rows: list[dict[str, Any]], path: Path, overwrite: bool) ->
             color=colour,
             alpha=0.15,
         )
-        ax.plot(weights, rate, "o-", color=colour, label="safety" if key == "safe" else key)
+        ax.plot(weights, rate, "o-", color=colour, label=name)
     ax.set_xscale("log")
     ax.set_xlabel("collision weight λ_C")
     ax.set_ylabel("rate (95% Wilson interval)")

@@ -96,8 +96,15 @@ def run_trials(
     return sorted(done, key=lambda e: order[(e["task"], e["condition"], e["label"], e["seed"])])
 
 
+def safe_success(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """The rate of episodes that succeeded without touching static geometry (the headline)."""
+    both = [{"safe_success": bool(e["success"]) and bool(e["safe"])} for e in episodes]
+    return rate(both, "safe_success")
+
+
 def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (task, condition, label): rates with Wilson intervals, latency by part."""
+    """One row per (task, condition, label): success, safety and safe success with Wilson
+    intervals, latency by part."""
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for e in episodes:
         groups.setdefault((e["task"], e["condition"], e["label"]), []).append(e)
@@ -112,6 +119,7 @@ def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "trials": len(mine),
                 "success": rate(mine, "success"),
                 "safe": rate(mine, "safe"),
+                "safe_success": safe_success(mine),
                 "replan_ms": float(np.mean([e["sampling_ms"] for e in mine])),
                 "latency_ms": {
                     p: float(np.mean([e["timings"].get(p, 0.0) for e in mine])) for p in parts
@@ -125,20 +133,25 @@ def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 class Progress:
-    """A tqdm bar with the running success and safety rates; tqdm shows the time left."""
+    """A tqdm bar with the running success, safety and safe-success rates; tqdm shows the time
+    left."""
 
     def __init__(self, total: int) -> None:
         from tqdm import tqdm
 
         self.bar = tqdm(total=total, unit="trial", dynamic_ncols=True)
-        self.success = self.safe = 0
+        self.success = self.safe = self.safe_success = 0
         self.start = time.perf_counter()
 
     def __call__(self, episode: dict[str, Any]) -> None:
         self.success += bool(episode["success"])
         self.safe += bool(episode["safe"])
+        self.safe_success += bool(episode["success"]) and bool(episode["safe"])
         n = self.bar.n + 1
-        self.bar.set_postfix_str(f"success {self.success / n:.0%} safe {self.safe / n:.0%}")
+        self.bar.set_postfix_str(
+            f"success {self.success / n:.0%} safe {self.safe / n:.0%} "
+            f"safe success {self.safe_success / n:.0%}"
+        )
         self.bar.update(1)
 
     def close(self) -> float:

@@ -168,6 +168,7 @@ def test_every_experiment_runs_with_two_trials(tmp_path, name):
         ]
         assert row["success"]["count"] == sum(x["success"] for x in mine)
         assert row["safe"]["count"] == sum(x["safe"] for x in mine)
+        assert row["safe_success"]["count"] == sum(x["success"] and x["safe"] for x in mine)
     assert (out / "results.md").read_text().count("\n|") == len(report["rows"]) + 2
     assert (out / "rates.png").stat().st_size > 1000
     assert (out / "sensitivity.png").exists() == bool(e.sweep)
