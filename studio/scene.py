@@ -15,7 +15,9 @@
      "task": {"kind": "pick", "instruction": "pick up the {colour} cube", "target": "red_cube",
               "lift": 0.05},
      "randomise": {"placements": [{"object": "red_cube", "x": [lo, hi], "y": [lo, hi],
-                                   "yaw": [lo, hi]}],
+                                   "yaw": [lo, hi]},
+                                  {"object": "post", "relative_to": "red_cube",
+                                   "x": [lo, hi], "y": [lo, hi]}],
                    "target_from": ["red_cube", "blue_cube"], "drawer_from": ["top", "bottom"]},
      "dynamic": {"object": "intruder", "appear_at_step": 20, "position": [x, y, z]}}
 
@@ -27,6 +29,8 @@ Tasks: pick (target lifted by `lift` metres), drawer (drawer `drawer` of the tar
 URDFs: "pybullet:<path>" from pybullet_data, "studio:<file>" from studio/assets/urdf.
 Instructions may hold {colour} (the target's name up to its first '_') and {drawer}.
 Positions are metres in the world frame (z up, table top at z = 0); yaw in radians about z.
+A placement with `relative_to` draws x and y as offsets from that object's position after the
+placements before it (so clutter keeps its distance to a randomised target); yaw stays absolute.
 """
 
 from __future__ import annotations
@@ -105,6 +109,7 @@ class Placement:
     x: tuple[float, float]
     y: tuple[float, float]
     yaw: tuple[float, float] = (0.0, 0.0)
+    relative_to: str = ""  # x and y are offsets from this object's (already drawn) position
 
 
 @dataclass(frozen=True)
@@ -154,8 +159,9 @@ class Scene:
         moved = {o.name: o for o in self.objects}
         for p in self.placements:
             obj = moved[p.object]
-            x = rng.uniform(*p.x)
-            y = rng.uniform(*p.y)
+            x0, y0 = moved[p.relative_to].position[:2] if p.relative_to else (0.0, 0.0)
+            x = x0 + rng.uniform(*p.x)
+            y = y0 + rng.uniform(*p.y)
             moved[p.object] = replace(
                 obj, position=(x, y, obj.position[2]), yaw=rng.uniform(*p.yaw)
             )
@@ -307,15 +313,34 @@ def from_json(data: object, source: str = "<scene>") -> Scene:
         t.fail("task.target", f"must name an object (one of {names})", task.target)
     rand = JsonReader(top.raw("randomise", {}), "randomise", source)
     rand.unknown({"placements", "target_from", "drawer_from"})
-    placements = []
-    for p in rand.objects("placements"):
-        p.unknown({"object", "x", "y", "yaw"})
+    placements: list[Placement] = []
+    readers = rand.objects("placements")
+    for p in readers:
+        p.unknown({"object", "x", "y", "yaw", "relative_to"})
         placement = Placement(
-            p.text("object"), _range(p, "x"), _range(p, "y"), _range(p, "yaw", [0, 0])
+            p.text("object"),
+            _range(p, "x"),
+            _range(p, "y"),
+            _range(p, "yaw", [0, 0]),
+            p.text("relative_to") if p.has("relative_to") else "",
         )
         if placement.object not in names:
             p.fail(f"{p.where}.object", f"must name an object (one of {names})", placement.object)
         placements.append(placement)
+    for i, (p, placement) in enumerate(zip(readers, placements, strict=True)):
+        reference = placement.relative_to
+        if not reference:
+            continue
+        if reference not in names or reference == placement.object:
+            p.fail(
+                f"{p.where}.relative_to", f"must name another object (one of {names})", reference
+            )
+        if reference in {q.object for q in placements[i:]}:
+            p.fail(
+                f"{p.where}.relative_to",
+                "must name an object placed by an earlier placement or by none",
+                reference,
+            )
     target_from = rand.raw("target_from", [])
     if not isinstance(target_from, list) or not all(n in names for n in target_from):
         rand.fail(

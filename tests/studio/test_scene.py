@@ -11,6 +11,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from energies.validation import ConfigError
@@ -44,13 +45,14 @@ def assert_names(message: str, path: str, expected: str) -> None:
 
 
 # ----------------------------------------------------------------------------- shipped scenes
-def test_the_shipped_scenes_are_the_eight_documented() -> None:
+def test_the_shipped_scenes_are_the_nine_documented() -> None:
     assert shipped_scenes() == [
         "clutter_multi_choice",
         "clutter_pick",
         "drawer",
         "dynamic",
         "multi_choice",
+        "no_harm",
         "shelf_reach",
         "single_pick",
         "tabletop",
@@ -92,13 +94,16 @@ def test_randomised_differs_across_seeds(name: str) -> None:
 
 @pytest.mark.parametrize("name", shipped_scenes())
 def test_randomised_placements_stay_in_their_ranges_at_the_same_height(name: str) -> None:
-    """x, y and yaw are drawn inside the declared [low, high]; z never changes."""
+    """x, y and yaw are drawn inside the declared [low, high] (x and y as offsets from the
+    reference object's drawn position where a placement is relative to one); z never changes."""
     scene = load_named(name)
     for seed in SEEDS:
         moved = scene.randomised(seed)
         for p in scene.placements:
             before, after = scene.object(p.object), moved.object(p.object)
+            x0, y0 = moved.object(p.relative_to).position[:2] if p.relative_to else (0.0, 0.0)
             x, y, z = after.position
+            x, y = x - x0, y - y0
             assert p.x[0] <= x <= p.x[1]
             assert p.y[0] <= y <= p.y[1]
             assert p.yaw[0] <= after.yaw <= p.yaw[1]
@@ -307,6 +312,88 @@ def test_placement_of_an_unknown_object() -> None:
         doc["randomise"]["placements"][0]["object"] = "green_cube"
 
     assert_names(config_error(edited(edit)), "randomise.placements[0].object", "must name an")
+
+
+def relative_post(doc: dict[str, Any], reference: str = "red_cube") -> None:
+    """The tabletop's grey post placed 0.1-0.12 m in front of `reference`, after the cubes."""
+    doc["randomise"]["placements"].append(
+        {"object": "grey_post", "relative_to": reference, "x": [0.1, 0.12], "y": [-0.01, 0.01]}
+    )
+
+
+def test_a_relative_placement_follows_its_reference_object() -> None:
+    scene = from_json(edited(relative_post), SOURCE)
+    offsets = []
+    for seed in SEEDS:
+        moved = scene.randomised(seed)
+        cube, post = moved.object("red_cube").position, moved.object("grey_post").position
+        offsets.append((post[0] - cube[0], post[1] - cube[1]))
+        assert post[2] == scene.object("grey_post").position[2]
+    dx, dy = np.array(offsets).T
+    assert dx.min() >= 0.1 and dx.max() <= 0.12 and dy.min() >= -0.01 and dy.max() <= 0.01
+    assert dx.std() > 0.003  # drawn per seed, not fixed
+    # the cube moves over far more than the offsets do, so the post moves with it
+    cubes = np.array([scene.randomised(seed).object("red_cube").position[:2] for seed in SEEDS])
+    assert np.ptp(cubes[:, 0]) > 0.1
+    # the draws before it are unchanged: the cube lands where the unedited scene puts it
+    plain = from_json(shipped_document(), SOURCE)
+    assert all(
+        scene.randomised(seed).object("red_cube") == plain.randomised(seed).object("red_cube")
+        for seed in SEEDS
+    )
+
+
+@pytest.mark.parametrize(
+    ("reference", "expected"),
+    [
+        ("green_cube", "must name another object"),
+        ("grey_post", "must name another object"),
+    ],
+)
+def test_relative_placement_to_a_missing_object_or_itself(reference: str, expected: str) -> None:
+    message = config_error(edited(lambda doc: relative_post(doc, reference)))
+    assert_names(message, "randomise.placements[2].relative_to", expected)
+
+
+def test_relative_placement_to_an_object_placed_later() -> None:
+    def edit(doc: dict[str, Any]) -> None:
+        relative_post(doc)
+        doc["randomise"]["placements"][2]["relative_to"] = "blue_cube"
+        doc["randomise"]["placements"].insert(0, doc["randomise"]["placements"].pop(2))
+
+    message = config_error(edited(edit))
+    assert_names(message, "randomise.placements[0].relative_to", "placed by an earlier placement")
+
+
+def test_no_harm_obstacles_stand_beside_and_behind_the_cube_within_the_barrier() -> None:
+    """Short static obstacles on the table, 10-15 cm from the cube's surface (inside the 0.15 m
+    barrier), never in front of it (between it and the robot at the origin)."""
+    import pybullet as pb
+
+    from studio.world import World
+
+    scene = load_named("no_harm")
+    obstacles = [o for o in scene.objects if o.role == "obstacle"]
+    assert len(obstacles) == 3
+    assert {p.relative_to for p in scene.placements if p.object != "red_cube"} == {"red_cube"}
+    for o in obstacles:
+        height = o.size[2] if o.shape == "box" else o.height
+        assert height <= 0.06 and o.position[2] == pytest.approx(height / 2)  # on the table
+    for seed in range(10):
+        moved = scene.randomised(seed)
+        cube = np.array(moved.target.position)
+        with World(moved) as world:
+            for o in obstacles:
+                offset = np.array(moved.object(o.name).position) - cube
+                assert offset[0] >= -0.05, (seed, o.name, offset)
+                closest = pb.getClosestPoints(
+                    world.bodies["red_cube"],
+                    world.bodies[o.name],
+                    1.0,
+                    physicsClientId=world.client,
+                )
+                gap = min(c[8] for c in closest)
+                assert 0.1 <= gap <= 0.15, (seed, o.name, gap)
 
 
 def test_malformed_json_file_names_the_file_and_the_place(tmp_path: Path) -> None:
