@@ -2,7 +2,9 @@
 
 Each names its tasks, conditions and guidance config (studio/eval/configs/NAME.json). The
 sensitivity sweep runs `denoise` (initial-noise selection off, as the paper does) with the
-collision weight set to each value of SENSITIVITY_WEIGHTS.
+collision weight set to each value of SENSITIVITY_WEIGHTS. The collision experiment includes
+no_harm, where the base policy already succeeds safely next to obstacles inside the barrier:
+guidance there must keep success, not trade it for safety.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ EXPERIMENTS = {
         Experiment(
             "collision",
             1,
-            ("clutter_pick", "shelf_reach"),
+            ("clutter_pick", "shelf_reach", "no_harm"),
             ("base", "init", "denoise", "full", "posthoc"),
             "collision.json",
         ),
