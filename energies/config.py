@@ -1,19 +1,36 @@
 """Guidance configs: one versioned JSON document describing a whole guidance.
 
-    {"format": "omniguide.guidance", "version": 1, "seed": 0,
+    {"format": "omniguide.guidance", "version": 2, "seed": 0,
      "sampler": {"steps": 10, "init_selection": true, "init_candidates": 8, "init_steps": 2,
-                 "denoise_guidance": true, "clip": 1.0, "clip_mode": "norm",
-                 "jacobian": "identity"},
+                 "denoise_guidance": true, "clip": 1.0, "clip_scope": "chunk",
+                 "clip_placement": "sum", "jacobian": "identity"},
      "field": {"voxel_size": 0.02, "lower": [x, y, z], "upper": [x, y, z], "gradient": "smooth"},
+     "neutral": {"gripper_open": 0.05, "gripper_closed": 0.10, "target_border": 0.05},
+     "freeze": {"enter": 0.10, "exit": 0.15} or null,
      "repellers": [{"name": "r1", "centre": [x, y, z], "radius": 0.05}],
-     "terms": [{"kind": "collision", "name": "collision", "weight": 0.02, "barrier": 0.15},
+     "terms": [{"kind": "collision", "name": "collision", "weight": 0.02, "barrier": 0.15,
+                "groups": {"fingers": {"barrier": 0.05, "weight": 1.0}, ...}},
+               {"kind": "support", "name": "support", "weight": 1.0, "height": null,
+                "barrier": 0.05, "groups": {...}},
                {"kind": "attractor", "name": "target", "weight": 5.0, "target": [x, y, z],
-                "sigma": 0.1, "waypoints": "all"},
+                "sigma": 0.1, "waypoints": "all" | "last" | k},
                {"kind": "orientation", "name": "approach", "weight": 0.1, "target": [x, y, z],
                 "waypoints": "last"},
                {"kind": "demo_path", "name": "demo", "weight": 1.0, "sigma": 0.05, "progress": 0,
                 "path": [[x, y, z], ...], "timestamps": [t, ...] or null,
-                "window": metres or null}]}
+                "window": metres or null, "alignment": "paper"}]}
+
+Collision and support groups (fingers, hand, wrist, arm; see energies.terms.SPHERE_GROUPS) give a
+sphere group its own barrier distance and weight; a group left out keeps the term's barrier and
+weight 1. The support term is the table top as a plane of its own (height null: the scene's,
+filled in by whoever knows it), so the scene cloud can leave the table out and the fingers still
+keep off it with a small barrier. `neutral` and `freeze` are read by the closed-loop planner, not
+by the energies: cloud points within `gripper_open` (gripper open) or `gripper_closed` metres of
+the end effector, or within `target_border` of the target's box, do not repel; guidance stops once
+the end effector is within `freeze.enter` of the target and starts again beyond `freeze.exit`.
+
+Version 1 documents (clip_mode "norm" | "value") are read as clip_scope "chunk" | "entry" with
+placement "sum"; they have no neutral zone and no freeze zone, so they guide as they did.
 
 Loading validates every field and names the bad one with the expected form; saving is atomic and
 refuses to replace an existing file unless told to; load(save(c)) == c exactly.
@@ -34,18 +51,26 @@ import torch
 
 from energies.field import DistanceField, SphereRepeller, UnionField, VoxelDistanceField
 from energies.guidance import Guidance, Term
-from energies.sampler import SamplerSettings
+from energies.robot import read_collision_spheres
+from energies.sampler import CLIP_PLACEMENTS, CLIP_SCOPES, SamplerSettings
 from energies.terms import (
+    GROUP_NAMES,
     ApproachOrientationEnergy,
     AttractorEnergy,
     CollisionEnergy,
     DemoPathEnergy,
+    GroupBarrier,
+    PlaneField,
+    per_sphere,
 )
+from energies.terms.attractor import Waypoints
+from energies.terms.demo_path import ALIGNMENTS, Alignment
 from energies.validation import ConfigError as ConfigError  # re-exported: what load raises
 from energies.validation import JsonReader, Vec3, read_json_file
 
 FORMAT = "omniguide.guidance"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -54,6 +79,30 @@ class FieldConfig:
     lower: Vec3 = (-0.6, -0.6, 0.0)
     upper: Vec3 = (0.6, 0.6, 1.0)
     gradient: Literal["smooth", "exact"] = "smooth"
+
+
+@dataclass(frozen=True)
+class NeutralConfig:
+    """Cloud points that never repel (metres); 0 turns a zone off."""
+
+    gripper_open: float = 0.0  # around the end effector while the gripper is open
+    gripper_closed: float = 0.0  # ... and while it is closed (holding)
+    target_border: float = 0.0  # around the perceived target's box
+
+
+@dataclass(frozen=True)
+class FreezeConfig:
+    """Guidance off within `enter` metres of the target, on again beyond `exit` (hysteresis)."""
+
+    enter: float = 0.10
+    exit: float = 0.15
+
+
+@dataclass(frozen=True)
+class GroupConfig:
+    name: str  # one of energies.terms.GROUP_NAMES
+    barrier: float
+    weight: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -68,7 +117,18 @@ class CollisionTerm:
     name: str = "collision"
     weight: float = 0.02
     barrier: float = 0.15
+    groups: tuple[GroupConfig, ...] = ()
     kind: Literal["collision"] = "collision"
+
+
+@dataclass(frozen=True)
+class SupportTerm:
+    name: str = "support"
+    weight: float = 1.0
+    height: float | None = None  # the support plane's z; None: the scene's table top
+    barrier: float = 0.05
+    groups: tuple[GroupConfig, ...] = ()
+    kind: Literal["support"] = "support"
 
 
 @dataclass(frozen=True)
@@ -77,7 +137,7 @@ class AttractorTerm:
     name: str = "attractor"
     weight: float = 5.0
     sigma: float = 0.1
-    waypoints: Literal["all", "last"] = "all"
+    waypoints: Waypoints = "all"
     kind: Literal["attractor"] = "attractor"
 
 
@@ -86,7 +146,7 @@ class OrientationTerm:
     target: Vec3
     name: str = "orientation"
     weight: float = 0.1
-    waypoints: Literal["all", "last"] = "last"
+    waypoints: Waypoints = "last"
     kind: Literal["orientation"] = "orientation"
 
 
@@ -99,11 +159,12 @@ class DemoPathTerm:
     progress: int = 0
     timestamps: tuple[float, ...] | None = None
     window: float | None = None  # metres; see DemoPathEnergy
+    alignment: Alignment = "paper"
     kind: Literal["demo_path"] = "demo_path"
 
 
-TermConfig = CollisionTerm | AttractorTerm | OrientationTerm | DemoPathTerm
-TERM_KINDS = ("collision", "attractor", "orientation", "demo_path")
+TermConfig = CollisionTerm | SupportTerm | AttractorTerm | OrientationTerm | DemoPathTerm
+TERM_KINDS = ("collision", "support", "attractor", "orientation", "demo_path")
 
 
 @dataclass(frozen=True)
@@ -113,10 +174,14 @@ class GuidanceConfig:
     field: FieldConfig = field(default_factory=FieldConfig)
     repellers: tuple[RepellerConfig, ...] = ()
     seed: int = 0
+    neutral: NeutralConfig = NeutralConfig()
+    freeze: FreezeConfig | None = None
 
     def to_json(self) -> dict[str, Any]:
         def term_dict(t: TermConfig) -> dict[str, Any]:
             d = asdict(t)
+            if isinstance(t, (CollisionTerm, SupportTerm)):
+                d["groups"] = {g.name: {"barrier": g.barrier, "weight": g.weight} for g in t.groups}
             if isinstance(t, DemoPathTerm):
                 d["path"] = [list(p) for p in t.path]
                 d["timestamps"] = None if t.timestamps is None else list(t.timestamps)
@@ -130,6 +195,8 @@ class GuidanceConfig:
             "field": {
                 k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.field).items()
             },
+            "neutral": asdict(self.neutral),
+            "freeze": None if self.freeze is None else asdict(self.freeze),
             "repellers": [
                 {"name": r.name, "centre": list(r.centre), "radius": r.radius}
                 for r in self.repellers
@@ -138,14 +205,60 @@ class GuidanceConfig:
         }
 
 
+def _read_groups(r: JsonReader) -> tuple[GroupConfig, ...]:
+    raw = r.raw("groups", {})
+    where = f"{r.where}.groups"
+    if not isinstance(raw, dict):
+        r.fail(where, f"must be an object keyed by sphere group ({', '.join(GROUP_NAMES)})", raw)
+    groups = []
+    for name, value in raw.items():
+        if name not in GROUP_NAMES:
+            r.fail(
+                f"{where}.{name}",
+                f"must be a sphere group, one of {{{', '.join(GROUP_NAMES)}}}",
+                name,
+            )
+        g = JsonReader(value, f"{where}.{name}", r.source)
+        g.unknown({"barrier", "weight"})
+        groups.append(
+            GroupConfig(
+                name, g.number("barrier", positive=True), g.number("weight", 1.0, minimum=0.0)
+            )
+        )
+    return tuple(groups)
+
+
+def _read_waypoints(r: JsonReader, default: str) -> Waypoints:
+    value = r.raw("waypoints", default)
+    if value in ("all", "last"):
+        return value
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+        return value
+    r.fail(
+        f"{r.where}.waypoints", 'must be "all", "last" or an integer k >= 1 (the first k)', value
+    )
+    raise AssertionError  # fail raises
+
+
 def _read_term(r: JsonReader) -> TermConfig:
     kind = r.choice("kind", TERM_KINDS)
     common = {"name": r.text("name", kind), "weight": r.number("weight", minimum=0.0)}
     if kind == "collision":
-        r.unknown({"kind", "name", "weight", "barrier"})
-        return CollisionTerm(barrier=r.number("barrier", 0.15, positive=True), **common)
+        r.unknown({"kind", "name", "weight", "barrier", "groups"})
+        return CollisionTerm(
+            barrier=r.number("barrier", 0.15, positive=True), groups=_read_groups(r), **common
+        )
+    if kind == "support":
+        r.unknown({"kind", "name", "weight", "height", "barrier", "groups"})
+        height = r.raw("height", None)
+        return SupportTerm(
+            height=None if height is None else r.number("height"),
+            barrier=r.number("barrier", 0.05, positive=True),
+            groups=_read_groups(r),
+            **common,
+        )
     if kind in ("attractor", "orientation"):
-        waypoints = r.choice("waypoints", ("all", "last"), "all" if kind == "attractor" else "last")
+        waypoints = _read_waypoints(r, "all" if kind == "attractor" else "last")
         if kind == "attractor":
             r.unknown({"kind", "name", "weight", "target", "sigma", "waypoints"})
             return AttractorTerm(
@@ -156,7 +269,9 @@ def _read_term(r: JsonReader) -> TermConfig:
             )
         r.unknown({"kind", "name", "weight", "target", "waypoints"})
         return OrientationTerm(target=r.vec3("target"), waypoints=waypoints, **common)
-    r.unknown({"kind", "name", "weight", "path", "sigma", "progress", "timestamps", "window"})
+    r.unknown(
+        {"kind", "name", "weight", "path", "sigma", "progress", "timestamps", "window", "alignment"}
+    )
     raw_path = r.raw("path")
     if not isinstance(raw_path, list) or len(raw_path) == 0:
         r.fail(f"{r.where}.path", "must be a non-empty list of [x, y, z] points", raw_path)
@@ -192,6 +307,7 @@ def _read_term(r: JsonReader) -> TermConfig:
         progress=progress,
         timestamps=stamps,
         window=window,
+        alignment=r.choice("alignment", ALIGNMENTS, "paper"),
         **common,
     )
 
@@ -202,12 +318,27 @@ def from_json(data: Any, source: str = "<guidance config>") -> GuidanceConfig:
     if top.raw("format", None) != FORMAT:
         top.fail("format", f"must be {FORMAT!r}", top.raw("format", None))
     version = top.raw("version", None)
-    if not isinstance(version, int) or isinstance(version, bool) or version != VERSION:
-        top.fail("version", f"this build reads version {VERSION}", version)
-    top.unknown({"format", "version", "seed", "sampler", "field", "repellers", "terms"})
+    if (
+        not isinstance(version, int)
+        or isinstance(version, bool)
+        or version not in READABLE_VERSIONS
+    ):
+        top.fail("version", f"this build reads versions {list(READABLE_VERSIONS)}", version)
+    known = {"format", "version", "seed", "sampler", "field", "repellers", "terms"}
+    top.unknown(known if version == 1 else known | {"neutral", "freeze"})
     s = JsonReader(top.raw("sampler", {}), "sampler", source)
-    s.unknown({f for f in SamplerSettings.__dataclass_fields__})
     defaults = SamplerSettings()
+    if version == 1:  # clip_mode norm | value became clip_scope chunk | entry, placement sum
+        s.unknown(
+            {f for f in SamplerSettings.__dataclass_fields__} - {"clip_scope", "clip_placement"}
+            | {"clip_mode"}
+        )
+        mode = s.choice("clip_mode", ("norm", "value"), "norm")
+        scope, placement = ("chunk" if mode == "norm" else "entry"), "sum"
+    else:
+        s.unknown({f for f in SamplerSettings.__dataclass_fields__})
+        scope = s.choice("clip_scope", CLIP_SCOPES, defaults.clip_scope)
+        placement = s.choice("clip_placement", CLIP_PLACEMENTS, defaults.clip_placement)
     sampler = SamplerSettings(
         steps=s.integer("steps", defaults.steps, minimum=1),
         init_selection=s.boolean("init_selection", defaults.init_selection),
@@ -215,7 +346,8 @@ def from_json(data: Any, source: str = "<guidance config>") -> GuidanceConfig:
         init_steps=s.integer("init_steps", defaults.init_steps, minimum=1),
         denoise_guidance=s.boolean("denoise_guidance", defaults.denoise_guidance),
         clip=s.number("clip", defaults.clip, positive=True),
-        clip_mode=s.choice("clip_mode", ("norm", "value"), defaults.clip_mode),
+        clip_scope=scope,
+        clip_placement=placement,
         jacobian=s.choice("jacobian", ("identity", "policy"), defaults.jacobian),
     )
     f = JsonReader(top.raw("field", {}), "field", source)
@@ -252,7 +384,30 @@ def from_json(data: Any, source: str = "<guidance config>") -> GuidanceConfig:
         field=field_config,
         repellers=tuple(repellers),
         seed=top.integer("seed", 0),
+        neutral=_read_neutral(top),
+        freeze=_read_freeze(top),
     )
+
+
+def _read_neutral(top: JsonReader) -> NeutralConfig:
+    n = JsonReader(top.raw("neutral", {}), "neutral", top.source)
+    n.unknown(set(NeutralConfig.__dataclass_fields__))
+    return NeutralConfig(
+        **{k: n.number(k, 0.0, minimum=0.0) for k in NeutralConfig.__dataclass_fields__}
+    )
+
+
+def _read_freeze(top: JsonReader) -> FreezeConfig | None:
+    raw = top.raw("freeze", None)
+    if raw is None:
+        return None
+    f = JsonReader(raw, "freeze", top.source)
+    f.unknown({"enter", "exit"})
+    enter = f.number("enter", positive=True)
+    leave = f.number("exit", positive=True)
+    if leave < enter:
+        f.fail("freeze.exit", f"must be >= freeze.enter ({enter})", leave)
+    return FreezeConfig(enter, leave)
 
 
 def load(path: str | os.PathLike[str]) -> GuidanceConfig:
@@ -305,18 +460,49 @@ def build_field(
     return UnionField(tuple(fields))
 
 
-def build_guidance(config: GuidanceConfig, field: DistanceField) -> Guidance:
-    """The Guidance the sampler runs, with `field` (see build_field) behind the collision terms."""
+def panda_sphere_links() -> tuple[str, ...]:
+    """The link of each of the Panda's 61 spheres, in Panda.sphere_links order."""
+    return tuple(link for link, rows in read_collision_spheres().items() for _ in rows)
+
+
+def _barrier(
+    t: CollisionTerm | SupportTerm, field: DistanceField, sphere_links: tuple[str, ...] | None
+) -> CollisionEnergy:
+    if not t.groups:
+        return CollisionEnergy(field, barrier=t.barrier)
+    links = panda_sphere_links() if sphere_links is None else sphere_links
+    groups = {g.name: GroupBarrier(g.barrier, g.weight) for g in t.groups}
+    barriers, weights = per_sphere(links, groups, t.barrier)
+    return CollisionEnergy(field, barrier=barriers, weights=weights)
+
+
+def build_guidance(
+    config: GuidanceConfig,
+    field: DistanceField,
+    support_height: float | None = None,
+    sphere_links: tuple[str, ...] | None = None,
+) -> Guidance:
+    """The Guidance the sampler runs, with `field` (see build_field) behind the collision terms.
+
+    support_height: the table top's z for a support term whose height is null. sphere_links: the
+    link of each sphere the decoder makes (default the Panda's 61), for per-group barriers."""
     terms: list[Term] = []
     for t in config.terms:
         if isinstance(t, CollisionTerm):
-            energy: Any = CollisionEnergy(field, barrier=t.barrier)
+            energy: Any = _barrier(t, field, sphere_links)
+        elif isinstance(t, SupportTerm):
+            height = t.height if t.height is not None else support_height
+            if height is None:
+                raise ValueError(
+                    f"support term {t.name!r} has height null and no support_height was given"
+                )
+            energy = _barrier(t, PlaneField(height), sphere_links)
         elif isinstance(t, AttractorTerm):
             energy = AttractorEnergy(t.target, t.sigma, t.waypoints)
         elif isinstance(t, OrientationTerm):
             energy = ApproachOrientationEnergy(t.target, t.waypoints)
         else:
             path = torch.tensor(t.path, dtype=torch.float64)
-            energy = DemoPathEnergy(path, t.sigma, t.progress, t.window)
+            energy = DemoPathEnergy(path, t.sigma, t.progress, t.window, t.alignment)
         terms.append(Term(t.name, t.weight, energy))
     return Guidance(terms)

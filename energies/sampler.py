@@ -7,9 +7,12 @@ Euler integration from τ = 0 (noise) to τ = 1 (clean) in k steps of δ = 1/k. 
                                                    jacobian="identity": ∂Ã/∂A taken as I
     A ← A + δ (v − clip(g, α))
 
-clip_mode="norm" rescales each chunk's gradient (over its H×D entries) to L2 norm at most α;
-clip_mode="value" clamps every entry to [−α, α]. Non-finite gradient entries are zeroed first, so a
-guidance never injects NaN.
+The clip has a scope and a placement. Scope: "chunk" rescales each chunk's gradient (over its
+H×D entries) to L2 norm at most α; "waypoint" does that for each action row (over D, as the
+paper's reference code does); "entry" clamps every entry to [−α, α]. Placement: "sum" clips the
+gradient of the weighted sum, clip(∇ Σ λ_i L_i); "term" clips each term's own gradient before its
+weight, Σ λ_i clip(∇L_i), as the paper writes A + δ(v − λ·clip(∇L)), so λ still matters once the
+clip binds. Non-finite gradient entries are zeroed first, so a guidance never injects NaN.
 
 Initial-noise selection: N noises per chunk, each denoised without guidance in `init_steps` steps;
 the one whose clean chunk has the lowest guidance energy is the start of the guided denoising.
@@ -25,11 +28,14 @@ import torch
 from torch import Tensor
 
 from energies.decoders import Decoder
-from energies.guidance import Guidance
+from energies.guidance import Guidance, GuidanceValue
 from energies.policy import FlowPolicy
 from energies.trajectory import RobotTrajectory
 
-ClipMode = Literal["norm", "value"]
+ClipScope = Literal["chunk", "waypoint", "entry"]
+ClipPlacement = Literal["sum", "term"]
+CLIP_SCOPES: tuple[ClipScope, ...] = ("chunk", "waypoint", "entry")
+CLIP_PLACEMENTS: tuple[ClipPlacement, ...] = ("sum", "term")
 JacobianMode = Literal["identity", "policy"]
 
 
@@ -41,7 +47,8 @@ class SamplerSettings:
     init_steps: int = 2
     denoise_guidance: bool = True
     clip: float = 1.0  # α
-    clip_mode: ClipMode = "norm"
+    clip_scope: ClipScope = "chunk"
+    clip_placement: ClipPlacement = "sum"
     jacobian: JacobianMode = "identity"
 
     def __post_init__(self) -> None:
@@ -50,9 +57,15 @@ class SamplerSettings:
                 raise ValueError(f"SamplerSettings.{name} must be >= 1, got {getattr(self, name)}")
         if not self.clip > 0:
             raise ValueError(f"SamplerSettings.clip must be > 0, got {self.clip}")
-        if self.clip_mode not in ("norm", "value"):
+        if self.clip_scope not in CLIP_SCOPES:
             raise ValueError(
-                f"SamplerSettings.clip_mode must be one of {{norm, value}}, got {self.clip_mode!r}"
+                "SamplerSettings.clip_scope must be one of {chunk, waypoint, entry}, "
+                f"got {self.clip_scope!r}"
+            )
+        if self.clip_placement not in CLIP_PLACEMENTS:
+            raise ValueError(
+                "SamplerSettings.clip_placement must be one of {sum, term}, "
+                f"got {self.clip_placement!r}"
             )
         if self.jacobian not in ("identity", "policy"):
             raise ValueError(
@@ -112,14 +125,42 @@ class _Clock:
         self.ms[self._label] += (time.perf_counter() - self._start) * 1e3
 
 
-def clip_gradient(g: Tensor, alpha: float, mode: ClipMode) -> Tensor:
-    """Zeroes non-finite entries, then clips per chunk (norm) or per entry (value)."""
+def clip_gradient(g: Tensor, alpha: float, scope: ClipScope) -> Tensor:
+    """g (B, H, D): zeroes non-finite entries, then clips per chunk, per waypoint or per entry."""
     g = torch.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
-    if mode == "value":
+    if scope == "entry":
         return g.clamp(-alpha, alpha)
-    norm = g.flatten(1).norm(dim=-1).clamp(min=1e-30)
-    scale = torch.clamp(alpha / norm, max=1.0)
-    return g * scale.view(-1, *([1] * (g.ndim - 1)))
+    if scope == "waypoint":
+        norm = g.norm(dim=-1, keepdim=True)
+    elif scope == "chunk":
+        norm = g.flatten(1).norm(dim=-1).view(-1, *([1] * (g.ndim - 1)))
+    else:
+        raise ValueError(f"clip scope must be one of {CLIP_SCOPES}, got {scope!r}")
+    return g * torch.clamp(alpha / norm.clamp(min=1e-30), max=1.0)
+
+
+def _gradient(energy: Tensor, leaf: Tensor, retain: bool) -> Tensor:
+    """∇_leaf Σ_b energy_b; zeros where the energy does not depend on the leaf (zero weights)."""
+    if not energy.requires_grad:
+        return torch.zeros_like(leaf)
+    g = torch.autograd.grad(energy.sum(), leaf, allow_unused=True, retain_graph=retain)[0]
+    return torch.zeros_like(leaf) if g is None else g
+
+
+def _applied_gradient(
+    guidance: Guidance, value: GuidanceValue, leaf: Tensor, settings: SamplerSettings
+) -> Tensor:
+    """The clipped gradient a step subtracts: clip(∇ Σ λ_i L_i) or Σ λ_i clip(∇L_i)."""
+    if settings.clip_placement == "sum":
+        return clip_gradient(
+            _gradient(value.total, leaf, False), settings.clip, settings.clip_scope
+        )
+    active = [t for t in guidance.terms if t.weight != 0.0]
+    g = torch.zeros_like(leaf)
+    for i, term in enumerate(active):
+        own = _gradient(value.terms[term.name], leaf, retain=i < len(active) - 1)
+        g = g + term.weight * clip_gradient(own, settings.clip, settings.clip_scope)
+    return g.detach()
 
 
 def _velocity(policy: FlowPolicy, actions: Tensor, tau: float, context: Any) -> Tensor:
@@ -203,15 +244,7 @@ def _guided_step(
         with clock("guidance"):
             trajectory = decoder(clean)
             value = guidance(trajectory)
-            total = value.total.sum()
-            # A guidance whose every weight is 0 leaves the total unconnected: no gradient.
-            g = (
-                torch.autograd.grad(total, leaf, allow_unused=True)[0]
-                if total.requires_grad
-                else None
-            )
-    g = torch.zeros_like(actions) if g is None else g
-    g = clip_gradient(g, settings.clip, settings.clip_mode)
+            g = _applied_gradient(guidance, value, leaf, settings)
     new_actions = (actions + delta * (v.detach() - g)).detach()
     if not want_trace:
         return new_actions, None

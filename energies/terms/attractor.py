@@ -11,7 +11,9 @@ from torch import Tensor
 
 from energies.trajectory import RobotTrajectory
 
-Waypoints = Literal["all", "last"]
+# "all" sums over every waypoint, "last" takes the final one, an int k sums over the first k (the
+# paper's reference code attracts its first 10: the near future, not where the chunk ends).
+Waypoints = Literal["all", "last"] | int
 
 
 def target_tensor(target: Sequence[float] | Tensor, like: Tensor) -> Tensor:
@@ -22,18 +24,27 @@ def target_tensor(target: Sequence[float] | Tensor, like: Tensor) -> Tensor:
     return value.reshape(-1, 1, 3)
 
 
+def check_waypoints(waypoints: Waypoints, where: str) -> None:
+    if isinstance(waypoints, bool) or not (
+        waypoints in ("all", "last") or (isinstance(waypoints, int) and waypoints >= 1)
+    ):
+        raise ValueError(f"{where} must be 'all', 'last' or an int k >= 1, got {waypoints!r}")
+
+
 def select_waypoints(values: Tensor, waypoints: Waypoints) -> Tensor:
-    """Sums (B, H) over every waypoint, or takes the last one."""
+    """Sums (B, H) over every waypoint or the first k, or takes the last one."""
     if waypoints == "all":
         return values.sum(-1)
     if waypoints == "last":
         return values[:, -1]
-    raise ValueError(f"waypoints must be one of {{all, last}}, got {waypoints!r}")
+    check_waypoints(waypoints, "waypoints")
+    return values[:, : int(waypoints)].sum(-1)
 
 
 @dataclass(frozen=True)
 class AttractorEnergy:
-    """‖x − x*‖² / (2σ_S²) on the end effector, summed over all waypoints or on the last one."""
+    """‖x − x*‖² / (2σ_S²) on the end effector, summed over all waypoints, over the first k, or on
+    the last one."""
 
     target: Sequence[float] | Tensor  # x*, world frame, (3,) or (B, 3)
     sigma: float = 0.1  # σ_S, metres
@@ -42,6 +53,7 @@ class AttractorEnergy:
     def __post_init__(self) -> None:
         if not self.sigma > 0:
             raise ValueError(f"AttractorEnergy.sigma must be > 0 metres, got {self.sigma}")
+        check_waypoints(self.waypoints, "AttractorEnergy.waypoints")
 
     def __call__(self, trajectory: RobotTrajectory) -> Tensor:
         offset = trajectory.ee_pos - target_tensor(self.target, trajectory.ee_pos)

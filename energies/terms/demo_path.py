@@ -1,21 +1,25 @@
 """Human demo path: monotonic alignment of the predicted waypoints to a wrist path, then a pull.
 
-The alignment (our reading of the paper's Algorithm 1), per chunk:
+The alignment is the paper's Algorithm 1 (alignment="paper", the default), per chunk:
 
-    j ← progress                          # first reference point not yet used
+    k_curr ← progress                     # earliest reference point still allowed
     for i = 1 … H:                        # predicted end-effector waypoints, in order
-        if j = M: stop                    # reference exhausted: x_i … x_H stay unmatched
-        k ← argmin_{k ≥ j} ‖x_i − h_k‖    # nearest remaining reference point
-        match (i, k);  j ← k + 1          # monotonic: later waypoints never match earlier points
+        k* ← argmin_{k ≥ k_curr} ‖x_i − h_k‖
+        match (i, k*);  k_curr ← k*       # the same point may match consecutive waypoints
+        if k_curr = M − 1: stop           # reached the end: x_{i+1} … x_H stay unmatched
+
+so a robot slower than the person waits on the path instead of being pulled ahead of it.
+alignment="strict" is our earlier reading: after a match j ← k* + 1, one new reference point per
+waypoint, and it stops when the reference is exhausted (j = M) before matching.
 
 With a `window` (metres), k is also limited to the points at most that far along the path beyond
-h_j: a path that comes back near where it passed before (reach in, pull out) then cannot be cut
-short by matching its end to a waypoint at its start. The window is a length, not a time, so the
-person's speed still does not matter.
+h_{k_curr}: a path that comes back near where it passed before (reach in, pull out) then cannot be
+cut short by matching its end to a waypoint at its start. The window is a length, not a time, so
+the person's speed still does not matter.
 
 Energy: Σ_matched ‖x_i − h_k(i)‖² / (2σ_H²). The alignment is a discrete choice made without
 gradient; the energy is differentiable in x. Between chunks, `advance_progress` moves the progress
-index past the reference points that the executed waypoints matched, so a replan continues along
+index along the reference points that the executed waypoints matched, so a replan continues along
 the path instead of starting over. Timestamps of the reference are not used: the matching is by
 place, so a person's different speed does not matter.
 """
@@ -23,15 +27,23 @@ place, so a person's different speed does not matter.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import Tensor
 
 from energies.trajectory import RobotTrajectory
 
+Alignment = Literal["paper", "strict"]
+ALIGNMENTS: tuple[Alignment, ...] = ("paper", "strict")
+
 
 def monotonic_alignment(
-    points: Tensor, path: Tensor, start: int = 0, window: float | None = None
+    points: Tensor,
+    path: Tensor,
+    start: int = 0,
+    window: float | None = None,
+    alignment: Alignment = "paper",
 ) -> tuple[Tensor, Tensor]:
     """points (B, H, 3), path (M, 3) -> matched reference index (B, H) and matched mask (B, H).
 
@@ -40,6 +52,8 @@ def monotonic_alignment(
         raise ValueError(f"path must be (M, 3) with M >= 1, got shape {tuple(path.shape)}")
     if points.ndim != 3 or points.shape[-1] != 3:
         raise ValueError(f"points must be (B, H, 3), got shape {tuple(points.shape)}")
+    if alignment not in ALIGNMENTS:
+        raise ValueError(f"alignment must be one of {ALIGNMENTS}, got {alignment!r}")
     count = path.shape[0]
     batch, horizon = points.shape[:2]
     with torch.no_grad():
@@ -48,11 +62,13 @@ def monotonic_alignment(
         order = torch.arange(count, device=points.device)
         steps = (path[1:] - path[:-1]).norm(dim=-1)
         arc = torch.cat([steps.new_zeros(1), steps.cumsum(0)])  # (M,) length along the path
+        # paper: nxt = k_curr, and a chunk is done once it matched M − 1; strict: nxt = j.
         nxt = torch.full((batch,), int(start), dtype=torch.long, device=points.device)
+        done = nxt >= count
         index = torch.full((batch, horizon), count - 1, dtype=torch.long, device=points.device)
         matched = torch.zeros(batch, horizon, dtype=torch.bool, device=points.device)
         for i in range(horizon):
-            remaining = nxt < count
+            remaining = ~done
             if not bool(remaining.any()):
                 break
             banned = order[None] < nxt[:, None]
@@ -63,20 +79,31 @@ def monotonic_alignment(
             best = masked.argmin(-1)
             index[:, i] = torch.where(remaining, best, index[:, i])
             matched[:, i] = remaining
-            nxt = torch.where(remaining, best + 1, nxt)
+            if alignment == "paper":
+                nxt = torch.where(remaining, best, nxt)
+                done = done | (remaining & (best == count - 1))
+            else:
+                nxt = torch.where(remaining, best + 1, nxt)
+                done = nxt >= count
     return index, matched
 
 
 def advance_progress(
-    path: Tensor, executed: Tensor, start: int, window: float | None = None
+    path: Tensor,
+    executed: Tensor,
+    start: int,
+    window: float | None = None,
+    alignment: Alignment = "paper",
 ) -> int:
-    """New progress index after the robot executed the waypoints `executed` (K, 3)."""
+    """New progress index after the robot executed the waypoints `executed` (K, 3): the last
+    matched reference point (paper: it may be matched again) or the one after it (strict)."""
     if executed.shape[0] == 0:
         return int(start)
-    index, matched = monotonic_alignment(executed[None], path, start, window)
+    index, matched = monotonic_alignment(executed[None], path, start, window, alignment)
     if not bool(matched.any()):
         return int(start)
-    return int(index[0][matched[0]].max()) + 1
+    last = int(index[0][matched[0]].max())
+    return last if alignment == "paper" else last + 1
 
 
 @dataclass(frozen=True)
@@ -87,12 +114,17 @@ class DemoPathEnergy:
     sigma: float = 0.05  # σ_H, metres
     progress: int = 0  # first reference index still to be matched
     window: float | None = None  # metres along the path a match may jump ahead (None: any)
+    alignment: Alignment = "paper"
 
     def __post_init__(self) -> None:
         if not self.sigma > 0:
             raise ValueError(f"DemoPathEnergy.sigma must be > 0 metres, got {self.sigma}")
         if self.window is not None and not self.window > 0:
             raise ValueError(f"DemoPathEnergy.window must be > 0 metres or None, got {self.window}")
+        if self.alignment not in ALIGNMENTS:
+            raise ValueError(
+                f"DemoPathEnergy.alignment must be one of {ALIGNMENTS}, got {self.alignment!r}"
+            )
         if not 0 <= self.progress <= self.path.shape[0]:
             raise ValueError(
                 f"DemoPathEnergy.progress must be in [0, {self.path.shape[0]}], got {self.progress}"
@@ -101,7 +133,7 @@ class DemoPathEnergy:
     def __call__(self, trajectory: RobotTrajectory) -> Tensor:
         x = trajectory.ee_pos
         path = self.path.to(x)
-        index, matched = monotonic_alignment(x, path, self.progress, self.window)
+        index, matched = monotonic_alignment(x, path, self.progress, self.window, self.alignment)
         offset = x - path[index]
         per_waypoint = (offset * offset).sum(-1) * matched.to(x.dtype)
         return per_waypoint.sum(-1) / (2.0 * self.sigma**2)

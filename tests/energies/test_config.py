@@ -18,9 +18,13 @@ from energies.config import (
     ConfigError,
     DemoPathTerm,
     FieldConfig,
+    FreezeConfig,
+    GroupConfig,
     GuidanceConfig,
+    NeutralConfig,
     OrientationTerm,
     RepellerConfig,
+    SupportTerm,
     build_field,
     build_guidance,
     from_json,
@@ -47,13 +51,16 @@ def full_config() -> GuidanceConfig:
     """Every term kind, two repellers, a non-default field and sampler, awkward floats."""
     return GuidanceConfig(
         terms=(
-            CollisionTerm(name="collision", weight=0.1, barrier=THIRD),
+            CollisionTerm(
+                name="collision",
+                weight=0.1,
+                barrier=THIRD,
+                groups=(GroupConfig("fingers", TINY, 0.0), GroupConfig("arm", LONG, THIRD)),
+            ),
             AttractorTerm(
                 target=(0.1, THIRD, LONG), name="target", weight=5.0, sigma=THIRD, waypoints="last"
             ),
-            OrientationTerm(
-                target=(-0.1, TINY, 0.5), name="approach", weight=TINY, waypoints="all"
-            ),
+            OrientationTerm(target=(-0.1, TINY, 0.5), name="approach", weight=TINY, waypoints=7),
             DemoPathTerm(
                 path=((0.0, 0.1, 0.2), (THIRD, 0.1, 0.25), (0.5, LONG, -TINY)),
                 name="demo",
@@ -62,7 +69,9 @@ def full_config() -> GuidanceConfig:
                 progress=1,
                 timestamps=(0.0, TINY, THIRD),
                 window=THIRD,
+                alignment="strict",
             ),
+            SupportTerm(name="table", weight=THIRD, height=-TINY, barrier=0.02),
         ),
         sampler=SamplerSettings(
             steps=7,
@@ -71,7 +80,8 @@ def full_config() -> GuidanceConfig:
             init_steps=4,
             denoise_guidance=False,
             clip=0.1,
-            clip_mode="value",
+            clip_scope="waypoint",
+            clip_placement="term",
             jacobian="policy",
         ),
         field=FieldConfig(
@@ -82,6 +92,8 @@ def full_config() -> GuidanceConfig:
             RepellerConfig("r2", (LONG, 0.0, -0.1), 0.0),
         ),
         seed=12345,
+        neutral=NeutralConfig(gripper_open=THIRD, gripper_closed=0.1, target_border=TINY),
+        freeze=FreezeConfig(enter=0.1, exit=THIRD),
     )
 
 
@@ -132,11 +144,12 @@ def test_round_trip_through_json_value_is_exact():
 def test_default_config_round_trips_and_minimal_document_gives_defaults():
     """The empty config round-trips; a document with only format and version is the default."""
     assert from_json(GuidanceConfig().to_json()) == GuidanceConfig()
+    assert from_json({"format": "omniguide.guidance", "version": 2}) == GuidanceConfig()
     assert from_json({"format": "omniguide.guidance", "version": 1}) == GuidanceConfig()
 
 
 def test_saved_file_is_strict_json_with_format_and_version(tmp_path):
-    """The file parses as strict JSON (no NaN/Infinity) and carries format and version 1."""
+    """The file parses as strict JSON (no NaN/Infinity) and carries format and version 2."""
     path = tmp_path / "guidance.json"
     save(full_config(), path)
 
@@ -144,12 +157,13 @@ def test_saved_file_is_strict_json_with_format_and_version(tmp_path):
         raise AssertionError(f"non-standard JSON constant {constant}")
 
     data = json.loads(path.read_text(), parse_constant=refuse)
-    assert data["format"] == "omniguide.guidance" and data["version"] == 1
+    assert data["format"] == "omniguide.guidance" and data["version"] == 2
     assert [t["kind"] for t in data["terms"]] == [
         "collision",
         "attractor",
         "orientation",
         "demo_path",
+        "support",
     ]
     assert data["terms"][3]["path"][1] == [THIRD, 0.1, 0.25]
 
@@ -201,18 +215,18 @@ def test_save_creates_missing_folders(tmp_path):
 # ----------------------------------------------------------------------------- validation
 
 
-@pytest.mark.parametrize("version", [2, 0, "1", None, True])
+@pytest.mark.parametrize("version", [3, 0, "2", None, True])
 def test_wrong_version_is_rejected(tmp_path, version):
-    """Any version but the integer 1 is refused, naming the field and the version read."""
+    """Any version but the integers 1 and 2 is refused, naming the field and the version read."""
     document = valid_document()
     document["version"] = version
-    assert_load_error(write(tmp_path, document), "version", "version 1", repr(version))
+    assert_load_error(write(tmp_path, document), "version", "versions [1, 2]", repr(version))
 
 
 def test_missing_version_is_rejected(tmp_path):
     document = valid_document()
     del document["version"]
-    assert_load_error(write(tmp_path, document), "version", "version 1")
+    assert_load_error(write(tmp_path, document), "version", "versions [1, 2]")
 
 
 def test_wrong_format_is_rejected(tmp_path):
@@ -236,7 +250,7 @@ def test_unknown_term_kind_is_rejected(tmp_path):
     assert_load_error(
         write(tmp_path, document),
         "terms[2].kind",
-        "one of {collision, attractor, orientation, demo_path}",
+        "one of {collision, support, attractor, orientation, demo_path}",
         "'magnet'",
     )
 
@@ -468,3 +482,62 @@ def test_demo_window_must_be_positive_metres_or_null(window):
     doc["terms"][0]["window"] = window
     with pytest.raises(ConfigError, match=r"terms\[0\]\.window"):
         from_json(doc, "w.json")
+
+
+def test_a_version_1_document_reads_as_it_guided(tmp_path):
+    """clip_mode norm/value became clip_scope chunk/entry with the summed placement; v1 had no
+    neutral or freeze zone, and neither field is accepted in it."""
+    for mode, scope in (("norm", "chunk"), ("value", "entry")):
+        document = {"format": "omniguide.guidance", "version": 1, "sampler": {"clip_mode": mode}}
+        config = from_json(document)
+        assert config.sampler.clip_scope == scope and config.sampler.clip_placement == "sum"
+        assert config.neutral == NeutralConfig() and config.freeze is None
+    bad = {"format": "omniguide.guidance", "version": 1, "sampler": {"clip_scope": "chunk"}}
+    assert_load_error(write(tmp_path, bad), "sampler.clip_scope", "not a known field")
+    bad = {"format": "omniguide.guidance", "version": 1, "freeze": {"enter": 0.1, "exit": 0.2}}
+    assert_load_error(write(tmp_path, bad), "freeze", "not a known field")
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "expected"),
+    [
+        (
+            lambda d: d["terms"][0]["groups"].update(toes={"barrier": 0.1}),
+            "groups.toes",
+            "sphere group",
+        ),
+        (lambda d: d["terms"][0]["groups"]["arm"].update(barrier=0), "barrier", "> 0"),
+        (lambda d: d["terms"][4].update(height="low"), "terms[4].height", "finite number"),
+        (lambda d: d["terms"][2].update(waypoints=0), "terms[2].waypoints", "integer k >= 1"),
+        (lambda d: d["terms"][3].update(alignment="loose"), "alignment", "paper, strict"),
+        (lambda d: d["neutral"].update(gripper_open=-1), "neutral.gripper_open", ">= 0"),
+        (lambda d: d["freeze"].update(exit=0.05), "freeze.exit", ">= freeze.enter"),
+    ],
+)
+def test_new_fields_are_validated(tmp_path, change, field, expected):
+    document = valid_document()
+    change(document)
+    assert_load_error(write(tmp_path, document), field, expected)
+
+
+def test_groups_and_the_support_plane_reach_the_energies():
+    """The built collision term has per-sphere barriers from its groups (fingers 0.02, the rest
+    the term's 0.15); the support term is a plane at the given height."""
+    config = GuidanceConfig(
+        terms=(
+            CollisionTerm(barrier=0.15, groups=(GroupConfig("fingers", 0.02, 0.5),)),
+            SupportTerm(barrier=0.03),
+        )
+    )
+    guidance = build_guidance(config, SphereRepeller((0.0, 0.0, -5.0), 0.1), support_height=0.01)
+    collision, support = (t.energy for t in guidance.terms)
+    from energies.config import panda_sphere_links
+
+    links = panda_sphere_links()
+    fingers = [i for i, link in enumerate(links) if "finger" in link]
+    assert len(fingers) == 4
+    assert torch.all(collision.barrier[fingers] == 0.02)
+    assert float(collision.barrier.sum()) == pytest.approx(0.02 * 4 + 0.15 * 57)
+    assert float(support.field(torch.tensor([0.0, 0.0, 0.25]))) == pytest.approx(0.24)
+    with pytest.raises(ValueError, match="height null"):
+        build_guidance(config, SphereRepeller((0.0, 0.0, -5.0), 0.1))

@@ -111,7 +111,7 @@ def test_adapter_at_the_ends_maps_noise_and_clean() -> None:
         None,
         SamplerSettings(steps=10, init_selection=False),
         SamplerSettings(steps=10, init_candidates=4, jacobian="policy"),
-        SamplerSettings(steps=7, init_candidates=3, clip=0.3, clip_mode="value"),
+        SamplerSettings(steps=7, init_candidates=3, clip=0.3, clip_scope="entry"),
     ],
     ids=["unguided", "guided-identity", "guided-policy-selection", "guided-value-clip"],
 )

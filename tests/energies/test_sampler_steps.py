@@ -38,14 +38,14 @@ from energies.sampler import clip_gradient
 
 
 def test_norm_clip_rescales_each_chunk_independently() -> None:
-    """Norm mode: a chunk above α ends with norm exactly α in the same direction; a chunk below α
+    """Chunk scope: a chunk above α ends with norm exactly α in the same direction; a chunk below α
     and a zero chunk are unchanged."""
     direction = torch.randn(2, 3, generator=seeded(11), dtype=F64)
     direction = direction / direction.norm()
     g = torch.stack(
         [5.0 * direction, 0.4 * direction, torch.zeros(2, 3, dtype=F64), -2.0 * direction]
     )
-    clipped = clip_gradient(g, 1.0, "norm")
+    clipped = clip_gradient(g, 1.0, "chunk")
     norms = clipped.flatten(1).norm(dim=1)
     torch.testing.assert_close(
         norms, torch.tensor([1.0, 0.4, 0.0, 1.0], dtype=F64), atol=1e-12, rtol=0
@@ -57,13 +57,13 @@ def test_norm_clip_rescales_each_chunk_independently() -> None:
 
 
 def test_value_clip_clamps_each_entry() -> None:
-    """Value mode clamps every entry to [−α, α] and leaves entries inside alone."""
+    """Entry scope clamps every entry to [−α, α] and leaves entries inside alone."""
     g = torch.tensor([[[3.0, -0.2, 0.5], [-7.0, 0.3, 0.3]]], dtype=F64)
     expected = torch.tensor([[[0.5, -0.2, 0.5], [-0.5, 0.3, 0.3]]], dtype=F64)
-    torch.testing.assert_close(clip_gradient(g, 0.5, "value"), expected, atol=0, rtol=0)
+    torch.testing.assert_close(clip_gradient(g, 0.5, "entry"), expected, atol=0, rtol=0)
 
 
-@pytest.mark.parametrize("mode", ["norm", "value"])
+@pytest.mark.parametrize("mode", ["chunk", "waypoint", "entry"])
 def test_clip_zeroes_non_finite_entries(mode: str) -> None:
     """NaN and ±Inf entries become 0 before clipping; the finite entries are clipped as usual."""
     g = torch.tensor([[[float("nan"), 0.3, 0.4]], [[float("inf"), float("-inf"), 0.1]]], dtype=F64)
@@ -72,7 +72,7 @@ def test_clip_zeroes_non_finite_entries(mode: str) -> None:
     torch.testing.assert_close(clipped, expected, atol=0, rtol=0)
 
 
-@pytest.mark.parametrize("mode", ["norm", "value"])
+@pytest.mark.parametrize("mode", ["chunk", "entry"])
 def test_huge_weight_far_attractor_moves_each_step_by_delta_times_clip(mode: str) -> None:
     """λ = 1e6 and a target 100 m away: actions stay finite and, with v = 0, every step is exactly
     A_{k+1} − A_k = −δ clip(g_k) with g_k = λ(A_k − x*)/σ² (‖step‖ = δα in norm mode, every
@@ -80,7 +80,7 @@ def test_huge_weight_far_attractor_moves_each_step_by_delta_times_clip(mode: str
     steps, alpha = 6, 0.5
     target = torch.tensor([100.0, -100.0, 100.0])
     noise = torch.randn(3, 4, 3, generator=seeded(12))
-    settings = SamplerSettings(steps=steps, init_selection=False, clip=alpha, clip_mode=mode)  # type: ignore[arg-type]
+    settings = SamplerSettings(steps=steps, init_selection=False, clip=alpha, clip_scope=mode)  # type: ignore[arg-type]
     guidance = attractor_guidance(target, weight=1e6, sigma=0.1)
     policy = ZeroVelocityPolicy(4)
     result = sample(policy, PointDecoder(), guidance, None, 3, settings, noise=noise, trace=True)
@@ -89,12 +89,12 @@ def test_huge_weight_far_attractor_moves_each_step_by_delta_times_clip(mode: str
     torch.testing.assert_close(history[0], noise, atol=0, rtol=0)
     for before, after in pairwise(history):
         g = attractor_gradient(before.double(), target.double(), 1e6, 0.1)
-        clipped = norm_clip(g, alpha) if mode == "norm" else g.clamp(-alpha, alpha)
+        clipped = norm_clip(g, alpha) if mode == "chunk" else g.clamp(-alpha, alpha)
         torch.testing.assert_close(
             (after - before).double(), -clipped / steps, atol=1e-5, rtol=1e-4
         )
         change = (after - before).double()
-        if mode == "norm":
+        if mode == "chunk":
             torch.testing.assert_close(
                 change.flatten(1).norm(dim=1),
                 torch.full((3,), alpha / steps, dtype=F64),
@@ -304,7 +304,11 @@ def test_unguided_trace_has_zero_energy_and_no_terms() -> None:
         ({"clip": 0.0}, r"clip must be > 0, got 0.0"),
         ({"clip": -1.0}, r"clip must be > 0"),
         ({"clip": float("nan")}, r"clip must be > 0"),
-        ({"clip_mode": "l2"}, r"clip_mode must be one of \{norm, value\}, got 'l2'"),
+        (
+            {"clip_scope": "l2"},
+            r"clip_scope must be one of \{chunk, waypoint, entry\}, got 'l2'",
+        ),
+        ({"clip_placement": "each"}, r"clip_placement must be one of \{sum, term\}, got 'each'"),
         ({"jacobian": "full"}, r"jacobian must be one of \{identity, policy\}, got 'full'"),
     ],
 )

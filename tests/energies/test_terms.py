@@ -233,9 +233,9 @@ def test_attractor_rejects_bad_settings():
     """σ ≤ 0 and an unknown waypoints mode are refused with the expected form in the message."""
     with pytest.raises(ValueError, match="sigma must be > 0"):
         AttractorEnergy((0.0, 0.0, 0.0), sigma=0.0)
-    bad = AttractorEnergy((0.0, 0.0, 0.0), waypoints="first")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="all, last"):
-        bad(make_trajectory(torch.zeros(1, 2, 3, dtype=F64)))
+    for bad in ("first", 0, -2, True, 2.5):
+        with pytest.raises(ValueError, match="'all', 'last' or an int k >= 1"):
+            AttractorEnergy((0.0, 0.0, 0.0), waypoints=bad)  # type: ignore[arg-type]
 
 
 # ----------------------------------------------------------------------------- collision
@@ -439,16 +439,16 @@ def test_alignment_identical_paths_match_index_to_index():
 
 
 def test_alignment_robot_at_half_speed():
-    """Robot steps 0.01 m, human 0.02 m: each waypoint must consume a new reference point
-    (j ← k + 1), the nearest remaining one is h_i, so i matches i and lags by 0.01·i."""
+    """Strict form: robot steps 0.01 m, human 0.02 m: each waypoint must consume a new reference
+    point (j ← k + 1), the nearest remaining one is h_i, so i matches i and lags by 0.01·i."""
     path = line_path(8, 0.02)
     x = line_path(5, 0.01)[None]
-    index, matched = monotonic_alignment(x, path)
+    index, matched = monotonic_alignment(x, path, alignment="strict")
     assert index.tolist() == [[0, 1, 2, 3, 4]] and matched.all()
     sigma = 0.05
     expected = demo_energy_by_hand(x[0], path, [(i, i) for i in range(5)], sigma)
     assert expected == pytest.approx(sum((0.01 * i) ** 2 for i in range(5)) / (2 * sigma**2))
-    value = DemoPathEnergy(path, sigma)(make_trajectory(x.clone()))
+    value = DemoPathEnergy(path, sigma, alignment="strict")(make_trajectory(x.clone()))
     assert float(value) == pytest.approx(expected, rel=1e-12)
 
 
@@ -486,10 +486,10 @@ def test_alignment_is_monotonic():
     x_1 (sitting on h_0) must take the nearest of h_3.. and x_2 (on h_1) nothing is left."""
     path = line_path(4, 0.1)
     x = torch.tensor([[[0.2, 0.0, 0.0], [0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]], dtype=F64)
-    index, matched = monotonic_alignment(x, path)
+    index, matched = monotonic_alignment(x, path, alignment="strict")
     assert matched.tolist() == [[True, True, False]]
     assert index[0, :2].tolist() == [2, 3]
-    value = DemoPathEnergy(path, 0.1)(make_trajectory(x))
+    value = DemoPathEnergy(path, 0.1, alignment="strict")(make_trajectory(x))
     assert float(value) == pytest.approx(0.3**2 / (2 * 0.1**2), rel=1e-12)
 
 
@@ -513,14 +513,14 @@ def test_advance_progress_after_executing_part_of_a_chunk():
     from there; nothing executed, or nothing left, keeps the progress."""
     path = line_path(8, 0.1)
     executed = torch.tensor([[0.0, 0.0, 0.0], [0.19, 0.0, 0.0], [0.3, 0.01, 0.0]], dtype=F64)
-    progress = advance_progress(path, executed, 0)
+    progress = advance_progress(path, executed, 0, alignment="strict")
     assert progress == 4
     replan = torch.tensor([[[0.3, 0.0, 0.0], [0.5, 0.0, 0.0]]], dtype=F64)
-    index, _ = monotonic_alignment(replan, path, progress)
+    index, _ = monotonic_alignment(replan, path, progress, alignment="strict")
     assert index.tolist() == [[4, 5]]
-    assert advance_progress(path, executed, 6) == 8  # from 6: matched h_6, h_7
-    assert advance_progress(path, executed[:0], 3) == 3
-    assert advance_progress(path, executed, 8) == 8
+    assert advance_progress(path, executed, 6, alignment="strict") == 8  # from 6: matched h_6, h_7
+    assert advance_progress(path, executed[:0], 3, alignment="strict") == 3
+    assert advance_progress(path, executed, 8, alignment="strict") == 8
 
 
 def test_alignment_one_point_path():
@@ -544,15 +544,15 @@ def test_alignment_batch_chunks_aligned_independently():
         ],
         dtype=F64,
     )
-    index, matched = monotonic_alignment(x, path)
+    index, matched = monotonic_alignment(x, path, alignment="strict")
     assert index[0].tolist() == [0, 1, 2] and matched[0].all()
     assert matched[1].tolist() == [True, True, False] and index[1, :2].tolist() == [4, 5]
     for b in range(2):
-        alone_index, alone_matched = monotonic_alignment(x[b : b + 1], path)
+        alone_index, alone_matched = monotonic_alignment(x[b : b + 1], path, alignment="strict")
         assert torch.equal(alone_matched[0], matched[b])
         assert torch.equal(alone_index[0][alone_matched[0]], index[b][matched[b]])
     sigma = 0.1
-    value = DemoPathEnergy(path, sigma)(make_trajectory(x))
+    value = DemoPathEnergy(path, sigma, alignment="strict")(make_trajectory(x))
     expected_1 = demo_energy_by_hand(x[1], path, [(0, 4), (1, 5)], sigma)
     torch.testing.assert_close(
         value, torch.tensor([0.0, expected_1], dtype=F64), rtol=1e-12, atol=1e-15

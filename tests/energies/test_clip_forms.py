@@ -1,0 +1,153 @@
+"""Clip forms: scope (chunk, waypoint, entry) × placement (sum, per term), against an exact
+reference written out on the Gaussian-mixture flow."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from energies import AttractorEnergy, Guidance, SamplerSettings, Term, sample
+from energies.sampler import clip_gradient
+from tests.energies.flow_fixtures import (
+    F64,
+    MODE,
+    GaussianMixturePolicy,
+    PointDecoder,
+    attractor_gradient,
+    mixture_velocity,
+    seeded,
+    two_mode_policy,
+)
+
+# Two modes over 2-waypoint chunks, so the chunk and waypoint scopes differ.
+MEANS = torch.tensor(
+    [[[1.0, 0.0, 0.0], [1.5, 0.2, 0.0]], [[-1.0, 0.0, 0.0], [-1.5, 0.0, 0.3]]], dtype=F64
+)
+WEIGHTS = torch.tensor([0.5, 0.5], dtype=F64)
+STD = 0.2
+TARGETS = (torch.tensor([1.2, 0.1, 0.0], dtype=F64), torch.tensor([0.0, 0.5, -0.4], dtype=F64))
+LAMBDAS = (2.0, 0.7)
+SIGMAS = (0.3, 0.5)
+
+
+def reference_clip(g: torch.Tensor, alpha: float, scope: str) -> torch.Tensor:
+    """The three scopes written out directly, (B, H, D)."""
+    if scope == "entry":
+        return torch.clamp(g, -alpha, alpha)
+    if scope == "waypoint":
+        norms = torch.linalg.vector_norm(g, dim=2, keepdim=True)
+    else:
+        norms = torch.linalg.vector_norm(g.reshape(g.shape[0], -1), dim=1).reshape(-1, 1, 1)
+    return torch.where(norms > alpha, g * (alpha / norms), g)
+
+
+def reference_sample(noise: torch.Tensor, steps: int, alpha: float, scope: str, placement: str):
+    """A ← A + δ (v − clip(Σ λ_i ∇L_i)) or A + δ (v − Σ λ_i clip(∇L_i)), identity Jacobian, the
+    attractors' gradients in closed form at the Tweedie estimate Ã = A + (1 − τ) v."""
+    a = noise.clone()
+    for k in range(steps):
+        tau = torch.full((a.shape[0],), k / steps, dtype=F64)
+        v = mixture_velocity(a, tau, MEANS, WEIGHTS, STD)
+        clean = a + (1.0 - k / steps) * v
+        grads = [attractor_gradient(clean, t, 1.0, s) for t, s in zip(TARGETS, SIGMAS, strict=True)]
+        if placement == "sum":
+            applied = reference_clip(
+                sum(w * g for w, g in zip(LAMBDAS, grads, strict=True)), alpha, scope
+            )
+        else:
+            applied = sum(
+                w * reference_clip(g, alpha, scope) for w, g in zip(LAMBDAS, grads, strict=True)
+            )
+        a = a + (v - applied) / steps
+    return a
+
+
+def two_attractors() -> Guidance:
+    return Guidance(
+        [
+            Term(f"a{i}", w, AttractorEnergy(t, sigma=s))
+            for i, (w, t, s) in enumerate(zip(LAMBDAS, TARGETS, SIGMAS, strict=True))
+        ]
+    )
+
+
+@pytest.mark.parametrize("placement", ["sum", "term"])
+@pytest.mark.parametrize("scope", ["chunk", "waypoint", "entry"])
+def test_sampler_follows_the_exact_reference(scope: str, placement: str) -> None:
+    steps, alpha = 12, 0.8
+    policy = GaussianMixturePolicy(MEANS, WEIGHTS, STD, steps)
+    noise = torch.randn(16, 2, 3, generator=seeded(3), dtype=F64)
+    settings = SamplerSettings(
+        steps=steps,
+        init_selection=False,
+        clip=alpha,
+        clip_scope=scope,
+        clip_placement=placement,  # type: ignore[arg-type]
+    )
+    got = sample(
+        policy, PointDecoder(), two_attractors(), None, 16, settings, noise=noise, dtype=F64
+    )
+    expected = reference_sample(noise, steps, alpha, scope, placement)
+    torch.testing.assert_close(got.actions, expected, atol=1e-10, rtol=0)
+
+
+def test_the_forms_differ_where_the_clip_binds() -> None:
+    """Same noise, α small enough to bind: every scope/placement pair gives another chunk."""
+    policy = GaussianMixturePolicy(MEANS, WEIGHTS, STD, 8)
+    noise = torch.randn(4, 2, 3, generator=seeded(4), dtype=F64)
+    results = []
+    for scope in ("chunk", "waypoint", "entry"):
+        for placement in ("sum", "term"):
+            settings = SamplerSettings(
+                steps=8,
+                init_selection=False,
+                clip=0.5,
+                clip_scope=scope,
+                clip_placement=placement,  # type: ignore[arg-type]
+            )
+            results.append(
+                sample(
+                    policy,
+                    PointDecoder(),
+                    two_attractors(),
+                    None,
+                    4,
+                    settings,
+                    noise=noise,
+                    dtype=F64,
+                ).actions
+            )
+    for i in range(len(results)):
+        for j in range(i):
+            assert float((results[i] - results[j]).abs().max()) > 1e-4
+
+
+def test_waypoint_scope_clips_each_row_to_alpha() -> None:
+    g = torch.tensor([[[3.0, 4.0, 0.0], [0.3, 0.0, 0.4]]], dtype=F64)
+    clipped = clip_gradient(g, 1.0, "waypoint")
+    expected = torch.tensor([[[0.6, 0.8, 0.0], [0.3, 0.0, 0.4]]], dtype=F64)
+    torch.testing.assert_close(clipped, expected, atol=1e-15, rtol=0)
+
+
+def attracted_fraction(weight: float, placement: str) -> float:
+    policy = two_mode_policy(steps=20)
+    guidance = Guidance([Term("attractor", weight, AttractorEnergy(MODE, sigma=0.5))])
+    settings = SamplerSettings(
+        steps=20,
+        init_selection=False,
+        clip=1.0,
+        clip_placement=placement,  # type: ignore[arg-type]
+    )
+    result = sample(policy, PointDecoder(), guidance, None, 400, settings, seeded(7), dtype=F64)
+    return float((result.actions[:, 0, 0] > 0).double().mean())
+
+
+def test_lambda_still_matters_once_the_clip_binds_only_with_the_per_term_clip() -> None:
+    """The two-mode flow, an attractor on one mode, α = 1: clipping the weighted sum makes
+    λ = 1 and λ = 3 the same sampler (the clip binds), the paper's λ·clip(∇L) keeps raising the
+    attracted fraction with λ."""
+    summed = [attracted_fraction(w, "sum") for w in (0.3, 1.0, 3.0)]
+    per_term = [attracted_fraction(w, "term") for w in (0.3, 1.0, 3.0)]
+    assert summed[1] == summed[2]
+    assert per_term[0] < per_term[1] < per_term[2]
+    assert per_term[2] > summed[2] + 0.1
