@@ -13,8 +13,10 @@ server-wide, so every tab sees one state; the session file is rewritten (atomica
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
+from collections import deque
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -32,7 +34,8 @@ from studio.app.drawing import DrawingMixin
 from studio.app.fields import FieldsMixin
 from studio.app.paths import PathsMixin
 from studio.app.preview import Preview, compute_preview
-from studio.app.state import Session, load_session
+from studio.app.ranges import DRAW_HEIGHT, FIELD_SIZE, KNOB_RANGES, SAMPLES, Range
+from studio.app.state import Session, open_session, range_problems
 from studio.app.worker import LatestWorker
 from studio.app.wrist_import import resample, smooth
 from studio.perception.cloud import scene_cloud
@@ -41,7 +44,8 @@ from studio.rollout import robot_model
 from studio.scene import GUIDANCE_SUFFIX, SCENES_DIR, Scene, load_named, shipped_scenes
 from studio.world import World
 
-NONE: tuple[str, ...] = ("(none)",)  # a dropdown with nothing to choose yet
+NONE: str = "(none)"  # a dropdown's choice of nothing
+log = logging.getLogger(__name__)
 
 
 def _ignore(_: object) -> None:
@@ -78,12 +82,16 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.policy = policy
         self.session_path = Path(session_path) if session_path else None
         self.lock = threading.RLock()
-        self.session = Session()
-        if self.session_path is not None and self.session_path.exists():
-            try:
-                self.session = load_session(self.session_path)
-            except ConfigError as error:
-                print(f"studio: {error}; starting a fresh session")
+        # an unreadable file is set aside and out-of-range values clamped: the studio always starts
+        self.session = open_session(self.session_path) if self.session_path else Session()
+        if self.session.scene not in shipped_scenes():
+            log.warning(
+                "%s: no scene %r any more; starting on %r",
+                self.session_path,
+                self.session.scene,
+                Session.scene,
+            )
+            self.session = replace(self.session, scene=Session.scene, task_relevant=())
         if scene is not None or seed is not None:  # asked for on the command line: it wins
             if scene is not None and scene not in shipped_scenes():
                 raise ValueError(f"no scene {scene!r}; shipped scenes are {shipped_scenes()}")
@@ -93,7 +101,8 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
                 scene_seed=seed if seed is not None else self.session.scene_seed,
             )
         self.user_cloud: LoadedCloud | None = load_cloud_file(cloud_path) if cloud_path else None
-        self.worker = LatestWorker()  # after the checks above, so a refused start leaves no thread
+        # after the checks above, so a refused start leaves no thread
+        self.worker = LatestWorker(on_error=self._worker_failed)
         self.world: World | None = None  # owned by the worker thread
         self.cloud = np.zeros((0, 3), np.float32)
         self.cloud_ids: np.ndarray | None = None
@@ -103,6 +112,10 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.recording: list[tuple[float, np.ndarray]] | None = None
         self.drawing: list[np.ndarray] | None = None
         self.report = ""
+        self.notices = deque(maxlen=50)
+        self._failed = False  # the status line shows a worker error
+        self._draw_lock = threading.RLock()  # one drawing of the scene's preview nodes at a time
+        self._arrow_nodes: set[str] = set()  # the terms whose arrows are on screen
         self._field_cache: tuple[Any, Any] | None = None
         self._gizmos: dict[str, Any] = {}
         self.urdf = ViserUrdf(server, _panda_urdf(), root_node_name="/robot")
@@ -122,6 +135,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
     def _build_gui(self) -> None:
         gui = self.server.gui
         k = self.session.knobs
+        _slider = self._slider
         with gui.add_folder("Scene"):
             self.scene_dropdown = gui.add_dropdown(
                 "Scene", tuple(shipped_scenes()), initial_value=self.session.scene
@@ -130,8 +144,9 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self.cloud_upload = gui.add_upload_button("Load cloud (.ply/.pcd)", icon=None)
             self.cloud_text = gui.add_markdown("Cloud: —")
             self.show_shell = gui.add_checkbox("Show barrier shell", False)
-            self.relevant_dropdown = gui.add_dropdown("Task-relevant object", NONE)
-            self.relevant_button = gui.add_button("Mark task-relevant")
+            self.relevant_dropdown = gui.add_dropdown(
+                "Task-relevant object", (NONE,), hint="its points leave the collision field"
+            )
         with gui.add_folder("Fields"):
             self.add_attractor_button = gui.add_button("Add attractor")
             self.add_repeller_button = gui.add_button("Add repeller")
@@ -139,15 +154,18 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
                 "Click on the cloud",
                 ("does nothing", "drops attractor", "drops repeller", "marks relevant"),
             )
-            self.field_dropdown = gui.add_dropdown("Selected field", NONE)
-            self.field_size = gui.add_slider("σ_S / radius (m)", 0.01, 0.5, 0.01, 0.1)
+            self.field_dropdown = gui.add_dropdown("Selected field", (NONE,))
+            self.field_size = _slider(FIELD_SIZE, 0.1)
             self.field_orientation = gui.add_checkbox("Approach orientation", False)
             self.delete_field_button = gui.add_button("Delete field")
         with gui.add_folder("Wrist path"):
             self.record_button = gui.add_button("Record (drag the wrist gizmo)")
             self.draw_button = gui.add_button("Draw (click points)")
+            self.draw_height = _slider(DRAW_HEIGHT, 0.15)
             self.path_upload = gui.add_upload_button("Import (.json/.csv/.npy)")
-            self.path_dropdown = gui.add_dropdown("Active path", NONE)
+            self.recording_dropdown = gui.add_dropdown("From recordings/", (NONE,))
+            self.load_recording_button = gui.add_button("Load recording")
+            self.path_dropdown = gui.add_dropdown("Active path", (NONE,))
             self.smooth_button = gui.add_button("Smooth")
             self.resample_button = gui.add_button("Resample (1 cm)")
             self.path_name = gui.add_text("Save as", "wrist_path")
@@ -155,29 +173,14 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self.delete_path_button = gui.add_button("Delete path")
         with gui.add_folder("Guidance"):
             self.sliders = {
-                "collision_weight": gui.add_slider(
-                    "λ collision", 0.0, 10.0, 0.01, k.collision_weight
-                ),
-                "attractor_weight": gui.add_slider(
-                    "λ attractor", 0.0, 20.0, 0.1, k.attractor_weight
-                ),
-                "orientation_weight": gui.add_slider(
-                    "λ orientation", 0.0, 2.0, 0.01, k.orientation_weight
-                ),
-                "demo_weight": gui.add_slider("λ demo", 0.0, 5.0, 0.01, k.demo_weight),
-                "barrier": gui.add_slider("barrier d (m)", 0.01, 0.4, 0.01, k.barrier),
-                "sigma_h": gui.add_slider("σ_H (m)", 0.01, 0.3, 0.01, k.sigma_h),
-                "clip": gui.add_slider("clip α", 0.1, 50.0, 0.1, k.clip),
-                "steps": gui.add_slider("steps", 1, 30, 1, k.steps),
-                "candidates": gui.add_slider("initial candidates N", 1, 32, 1, k.candidates),
-                "seed": gui.add_slider("seed", 0, 999, 1, k.seed),
+                name: _slider(rng, getattr(k, name)) for name, rng in KNOB_RANGES.items()
             }
             self.switches = {
                 "init_selection": gui.add_checkbox("Initial-noise selection", k.init_selection),
                 "denoise_guidance": gui.add_checkbox("Denoising guidance", k.denoise_guidance),
                 "through_policy": gui.add_checkbox("Gradient through the policy", k.through_policy),
             }
-            self.samples_slider = gui.add_slider("samples", 1, 16, 1, self.session.samples)
+            self.samples_slider = _slider(SAMPLES, self.session.samples)
         with gui.add_folder("Watch"):
             self.step_slider = gui.add_slider(
                 "denoising step", 0, max(0, k.steps - 1), 1, max(0, k.steps - 1)
@@ -208,6 +211,10 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self.save_beside_button = gui.add_button("Save config beside the scene")
         self._wire()
 
+    def _slider(self, rng: Range, value: float) -> Any:
+        """A slider over `rng` (the one table of ranges), its value clamped into it."""
+        return self.server.gui.add_slider(rng.label, rng.low, rng.high, rng.step, rng.clamp(value))
+
     def _wire(self) -> None:
         for name, handle in self.sliders.items():
             handle.on_update(
@@ -224,7 +231,9 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         )
         self.cloud_upload.on_upload(lambda _: self._upload_cloud())
         self.show_shell.on_update(lambda _: self._run(self._draw_shell))
-        self.relevant_button.on_click(lambda _: self.mark_relevant(self.relevant_dropdown.value))
+        self.relevant_dropdown.on_update(
+            lambda _: self.choose_relevant(self.relevant_dropdown.value)
+        )
         self.add_attractor_button.on_click(lambda _: _ignore(self.add_attractor((0.5, 0, 0.15))))
         self.add_repeller_button.on_click(
             lambda _: _ignore(self.add_repeller((0.45, 0, 0.3), 0.05))
@@ -238,6 +247,9 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.record_button.on_click(lambda _: self._toggle_record())
         self.draw_button.on_click(lambda _: self._toggle_draw())
         self.path_upload.on_upload(lambda _: self._upload_path())
+        self.load_recording_button.on_click(
+            lambda _: self.load_recording(self.recording_dropdown.value)
+        )
         self.path_dropdown.on_update(lambda _: self.activate_path(self.path_dropdown.value))
         self.smooth_button.on_click(lambda _: self.transform_path(smooth))
         self.resample_button.on_click(lambda _: self.transform_path(resample))
@@ -275,11 +287,12 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             if handle.value != getattr(s.knobs, name):
                 handle.value = getattr(s.knobs, name)
         names = tuple(a.name for a in s.attractors) + tuple(r.name for r in s.repellers)
-        self.field_dropdown.options = names or ("(none)",)
-        paths = tuple(s.paths) or ("(none)",)
-        self.path_dropdown.options = paths
-        if s.active_path in s.paths:
-            self.path_dropdown.value = s.active_path
+        self.field_dropdown.options = names or (NONE,)
+        self.path_dropdown.options = (NONE, *s.paths)
+        active = s.active_path if s.active_path in s.paths else NONE
+        if self.path_dropdown.value != active:
+            self.path_dropdown.value = active
+        self.recording_dropdown.options = (NONE, *self.recording_names())
 
     # ------------------------------------------------------------------------------ scene
     def switch_scene(self, name: str, seed: int) -> None:
@@ -289,6 +302,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         with self.lock:
             self.session = replace(self.session, scene=name, scene_seed=seed, task_relevant=())
         self.user_cloud = None
+        self.relevant_dropdown.value = NONE  # the marks are the old scene's
         self._persist()
         self._run(self._load_scene_job)
 
@@ -296,13 +310,17 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         s = self.session
         if self.world is not None:
             self.world.close()
+        self.world = None  # a failed load leaves no closed world behind
+        self._remove_arrows(set(self._arrow_nodes))  # the old scene's; the preview redraws
         self.world = self._make_world(load_named(s.scene, s.scene_seed))
         self._field_cache = None
         self._capture()
         self._show_robot()
-        self.relevant_dropdown.options = ("(none)",) + tuple(
-            o.name for o in self.world.scene.objects
-        )
+        objects = tuple(o.name for o in self.world.scene.objects)
+        self.relevant_dropdown.options = (NONE, *objects)
+        marked = next((n for n in s.task_relevant if n in objects), NONE)
+        if self.relevant_dropdown.value != marked:
+            self.relevant_dropdown.value = marked
         self.server.scene.add_point_cloud(
             "/contacts", np.zeros((0, 3)), (255, 0, 0), point_size=0.02
         )
@@ -366,13 +384,21 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self._capture()
         self._compute_and_draw()
 
-    def mark_relevant(self, name: str) -> None:
+    def choose_relevant(self, name: str) -> None:
+        """The task-relevant object is `name`, or none ("(none)"): its points leave the field."""
+        relevant = () if name == NONE else (name,)
         with self.lock:
-            if name in ("(none)", *self.session.task_relevant):
-                return
-            relevant = (*self.session.task_relevant, name)
-        self.edit(task_relevant=relevant)
-        self._run(self._reload_cloud_job)
+            if relevant == self.session.task_relevant or name in self.session.task_relevant:
+                return  # (several marks from an older session stay until another is chosen)
+            self.edit(task_relevant=relevant)
+            self._run(self._reload_cloud_job)
+
+    def mark_relevant(self, name: str) -> None:
+        """A click on an object's points marks it (the dropdown shows it, and unmarks it)."""
+        if self.relevant_dropdown.value != name:
+            self.relevant_dropdown.value = name  # its on_update calls choose_relevant
+        else:
+            self.choose_relevant(name)
 
     def shell_points(self, spacing: float = 0.02) -> np.ndarray:
         """The barrier shell: grid points where the field's distance is d (± 1 cm)."""
@@ -409,6 +435,16 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         )
         self.preview = preview
         self._draw_preview()
+        if self._failed:  # working again: the error's status line has served
+            self._failed = False
+            self.status.content = "Ready."
+
+    def _worker_failed(self, error: Exception) -> None:
+        """Every failed worker request: a notification in each tab and the status line."""
+        message = f"{type(error).__name__}: {error}"
+        self._failed = True
+        self.status.content = f"**Failed**: {message}"
+        self.notify("Studio error", message, error=True)
 
     # ------------------------------------------------------------------------------ execution
     def _set_busy(self, busy: bool) -> None:
@@ -475,7 +511,15 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             config = from_json(json.loads(text), source)
             with self.lock:
                 session = self.session.with_config(config, source)
-        except (ConfigError, json.JSONDecodeError) as error:
+            problems = range_problems(session)  # what the sliders could not show
+            if problems:
+                raise ConfigError(
+                    f"{source}: " + "; ".join(problems) + ". Edit the file to import it."
+                )
+        except json.JSONDecodeError as error:
+            self.notify("Config not imported", f"{source}: not valid JSON ({error})", error=True)
+            return False
+        except ConfigError as error:
             self.notify("Config not imported", str(error), error=True)
             return False
         with self.lock:
@@ -494,10 +538,17 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         target = SCENES_DIR / f"{self.session.scene}{GUIDANCE_SUFFIX}"
         from energies.config import save
 
+        if target.exists():  # never over a file: the user decides what to keep
+            self.notify(
+                "Config not saved",
+                f"{target} exists already; rename or delete that file, then save again",
+                error=True,
+            )
+            return None
         try:
             save(self.session.guidance_config(), target)
-        except FileExistsError as error:
-            self.notify("Config not saved", str(error), error=True)
+        except FileExistsError:  # written by someone else in between
+            self.notify("Config not saved", f"{target} appeared meanwhile; try again", error=True)
             return None
         self.notify("Saved", str(target))
         return target

@@ -7,6 +7,7 @@ each in its own file; the attributes they use are declared here so each part rea
 from __future__ import annotations
 
 import threading
+from collections import deque
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ class StudioCore:
     cloud_ids: np.ndarray | None  # body id per cloud point (captured scenes only)
     preview: Preview | None
     report: str
+    notices: deque[tuple[str, str, bool]]  # (title, body, error) of the latest notifications
 
     def _run(self, job: Any) -> None:
         self.worker.submit(job)
@@ -55,6 +57,8 @@ class StudioCore:
         raise NotImplementedError
 
     def notify(self, title: str, body: str, error: bool = False) -> None:
+        """A notification in every open tab; errors also become the report."""
+        self.notices.append((title, body, error))
         for client in self.server.get_clients().values():
             client.add_notification(
                 title, body, color="red" if error else None, auto_close_seconds=8.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Any
 
@@ -39,13 +40,15 @@ class DrawingMixin(StudioCore):
     ghost: Any
     previews: int
     last_sent: float
+    _draw_lock: threading.RLock  # taken before server.atomic(), never inside it
+    _arrow_nodes: set[str]
 
     def _draw_preview(self) -> None:
         preview = self.preview
         if preview is None:
             return
         steps = len(preview.taus)
-        with self.server.atomic():
+        with self._draw_lock, self.server.atomic():
             self.step_slider.max = max(0, steps - 1)
             if self.step_slider.value > steps - 1:
                 self.step_slider.value = steps - 1
@@ -97,9 +100,12 @@ class DrawingMixin(StudioCore):
         self.ghost.update_cfg(np.concatenate([chunk[k, :7], [chunk[k, 7]]]))
 
     def _draw_step(self, preview: Preview | None = None) -> None:
-        preview = preview or self.preview
-        if preview is None:
-            return
+        with self._draw_lock:  # the step slider and the worker both draw
+            preview = preview or self.preview
+            if preview is not None:
+                self._draw_step_of(preview)
+
+    def _draw_step_of(self, preview: Preview) -> None:
         k = int(min(self.step_slider.value, len(preview.taus) - 1))
         scene = self.server.scene
         guided = preview.guided_paths[k]
@@ -127,6 +133,15 @@ class DrawingMixin(StudioCore):
                 head_radius=0.005,
                 head_length=0.01,
             )
+        self._remove_arrows(self._arrow_nodes - set(preview.gradients))
+        self._arrow_nodes = set(preview.gradients)
+
+    def _remove_arrows(self, names: set[str]) -> None:
+        """The arrows of terms gone from the guidance (a deleted field, an import, a new scene)."""
+        with self._draw_lock:
+            for name in names:
+                self.server.scene.remove_by_name(f"/arrows/{name}")
+            self._arrow_nodes -= names
 
     def _play(self) -> None:
         if self.preview is None:

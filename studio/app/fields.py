@@ -22,6 +22,7 @@ class FieldsMixin(StudioCore):
     field_size: Any
     field_orientation: Any
     drawing: list[np.ndarray] | None
+    draw_height: Any  # the slider: world z of drawn points
     _gizmos: dict[str, Any]
 
     def _unique(self, stem: str) -> str:
@@ -40,6 +41,8 @@ class FieldsMixin(StudioCore):
             )  # type: ignore[arg-type]
         self.edit(attractors=attractors)
         self._sync_fields()
+        self.field_dropdown.value = name  # the σ slider edits the new field
+        self._select_field()
         return name
 
     def add_repeller(self, centre: tuple[float, float, float], radius: float) -> str:
@@ -51,6 +54,8 @@ class FieldsMixin(StudioCore):
             )  # type: ignore[arg-type]
         self.edit(repellers=repellers)
         self._sync_fields()
+        self.field_dropdown.value = name  # the radius slider edits the new field
+        self._select_field()
         return name
 
     def move_field(self, name: str, position: tuple[float, float, float]) -> None:
@@ -144,11 +149,8 @@ class FieldsMixin(StudioCore):
             )
 
     def _on_click(self, event: Any) -> None:
-        if self.drawing is not None:
-            hit = self._ray_hit(event)
-            if hit is not None:
-                self.drawing.append(hit)
-                self._draw_paths(extra=np.array(self.drawing))
+        if self.drawing is not None:  # a drawn point lies at the height slider's z
+            self.draw_point(event.ray_origin, event.ray_direction)
             return
         mode = self.click_mode.value
         if mode == "does nothing":
@@ -165,6 +167,22 @@ class FieldsMixin(StudioCore):
             names = [n for n, b in self.world.bodies.items() if b == body]
             if names:
                 self.mark_relevant(names[0])
+
+    def draw_point(self, ray_origin: Any, ray_direction: Any) -> np.ndarray | None:
+        """While drawing: the point where the click ray crosses the plane z = the height slider
+        (so it lies under the cursor at that height), added to the path being drawn."""
+        if self.drawing is None or ray_origin is None or ray_direction is None:
+            return None
+        origin, direction = np.asarray(ray_origin, float), np.asarray(ray_direction, float)
+        if abs(direction[2]) < 1e-9:
+            return None  # a ray parallel to the plane never meets it
+        along = (float(self.draw_height.value) - origin[2]) / direction[2]
+        if along <= 0:
+            return None  # the plane lies behind the camera
+        point = origin + along * direction
+        self.drawing.append(point)
+        self._draw_paths(extra=np.array(self.drawing))
+        return point
 
     def _nearest_index(self, point: np.ndarray) -> int:
         return int(np.argmin(np.linalg.norm(self.cloud - point, axis=1)))

@@ -1,7 +1,9 @@
-"""The studio's wrist paths: recorded by dragging a gizmo, drawn by clicks, imported, edited."""
+"""The studio's wrist paths: recorded by dragging a gizmo, drawn by clicks, imported (a file, or
+one of recordings/), edited, saved to recordings/."""
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from pathlib import Path
@@ -15,9 +17,12 @@ from studio.app.drawing import segments
 from studio.app.state import WristTrack
 from studio.app.wrist_import import parse_wrist_file
 from studio.wrist_path import WristPath
+from studio.wrist_path import load as load_wrist_path
 from studio.wrist_path import save as save_wrist_path
 
 RECORD_HZ = 20.0  # wrist gizmo sampling rate while recording
+RECORDINGS_DIR = Path(__file__).resolve().parents[2] / "recordings"
+NAME = re.compile(r"[A-Za-z0-9_.-]+")  # a recording's file name, without .json
 
 
 class PathsMixin(StudioCore):
@@ -27,6 +32,7 @@ class PathsMixin(StudioCore):
     recording: list[tuple[float, np.ndarray]] | None
     drawing: list[np.ndarray] | None
     wrist_gizmo: Any
+    recording_dropdown: Any
     _drawn_paths: set[str]
 
     def _toggle_record(self) -> None:
@@ -105,10 +111,36 @@ class PathsMixin(StudioCore):
             return
         self.add_path(path.positions, path.timestamps, Path(file.name).stem)
 
-    def activate_path(self, name: str) -> None:
-        if name not in self.session.paths or name == self.session.active_path:
+    def recording_names(self) -> list[str]:
+        """The wrist paths in recordings/ (file names without .json)."""
+        return sorted(p.stem for p in RECORDINGS_DIR.glob("*.json"))
+
+    def load_recording(self, name: str) -> None:
+        """recordings/NAME.json becomes the active path (placed by its anchor, if it has one)."""
+        if name not in self.recording_names():
+            self.notify("Path not loaded", "choose a file of recordings/ first", error=True)
             return
-        self.edit(active_path=name)
+        try:
+            path = load_wrist_path(RECORDINGS_DIR / f"{name}.json")
+        except (ValueError, ConfigError) as error:
+            self.notify("Path not loaded", str(error), error=True)
+            return
+
+        def place() -> None:  # on the worker, which owns the world the anchor stands in
+            world = self.world
+            anchor = None
+            if path.anchor is not None and world is not None and path.anchor in world.bodies:
+                anchor = world.object_position(path.anchor)
+            self.add_path(path.placed(anchor), path.timestamps, name)
+
+        self._run(place)
+
+    def activate_path(self, name: str) -> None:
+        """`name` guides as the demo path; "(none)" leaves the guidance without one."""
+        active = name if name in self.session.paths else None
+        if active == self.session.active_path:
+            return
+        self.edit(active_path=active)
         self._draw_paths()
 
     def transform_path(self, how: Any) -> None:
@@ -124,16 +156,34 @@ class PathsMixin(StudioCore):
             self.notify("Nothing to save", "no active wrist path", error=True)
             return None
         track = self.session.paths[active]
-        target = Path(__file__).resolve().parents[2] / "recordings" / f"{name}.json"
+        if not NAME.fullmatch(name):
+            self.notify(
+                "Path not saved",
+                f"{name!r} is not a file name: use letters, digits, '-', '_' and '.'",
+                error=True,
+            )
+            return None
+        target = RECORDINGS_DIR / f"{name}.json"
+        if target.exists():  # never over a recording
+            self.notify(
+                "Path not saved",
+                f"recordings/{name}.json exists already; choose another name in 'Save as'",
+                error=True,
+            )
+            return None
         stamps = None if track.timestamps is None else np.array(track.timestamps)
         try:
             save_wrist_path(
                 WristPath(np.array(track.positions), stamps, scene=self.session.scene), target
             )
-        except (FileExistsError, ValueError) as error:
+        except FileExistsError:  # written by someone else in between
+            self.notify("Path not saved", f"recordings/{name}.json appeared; try again", error=True)
+            return None
+        except ValueError as error:
             self.notify("Path not saved", str(error), error=True)
             return None
         self.notify("Saved", str(target))
+        self._refresh_gui()  # the recordings dropdown lists it
         return target
 
     def delete_path(self, name: str) -> None:

@@ -9,8 +9,11 @@ marked task-relevant and the number of samples drawn.
 from __future__ import annotations
 
 import json
+import logging
 import os
+import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 from energies.config import (
@@ -26,6 +29,9 @@ from energies.config import (
 )
 from energies.sampler import SamplerSettings
 from energies.validation import ConfigError, JsonReader, Vec3, read_json_file
+from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, SAMPLES, Range
+
+log = logging.getLogger(__name__)
 
 SESSION_FORMAT = "omniguide.studio_session"
 SESSION_VERSION = 1
@@ -225,7 +231,64 @@ def session_from_json(data: Any, source: str) -> Session:
         paths=paths,
     )
     session = base.with_config(from_json(r.raw("guidance"), f"{source}: guidance"), source)
-    return replace(session, paths={**paths, **session.paths})
+    session = replace(session, paths={**paths, **session.paths})
+    session, notes = clamped(session)
+    for note in notes:
+        log.warning("%s: %s", source, note)
+    return session
+
+
+def _checked(session: Session) -> list[tuple[str, Range, float]]:
+    """(what, its range, its value) for every value of `session` that a slider shows."""
+    out: list[tuple[str, Range, float]] = [
+        (rng.label, rng, getattr(session.knobs, name)) for name, rng in KNOB_RANGES.items()
+    ]
+    out.append((SAMPLES.label, SAMPLES, session.samples))
+    out += [(f"{a.name} σ_S", FIELD_SIZE, a.sigma) for a in session.attractors]
+    out += [(f"{r.name} radius", FIELD_SIZE, r.radius) for r in session.repellers]
+    return out
+
+
+def range_problems(session: Session) -> list[str]:
+    """What in `session` lies outside the studio's slider ranges, one sentence each."""
+    return [
+        f"{what} = {value:g} is outside the studio's range [{rng.low:g}, {rng.high:g}]"
+        for what, rng, value in _checked(session)
+        if not rng.contains(value)
+    ]
+
+
+def clamped(session: Session) -> tuple[Session, list[str]]:
+    """`session` with every slider value moved into its range, and a note per value moved."""
+    notes = []
+    knobs = session.knobs
+    for name, rng in KNOB_RANGES.items():
+        value = getattr(knobs, name)
+        if not rng.contains(value):
+            knobs = replace(knobs, **{name: rng.clamp(value)})
+            notes.append(f"{rng.label} = {value:g} is outside [{rng.low:g}, {rng.high:g}]; clamped")
+    samples = session.samples
+    if not SAMPLES.contains(samples):
+        samples = int(SAMPLES.clamp(samples))
+        notes.append(f"samples = {session.samples} is outside [1, {SAMPLES.high:g}]; clamped")
+    attractors = tuple(
+        a if FIELD_SIZE.contains(a.sigma) else replace(a, sigma=FIELD_SIZE.clamp(a.sigma))
+        for a in session.attractors
+    )
+    repellers = tuple(
+        r if FIELD_SIZE.contains(r.radius) else replace(r, radius=FIELD_SIZE.clamp(r.radius))
+        for r in session.repellers
+    )
+    for old, new in zip(session.attractors, attractors, strict=True):
+        if old != new:
+            notes.append(f"{old.name} σ_S = {old.sigma:g} is outside the σ_S range; clamped")
+    for old, new in zip(session.repellers, repellers, strict=True):
+        if old != new:
+            notes.append(f"{old.name} radius = {old.radius:g} is outside its range; clamped")
+    fixed = replace(
+        session, knobs=knobs, samples=samples, attractors=attractors, repellers=repellers
+    )
+    return fixed, notes
 
 
 def save_session(session: Session, path: str | os.PathLike[str]) -> None:
@@ -234,3 +297,22 @@ def save_session(session: Session, path: str | os.PathLike[str]) -> None:
 
 def load_session(path: str | os.PathLike[str]) -> Session:
     return session_from_json(read_json_file(path), str(path))
+
+
+def open_session(path: str | os.PathLike[str]) -> Session:
+    """The session saved at `path`; a fresh one when there is none. A file that cannot be read
+    is set aside as NAME.bad-<timestamp> (never deleted) with a warning, so the studio starts."""
+    p = Path(path)
+    if not p.exists():
+        return Session()
+    try:
+        return load_session(p)
+    except (ConfigError, ValueError, OSError) as error:  # UnicodeDecodeError is a ValueError
+        aside = p.with_name(f"{p.name}.bad-{time.strftime('%Y%m%d-%H%M%S')}")
+        k = 1
+        while aside.exists():
+            aside = p.with_name(f"{p.name}.bad-{time.strftime('%Y%m%d-%H%M%S')}-{k}")
+            k += 1
+        p.rename(aside)
+        log.warning("%s; set aside as %s, starting a fresh session", error, aside)
+        return Session()

@@ -4,22 +4,31 @@ viser runs GUI callbacks on a thread pool, concurrently and out of order; heavy 
 rollouts) goes here instead. A request with a key replaces the waiting request of the same key
 (a preview replaces a stale preview), so while a slider is dragged no queue builds up: the worker
 finishes what it is doing, then takes the newest one. Requests without a key (execute, load a
-scene) are never dropped; all run in the order they were first submitted.
+scene) are never dropped; all run in the order they were first submitted. A request that raises
+does not stop the worker; `on_error` hears of it (the studio shows it), and `last_error` keeps
+its traceback.
 """
 
 from __future__ import annotations
 
 import itertools
+import logging
 import threading
 import traceback
 from collections.abc import Callable, Hashable
 from typing import Any
 
 Job = tuple[Callable[[], Any], Callable[[Any], None] | None]
+log = logging.getLogger(__name__)
 
 
 class LatestWorker:
-    def __init__(self, name: str = "studio-worker") -> None:
+    def __init__(
+        self,
+        name: str = "studio-worker",
+        on_error: Callable[[Exception], None] | None = None,
+    ) -> None:
+        self.on_error = on_error
         self._condition = threading.Condition()
         self._pending: dict[Hashable, Job] = {}  # insertion-ordered
         self._unique = itertools.count()
@@ -73,8 +82,14 @@ class LatestWorker:
                 if done is not None:
                     done(result)
                 self.last_error = None
-            except Exception:  # a failed request must not kill the worker
+            except Exception as error:  # a failed request must not kill the worker
                 self.last_error = traceback.format_exc()
+                log.error("%s: a request failed\n%s", self._thread.name, self.last_error)
+                if self.on_error is not None:
+                    try:
+                        self.on_error(error)
+                    except Exception:  # the report itself failed: keep the worker alive
+                        log.exception("%s: on_error failed", self._thread.name)
             finally:
                 with self._condition:
                     self._busy = False

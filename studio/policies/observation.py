@@ -37,7 +37,9 @@ def observe(world: World) -> np.ndarray:
         yaw = pb.getEulerFromQuaternion(quat)[2]
         slots[i] = (*pos, *(np.asarray(pos) - ee), math.cos(4 * yaw), math.sin(4 * yaw), 1.0)
     drawers = np.zeros(13)
-    if world.scene.task.kind == "drawer":
+    # a world rebuilt from an uploaded cloud has no cabinet: its slots stay 0, as a missing
+    # candidate's do
+    if world.scene.task.kind == "drawer" and world.scene.task.target in world.bodies:
         top, bottom = world.handle_position("top"), world.handle_position("bottom")
         drawers[:12] = np.concatenate([top, top - ee, bottom, bottom - ee])
         drawers[12] = 1.0

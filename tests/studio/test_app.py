@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import logging
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -56,7 +60,7 @@ def test_session_file_round_trip_keeps_what_a_config_does_not():
     assert (back.scene, back.scene_seed, back.samples) == ("tabletop", 3, 6)
     assert back.task_relevant == ("red_cube",) and set(back.paths) == {"p", "q"}
     bad = session.to_json()
-    bad["guidance"]["version"] = 2
+    bad["guidance"]["version"] = 999  # no build reads it
     with pytest.raises(ConfigError, match="version"):
         session_from_json(bad, "<test>")
 
@@ -191,8 +195,11 @@ def test_slider_changes_resample_and_persist(app):
 def test_bad_config_import_leaves_the_session_as_it_was(app):
     before = app.session
     assert not app.import_config_text('{"format": "omniguide.guidance", "version": 7}', "x.json")
+    assert app.session == before
+    assert app.report.startswith("Config not imported: x.json") and "version" in app.report
     assert not app.import_config_text("{not json", "y.json")
-    assert app.session == before and "version" not in app.report or "Config" in app.report
+    assert app.session == before
+    assert app.report.startswith("Config not imported: y.json: not valid JSON")
 
 
 def test_import_of_an_export_restores_it(app):
@@ -259,6 +266,7 @@ def test_config_saved_beside_the_scene_is_no_scene(app, tmp_path, monkeypatch):
     assert target == tmp_path / "tabletop.guidance.json"
     assert load(target) == app.session.guidance_config()
     assert app.save_beside_scene() is None  # never over an existing file
+    assert "rename or delete that file" in app.report and "overwrite" not in app.report
     assert scenes.shipped_scenes() == ["tabletop"]
 
 
@@ -337,8 +345,291 @@ def test_command_line_scene_overrides_the_saved_one(app):
             assert again.worker.wait_idle(120)
             assert again.session.scene == "single_pick"
             assert again.world.scene.name == "single_pick"
-            assert again.session.attractors == app.session.attractors  # the rest is kept
+            assert app.session.repellers  # (added above) so that keeping them says something
+            assert replace(again.session, scene=app.session.scene) == app.session  # the rest kept
         finally:
             again.close()
     finally:
         server.stop()
+
+
+# ----------------------------------------------------------------------------- issue 11
+CONFIGS = sorted(
+    (Path(__file__).resolve().parents[2] / "studio" / "eval" / "configs").glob("*.json")
+)
+
+
+@contextmanager
+def _studio(policy, session_path, **options):
+    """A second studio on its own server, closed afterwards."""
+    from studio.app.app import StudioApp
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        studio = StudioApp(server, policy, session_path=session_path, **options)
+        try:
+            assert studio.worker.wait_idle(120)
+            yield studio
+        finally:
+            studio.close()
+    finally:
+        server.stop()
+
+
+class _BreakingPolicy:
+    """The bundled policy until `broken` is set; then it raises, as a remote VLA can."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.broken = inner, False
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def velocity(self, *args, **kwargs):
+        if self.broken:
+            raise RuntimeError("the policy server went away")
+        return self.inner.velocity(*args, **kwargs)
+
+
+def test_every_shipped_config_fits_the_sliders_and_survives_a_restart(app, tmp_path):
+    assert len(CONFIGS) >= 4
+    session_path = tmp_path / "session.json"
+    with _studio(app.policy, session_path) as first:
+        for path in CONFIGS:
+            assert first.import_config_text(path.read_text(), path.name), first.report
+        collision = CONFIGS[[p.name for p in CONFIGS].index("collision.json")]
+        assert first.import_config_text(collision.read_text(), collision.name)
+        assert first.session.knobs.clip == 60.0
+    with _studio(app.policy, session_path) as again:  # it used to refuse to start
+        assert again.session.knobs.clip == 60.0
+        assert again.sliders["clip"].value == 60.0
+        assert again.sliders["clip"].max >= 60.0
+
+
+def test_sliders_and_session_reader_share_one_table_of_ranges(app):
+    from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, SAMPLES
+
+    for name, rng in KNOB_RANGES.items():
+        handle = app.sliders[name]
+        assert (handle.min, handle.max, handle.step) == (rng.low, rng.high, rng.step), name
+    assert (app.samples_slider.min, app.samples_slider.max) == (SAMPLES.low, SAMPLES.high)
+    assert (app.field_size.min, app.field_size.max) == (FIELD_SIZE.low, FIELD_SIZE.high)
+
+
+def test_an_import_out_of_the_sliders_range_is_refused_with_the_range(app):
+    config = replace(app.session, knobs=replace(app.session.knobs, clip=500.0)).guidance_config()
+    before = app.session
+    assert not app.import_config_text(json.dumps(config.to_json()), "wide.json")
+    assert app.session == before
+    assert "wide.json: clip α = 500 is outside the studio's range [0.1, 100]" in app.report
+
+
+def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(app, tmp_path, caplog):
+    session = Session(
+        attractors=(Attractor("far", (0.5, 0.0, 0.2), sigma=2.0),),
+        knobs=Knobs(clip=500.0, steps=80, barrier=0.15),
+        samples=40,
+    )
+    path = tmp_path / "session.json"
+    path.write_text(json.dumps(session.to_json()))
+    with caplog.at_level(logging.WARNING), _studio(app.policy, path) as studio:
+        assert studio.session.knobs.clip == 100.0 and studio.sliders["clip"].value == 100.0
+        assert studio.session.knobs.steps == 30 and studio.sliders["steps"].value == 30
+        assert studio.session.samples == 16 and studio.samples_slider.value == 16
+        assert studio.session.attractors[0].sigma == 0.5
+        assert studio.session.knobs.barrier == 0.15  # what was in range is kept
+    warned = " ".join(r.getMessage() for r in caplog.records if r.levelno == logging.WARNING)
+    assert "clip α = 500 is outside [0.1, 100]; clamped" in warned
+    assert "steps = 80" in warned and "samples = 40" in warned and "far σ_S" in warned
+
+
+def test_a_corrupt_session_file_is_set_aside_and_the_studio_starts_fresh(app, tmp_path, caplog):
+    path = tmp_path / "session.json"
+    corrupt = b'\xff\xfe{"format": "omniguide.studio_session", trunc'
+    path.write_bytes(corrupt)
+    with caplog.at_level(logging.WARNING), _studio(app.policy, path) as studio:
+        assert studio.session == Session()
+        kept = list(tmp_path.glob("session.json.bad-*"))
+        assert len(kept) == 1 and kept[0].read_bytes() == corrupt  # never deleted
+    assert any("set aside" in r.getMessage() for r in caplog.records)
+    path.write_text('{"format": "omniguide.studio_session", "version": 1}')  # valid JSON, bad
+    with _studio(app.policy, path) as studio:
+        assert studio.session == Session()
+    assert len(list(tmp_path.glob("session.json.bad-*"))) == 2
+
+
+def test_a_cloud_in_the_drawer_scene_keeps_previews_running(app):
+    app.switch_scene("drawer", 0)
+    assert app.worker.wait_idle(120) and app.worker.last_error is None
+    wall = np.random.default_rng(4).uniform([0.6, -0.3, 0.0], [0.7, 0.3, 0.5], (3000, 3))
+    before = app.previews
+    app.set_cloud(prepare_cloud(Cloud(wall.astype(np.float32), np.zeros((3000, 3), np.uint8)), "w"))
+    assert app.worker.wait_idle(120)
+    assert app.worker.last_error is None  # it used to be KeyError: 'cabinet'
+    assert "cabinet" not in app.world.bodies and app.previews > before
+    app.set_knob("barrier", 0.12)  # and the next slider change still previews
+    assert app.worker.wait_idle(60) and app.previews > before + 1
+    app.switch_scene("tabletop", 0)
+    assert app.worker.wait_idle(120) and app.worker.last_error is None
+
+
+def test_a_worker_error_becomes_a_notification_and_the_status_line(app):
+    broken = _BreakingPolicy(app.policy)
+    app.policy = broken
+    try:
+        app.request_preview()
+        assert app.worker.wait_idle(60)
+        broken.broken = True
+        app.set_knob("barrier", 0.13)  # a preview that fails
+        assert app.worker.wait_idle(60)
+        assert app.notices[-1] == (
+            "Studio error",
+            "RuntimeError: the policy server went away",
+            True,
+        )
+        assert "RuntimeError: the policy server went away" in app.status.content
+        app.rollout(2)  # the first chunk runs, the re-plan for the second fails
+        assert app.status.content.startswith("Rollout of 2 chunks")
+        assert app.worker.wait_idle(120)
+        assert "Rollout" not in app.status.content and "the policy server" in app.status.content
+        assert not app.execute_button.disabled and not app.rollout_button.disabled
+        assert not app.scene_dropdown.disabled
+        broken.broken = False
+        app.set_knob("barrier", 0.14)  # working again: the error's status line goes
+        assert app.worker.wait_idle(60) and app.status.content == "Ready."
+    finally:
+        app.policy = broken.inner
+    assert app.worker.wait_idle(60)
+
+
+def test_arrows_of_removed_terms_leave_the_scene(app):
+    scene = app.server.scene
+    without = app.session.guidance_config().to_json()
+    name = app.add_attractor((0.5, 0.1, 0.15))
+    assert app.worker.wait_idle(60)
+    assert scene.get_handle_by_name(f"/arrows/{name}") is not None
+    app.delete_field(name)
+    assert app.worker.wait_idle(60)
+    assert scene.get_handle_by_name(f"/arrows/{name}") is None
+    assert scene.get_handle_by_name("/arrows/collision") is not None  # the others stay
+    name = app.add_attractor((0.5, 0.1, 0.15))
+    assert app.worker.wait_idle(60)
+    assert app.import_config_text(json.dumps(without), "without.json")
+    assert app.worker.wait_idle(60)
+    assert scene.get_handle_by_name(f"/arrows/{name}") is None
+    path = app.add_path(np.array([[0.3, 0.0, 0.4], [0.5, 0.0, 0.3]]), None, "gone")
+    assert app.worker.wait_idle(60)
+    assert scene.get_handle_by_name(f"/arrows/demo:{path}") is not None
+    app.delete_path(path)
+    app.switch_scene("single_pick", 0)
+    assert app.worker.wait_idle(120)
+    assert scene.get_handle_by_name(f"/arrows/demo:{path}") is None
+    app.switch_scene("tabletop", 0)
+    assert app.worker.wait_idle(120)
+    assert scene.get_handle_by_name(f"/arrows/demo:{path}") is None
+
+
+def test_active_path_shows_none_after_an_import_without_one(app):
+    without = replace(app.session, paths={}, active_path=None).guidance_config().to_json()
+    name = app.add_path(np.array([[0.3, 0.1, 0.4], [0.5, 0.1, 0.3]]), None, "kept")
+    assert app.worker.wait_idle(60) and app.path_dropdown.value == name
+    assert app.import_config_text(json.dumps(without), "without.json")
+    assert app.worker.wait_idle(60)
+    assert app.session.active_path is None and name in app.session.paths  # kept, not active
+    assert app.path_dropdown.value == "(none)"
+    assert not any(k.startswith("demo:") for k in app.preview.gradients)
+    app.path_dropdown.value = name  # chosen again, then unchosen in the dropdown
+    assert app.worker.wait_idle(60) and app.session.active_path == name
+    app.path_dropdown.value = "(none)"
+    assert app.worker.wait_idle(60) and app.session.active_path is None
+    app.delete_path(name)
+    assert app.worker.wait_idle(60)
+
+
+def test_recordings_are_offered_and_load_as_the_active_path(app):
+    from studio.app.paths import RECORDINGS_DIR
+    from studio.wrist_path import load
+
+    shipped = sorted(p.stem for p in RECORDINGS_DIR.glob("*.json"))
+    assert shipped and set(shipped) <= set(app.recording_dropdown.options)
+    app.recording_dropdown.value = shipped[0]
+    app.load_recording(app.recording_dropdown.value)  # what the Load button does
+    assert app.worker.wait_idle(60)
+    recorded = load(RECORDINGS_DIR / f"{shipped[0]}.json")
+    assert app.session.active_path == shipped[0] and app.path_dropdown.value == shipped[0]
+    # tabletop has no anchor object, so the path stays where it was recorded
+    assert np.allclose(app.session.paths[shipped[0]].positions, recorded.positions)
+    assert f"demo:{shipped[0]}" in app.preview.gradients
+    app.delete_path(shipped[0])
+    assert app.worker.wait_idle(60)
+
+
+def test_task_relevant_object_can_be_unmarked_and_resets_on_a_scene_switch(app):
+    app.switch_scene("tabletop", 0)
+    assert app.worker.wait_idle(120)
+    cube = app.world.bodies["red_cube"]
+    assert cube in app.cloud_ids and "(none)" in app.relevant_dropdown.options
+    app.relevant_dropdown.value = "red_cube"
+    assert app.worker.wait_idle(60)
+    assert app.session.task_relevant == ("red_cube",) and cube not in app.cloud_ids
+    app.relevant_dropdown.value = "(none)"  # unmarked: its points are obstacles again
+    assert app.worker.wait_idle(60)
+    assert app.session.task_relevant == () and cube in app.cloud_ids
+    app.relevant_dropdown.value = "red_cube"
+    assert app.worker.wait_idle(60)
+    app.switch_scene("single_pick", 0)  # also has a red_cube: the old mark must not stay
+    assert app.worker.wait_idle(120)
+    assert app.session.task_relevant == () and app.relevant_dropdown.value == "(none)"
+    assert app.world.bodies["red_cube"] in app.cloud_ids
+    app.switch_scene("tabletop", 0)
+    assert app.worker.wait_idle(120)
+
+
+def test_a_new_field_is_selected_so_the_size_slider_edits_it(app):
+    first = app.add_attractor((0.5, 0.2, 0.1))
+    second = app.add_repeller((0.45, -0.1, 0.3), 0.05)
+    assert app.field_dropdown.value == second and app.field_size.value == 0.05
+    app.field_size.value = 0.09
+    third = app.add_attractor((0.5, -0.2, 0.1))
+    assert app.field_dropdown.value == third
+    app.field_size.value = 0.33
+    assert app.worker.wait_idle(60)
+    sizes = {a.name: a.sigma for a in app.session.attractors}
+    sizes |= {r.name: r.radius for r in app.session.repellers}
+    assert (sizes[first], sizes[second], sizes[third]) == (0.2, 0.09, 0.33)
+    for name in (first, second, third):
+        app.delete_field(name)
+    assert app.worker.wait_idle(60)
+
+
+def test_drawn_points_lie_at_the_height_slider(app):
+    app.draw_height.value = 0.3
+    app._toggle_draw()
+    origin = np.array([1.4, -1.0, 0.9])
+    for target in ([0.5, 0.0, 0.0], [0.6, 0.2, 0.0], [0.4, 0.1, 0.1]):
+        direction = np.array(target) - origin
+        point = app.draw_point(origin, direction / np.linalg.norm(direction))
+        assert point is not None and point[2] == pytest.approx(0.3)
+        off = np.cross(point - origin, direction) / np.linalg.norm(direction)
+        assert np.linalg.norm(off) < 1e-9  # on the click ray: under the cursor
+    assert app.draw_point(origin, np.array([1.0, 0.0, 0.0])) is None  # parallel to the plane
+    app._toggle_draw()
+    assert app.worker.wait_idle(60)
+    track = app.session.paths[app.session.active_path]
+    assert len(track.positions) == 3 and all(p[2] == pytest.approx(0.3) for p in track.positions)
+    app.delete_path(app.session.active_path)
+    assert app.worker.wait_idle(60)
+
+
+def test_save_errors_give_gui_advice(app, tmp_path, monkeypatch):
+    import studio.app.paths as paths
+
+    monkeypatch.setattr(paths, "RECORDINGS_DIR", tmp_path)
+    name = app.add_path(np.array([[0.3, 0.0, 0.4], [0.5, 0.0, 0.3]]), None, "advice")
+    assert app.save_path("mine") == tmp_path / "mine.json"
+    assert "mine" in app.recording_dropdown.options
+    assert app.save_path("mine") is None
+    assert "choose another name" in app.report and "overwrite" not in app.report
+    assert app.save_path("../escape") is None and not (tmp_path.parent / "escape.json").exists()
+    app.delete_path(name)
+    assert app.worker.wait_idle(60)
