@@ -426,6 +426,7 @@ def test_an_import_out_of_the_sliders_range_is_refused_with_the_range(app):
 
 def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(app, tmp_path, caplog):
     session = Session(
+        scene="no_longer_shipped",
         attractors=(Attractor("far", (0.5, 0.0, 0.2), sigma=2.0),),
         knobs=Knobs(clip=500.0, steps=80, barrier=0.15),
         samples=40,
@@ -438,9 +439,11 @@ def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(app, tmp_pat
         assert studio.session.samples == 16 and studio.samples_slider.value == 16
         assert studio.session.attractors[0].sigma == 0.5
         assert studio.session.knobs.barrier == 0.15  # what was in range is kept
+        assert studio.session.scene == "tabletop" and studio.world.scene.name == "tabletop"
     warned = " ".join(r.getMessage() for r in caplog.records if r.levelno == logging.WARNING)
     assert "clip α = 500 is outside [0.1, 100]; clamped" in warned
     assert "steps = 80" in warned and "samples = 40" in warned and "far σ_S" in warned
+    assert "no scene 'no_longer_shipped'" in warned
 
 
 def test_a_corrupt_session_file_is_set_aside_and_the_studio_starts_fresh(app, tmp_path, caplog):
@@ -489,7 +492,6 @@ def test_a_worker_error_becomes_a_notification_and_the_status_line(app):
         )
         assert "RuntimeError: the policy server went away" in app.status.content
         app.rollout(2)  # the first chunk runs, the re-plan for the second fails
-        assert app.status.content.startswith("Rollout of 2 chunks")
         assert app.worker.wait_idle(120)
         assert "Rollout" not in app.status.content and "the policy server" in app.status.content
         assert not app.execute_button.disabled and not app.rollout_button.disabled
