@@ -39,6 +39,7 @@ class Perception:
     points: np.ndarray  # (N, 3) the obstacle cloud for the field
     target: np.ndarray | None  # (3,) centre of the named object, None if not named or not seen
     target_pixels: int = 0  # how many pixels matched the named colour, all views together
+    target_box: tuple[np.ndarray, np.ndarray] | None = None  # lower, upper corners of its pixels
     timings: dict[str, float] = field(default_factory=dict)
 
 
@@ -82,17 +83,18 @@ def perceive(
     start = time.perf_counter()
     frames = render_all(world)
     colour = named_colour(instruction) if instruction else None
-    target, count, regions = None, 0, []
+    target, target_box, count, regions = None, None, 0, []
     if colour is not None:
         points = target_points(frames, colour)
         count = len(points)
         if count >= MIN_PIXELS:
             low, high = np.percentile(points, 2, axis=0), np.percentile(points, 98, axis=0)
             target = (low + high) / 2.0
+            target_box = (low, high)
             regions.append(Region(tuple(low - TARGET_MARGIN), tuple(high + TARGET_MARGIN)))
     floor = world.scene.table_centre[2] + world.scene.table_size[2] / 2.0 + TABLE_CLEARANCE
     lower = (bounds.lower[0], bounds.lower[1], max(bounds.lower[2], floor))
     box = Region(lower, bounds.upper)
     cloud = scene_cloud(world, voxel_size, remove_inside=regions, bounds=box, frames=frames)
     ms = (time.perf_counter() - start) * 1e3
-    return Perception(cloud.points, target, count, {"perception": ms})
+    return Perception(cloud.points, target, count, target_box, {"perception": ms})

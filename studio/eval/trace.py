@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 
 from energies.config import GuidanceConfig, write_atomically
-from studio.eval.conditions import GuidedPlanner, make_planner
+from studio.eval.conditions import make_planner
 from studio.eval.experiments import recording_path
+from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
 from studio.rollout import EXECUTE, run_episode
 from studio.scene import load_named

@@ -9,7 +9,7 @@ import torch
 from energies import JointPositionDecoder
 from energies.config import GuidanceConfig, load
 from studio.cli import main
-from studio.eval.conditions import CONDITIONS, GuidedPlanner, condition_config, make_planner
+from studio.eval.conditions import CONDITIONS, condition_config, make_planner
 from studio.eval.demodiffusion import DemoDiffusion, resample
 from studio.eval.experiments import (
     CONFIG_DIR,
@@ -20,6 +20,7 @@ from studio.eval.experiments import (
 )
 from studio.eval.recordings import human_drawer_path
 from studio.eval.runner import Trial, run_trial, run_trials, summarise
+from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe
 from studio.rollout import robot_model

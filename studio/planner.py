@@ -1,0 +1,196 @@
+"""The closed-loop guided planning step, in one place: eval, the studio and the benchmarks call it.
+
+Per re-plan: perceive (the scene's cameras: obstacle cloud and the instruction's target), take the
+neutral points out of the cloud (around the hand and the target), build the field, fill the
+perceived target into the attractor and orientation terms and the wrist path into the demo term,
+check the freeze zone, sample, and return the chunk in robot units. Between re-plans it is told
+what ran, to advance the demo path's progress.
+
+What comes from ground truth: the policy's own inputs, the table height for the support term,
+and the anchor object that places a recorded wrist path (the cabinet).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import torch
+
+from energies import sample
+from energies.config import (
+    AttractorTerm,
+    DemoPathTerm,
+    GuidanceConfig,
+    OrientationTerm,
+    TermConfig,
+    build_field,
+    build_guidance,
+)
+from energies.terms.demo_path import advance_progress
+from energies.zones import FreezeZone, box_distance, neutral_mask
+from studio.eval.perceive import Perception, perceive
+from studio.perception.cloud import Region
+from studio.policies.network import BasePolicy
+from studio.rollout import BasePlanner, Plan, robot_model
+from studio.world import World
+from studio.wrist_path import WristPath
+
+SEMANTIC = ("attractor", "orientation")
+# The attractor guides the reach; once the fingers close near the target it lets go, else it would
+# hold the hand down at the target's old place and forbid the lift.
+HOLD_DISTANCE = 0.04  # metres from the grasp point to the perceived target
+HOLD_OPENING = 0.03  # finger opening (m) below which the gripper is closing
+
+
+def table_top(world: World) -> float:
+    return float(world.scene.table_centre[2] + world.scene.table_size[2] / 2.0)
+
+
+def _anchor(world: World, path: WristPath | None) -> np.ndarray | None:
+    if path is None or path.anchor is None:
+        return None
+    return world.object_position(path.anchor)
+
+
+def _replan_record(
+    world: World, seen: Perception, field: Any, decoder: Any, result: Any, frozen: bool
+) -> dict[str, Any]:
+    """What one guided re-plan saw and did: for tracing a failing episode."""
+    with torch.no_grad():
+        chunk = decoder(result.actions)
+        clearance = (field(chunk.sphere_centres) - chunk.sphere_radii).amin(dim=-1)[0]
+    return {
+        "step": world.step_count,
+        "ee": world.ee_pose()[0].round(4).tolist(),
+        "target": None if seen.target is None else seen.target.round(4).tolist(),
+        "cloud_points": len(seen.points),
+        "frozen": frozen,
+        "energy": float(result.energy[0]),
+        "term_energies": {k: float(v[0]) for k, v in result.term_energies.items()},
+        "init_energies": None
+        if result.init_energies is None
+        else result.init_energies[0].round(decimals=3).tolist(),
+        "step_gradient_norms": [
+            float(s.action_gradient.flatten(1).norm(dim=-1)[0]) for s in result.trace
+        ],
+        "min_clearance_per_waypoint": clearance.round(decimals=4).tolist(),
+        "planned_ee": chunk.ee_pos[0].round(decimals=3).tolist(),
+    }
+
+
+class GuidedPlanner:
+    """A guidance config run closed loop (eval's init / denoise / full, the studio's rollout)."""
+
+    def __init__(
+        self, policy: BasePolicy, config: GuidanceConfig, path: WristPath | None = None
+    ) -> None:
+        self.policy, self.config, self.wrist = policy, config, path
+        self.kinds = {t.kind for t in config.terms}
+        self.progress = 0
+        demo = [t for t in config.terms if isinstance(t, DemoPathTerm)]
+        self.demo = demo[0] if demo else None
+        self.path: np.ndarray | None = None
+        self.robot = None
+        self.freeze = None if config.freeze is None else FreezeZone(**vars(config.freeze))
+        self.base = BasePlanner(policy, replace(config.sampler, init_selection=False))
+        self.records: list[dict[str, Any]] | None = None  # per re-plan details when tracing
+
+    def _terms(self, world: World, seen: Perception) -> tuple[TermConfig, ...]:
+        terms: list[TermConfig] = []
+        holding = False
+        if seen.target is not None:
+            grasp, _ = world.ee_pose()
+            near = np.linalg.norm(grasp - seen.target) < HOLD_DISTANCE
+            holding = bool(near and world.joint_state()[1] < HOLD_OPENING)
+        for t in self.config.terms:
+            if isinstance(t, (AttractorTerm, OrientationTerm)):
+                if seen.target is None or holding:
+                    continue  # nothing seen to attract to, or already holding it
+                t = replace(t, target=tuple(float(v) for v in seen.target))
+            elif isinstance(t, DemoPathTerm):
+                if self.path is None:
+                    continue
+                t = replace(t, path=tuple(map(tuple, self.path.tolist())), progress=self.progress)
+            terms.append(t)
+        return tuple(terms)
+
+    def _perceive(self, world: World) -> Perception:
+        semantic = bool(self.kinds & set(SEMANTIC))
+        if not (semantic or "collision" in self.kinds or self.freeze is not None):
+            return Perception(np.zeros((0, 3), np.float32), None)  # a demo path needs no camera
+        # The freeze zone needs the target even for a collision-only config.
+        named = semantic or self.freeze is not None
+        bounds = Region(self.config.field.lower, self.config.field.upper)
+        return perceive(
+            world,
+            bounds,
+            self.config.field.voxel_size,
+            world.scene.task.instruction if named else None,
+        )
+
+    def _obstacles(self, world: World, seen: Perception) -> np.ndarray:
+        """The perceived cloud less its neutral points (around the hand and the target)."""
+        neutral = self.config.neutral
+        grasp, _ = world.ee_pose()
+        closed = world.joint_state()[1] < HOLD_OPENING
+        radius = neutral.gripper_closed if closed else neutral.gripper_open
+        mask = neutral_mask(seen.points, grasp, radius, seen.target_box, neutral.target_border)
+        return seen.points[~mask]
+
+    def _frozen(self, world: World, seen: Perception) -> bool:
+        if self.freeze is None:
+            return False
+        distance = None
+        if seen.target_box is not None:
+            distance = box_distance(world.ee_pose()[0], *seen.target_box)
+        return self.freeze.update(distance)
+
+    def plan(self, world, context, decoder, generator) -> Plan:
+        if self.path is None:
+            if self.wrist is not None:  # the task's recording, placed with its anchor
+                self.path = self.wrist.placed(_anchor(world, self.wrist))
+            elif self.demo is not None:  # else the config's own path, as it is
+                self.path = np.array(self.demo.path, dtype=np.float64)
+        seen = self._perceive(world)
+        if self._frozen(world, seen):  # near the target: the policy's own grasp
+            plan = self.base.plan(world, context, decoder, generator)
+            plan.timings = {**seen.timings, **plan.timings}
+            if self.records is not None:
+                self.records.append({"step": world.step_count, "frozen": True})
+            return plan
+        start = time.perf_counter()
+        cloud = self._obstacles(world, seen) if "collision" in self.kinds else None
+        field = build_field(self.config, cloud if cloud is not None and len(cloud) else None)
+        field_ms = (time.perf_counter() - start) * 1e3
+        guidance = build_guidance(
+            replace(self.config, terms=self._terms(world, seen)), field, table_top(world)
+        )
+        tracing = self.records is not None
+        result = sample(
+            self.policy,
+            decoder,
+            guidance,
+            context,
+            1,
+            self.config.sampler,
+            generator,
+            trace=tracing,
+        )
+        timings = {**seen.timings, "field": field_ms, **result.timings}
+        if self.records is not None:
+            self.records.append(_replan_record(world, seen, field, decoder, result, False))
+        return Plan(self.policy.to_robot(result.actions[0], context).numpy(), timings)
+
+    def executed(self, world: World, actions: np.ndarray) -> None:
+        if self.path is None or len(actions) == 0:
+            return
+        if self.robot is None:
+            self.robot = robot_model(world.scene)
+        ee = self.robot.forward(torch.as_tensor(actions[:, :7], dtype=torch.float32)).ee_pos
+        path = torch.as_tensor(self.path, dtype=torch.float32)
+        window = self.demo.window if self.demo is not None else None
+        alignment = self.demo.alignment if self.demo is not None else "paper"
+        self.progress = advance_progress(path, ee, self.progress, window, alignment)
