@@ -394,7 +394,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self._run(self._reload_cloud_job)
 
     def mark_relevant(self, name: str) -> None:
-        """A click on an object's points marks it (the dropdown shows it, and unmarks it)."""
+        """A click on an object's points marks it; the dropdown shows it ("(none)" unmarks)."""
         if self.relevant_dropdown.value != name:
             self.relevant_dropdown.value = name  # its on_update calls choose_relevant
         else:
@@ -495,6 +495,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             bodies = sorted({ct.body for ct in contacts})
             safety = "safe" if safe else "contact with " + ", ".join(bodies)
             self.report = f"success: {'yes' if success else 'no'}; safety: {safety}"
+            self._failed = False  # the report replaces an earlier error's status line
             self.status.content = self.report
             self._compute_and_draw()
         finally:
