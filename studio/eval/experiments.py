@@ -30,7 +30,8 @@ class Experiment:
     sweep: tuple[float, ...] = ()  # collision weights, for the sensitivity sweep
 
 
-SENSITIVITY_WEIGHTS = tuple(float(w) for w in np.geomspace(1e-3, 10.0, 9))
+# Around the shipped λ_C = 10 (paper clip: per waypoint, per term, α = 1), a decade below to one above.
+SENSITIVITY_WEIGHTS = tuple(float(w) for w in np.geomspace(0.1, 100.0, 7))
 
 EXPERIMENTS = {
     e.name: e
