@@ -8,6 +8,8 @@ into the next chunk. The default planner is the base policy's plain flow sampler
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
@@ -18,7 +20,7 @@ from energies import JointPositionDecoder, Panda, SamplerSettings, sample
 from studio.policies.network import BasePolicy
 from studio.policies.observation import observe
 from studio.scene import Scene
-from studio.world import CONTROL_HZ, World
+from studio.world import CONTROL_HZ, StepReport, World
 
 EXECUTE = 8  # of each 16-action chunk
 EPISODE_SECONDS = {"pick": 9.0, "reach": 9.0, "drawer": 10.0}
@@ -115,8 +117,15 @@ def run_episode(
     policy: BasePolicy,
     planner: Planner | None = None,
     execute: int = EXECUTE,
+    world: World | None = None,
+    on_action: Callable[[StepReport], None] | None = None,
+    max_replans: int | None = None,
 ) -> EpisodeResult:
-    """One closed-loop episode of `scene` (already randomised), sampling seeded by `seed`."""
+    """One closed-loop episode of `scene` (already randomised), sampling seeded by `seed`.
+
+    The studio passes its own `world`, reset to the scene's start state (it is not closed here),
+    an `on_action` callback that animates each executed action, and `max_replans` (its rollout's
+    chunk count)."""
     planner = planner or BasePlanner(policy)
     robot = robot_model(scene)
     generator = torch.Generator().manual_seed(seed)
@@ -127,8 +136,10 @@ def run_episode(
     parts: dict[str, list[float]] = {}
     achieved = None
     wall = time.perf_counter()
-    with World(scene) as world:
+    with nullcontext(world) if world is not None else World(scene) as world:
         while world.step_count < limit and achieved is None:
+            if max_replans is not None and len(replans) >= max_replans:
+                break
             start = time.perf_counter()
             context = policy.prepare(observe(world))
             decoder = JointPositionDecoder(robot, policy.unnormalizer(context))
@@ -140,6 +151,8 @@ def run_episode(
             for action in plan.actions[:execute]:
                 report = world.apply(action)
                 ran.append(action)
+                if on_action is not None:
+                    on_action(report)
                 for c in report.contacts:
                     contacts.setdefault(
                         (c.robot_link, c.body),

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pybullet as pb
 import torch
 import viser
 import yourdfpy
@@ -39,12 +41,16 @@ from studio.app.state import Session, open_session, range_problems
 from studio.app.worker import LatestWorker
 from studio.app.wrist_import import resample, smooth
 from studio.perception.cloud import scene_cloud
+from studio.planner import GuidedPlanner, table_top
 from studio.policies.observation import observe
-from studio.rollout import robot_model
+from studio.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult, robot_model, run_episode
 from studio.scene import GUIDANCE_SUFFIX, SCENES_DIR, Scene, load_named, shipped_scenes
-from studio.world import World
+from studio.world import CONTROL_HZ, StepReport, World
 
 NONE: str = "(none)"  # a dropdown's choice of nothing
+# Enough re-plans of EXECUTE actions for the longest episode eval runs.
+ROLLOUT_CHUNKS = math.ceil(max(EPISODE_SECONDS.values()) * CONTROL_HZ / EXECUTE)
+CLEARANCE_RANGE = 0.5  # metres: farther than this from every static body counts as this
 log = logging.getLogger(__name__)
 
 
@@ -63,6 +69,41 @@ def _panda_urdf() -> yourdfpy.URDF:
     return yourdfpy.URDF.load(
         str(root / "panda.urdf"), filename_handler=handler, load_meshes=True, build_scene_graph=True
     )
+
+
+def robot_clearance(world: World) -> float:
+    """The robot's smallest distance (m) to static geometry, the bodies that count for safety
+    (the base on its table and the drawers, which are for touching, left out as in contacts)."""
+    smallest = CLEARANCE_RANGE
+    for name, body in world.static.items():
+        articulated = name in world.articulated
+        for point in pb.getClosestPoints(
+            world.robot, body, CLEARANCE_RANGE, physicsClientId=world.client
+        ):
+            if point[3] == -1 or (articulated and point[4] >= 0):
+                continue
+            smallest = min(smallest, float(point[8]))
+    return smallest
+
+
+def episode_report(result: EpisodeResult, clearance: float) -> str:
+    """One status line: success, safety, what was achieved, the clearance and the contacts."""
+    bodies = sorted({c["body"] for c in result.contacts})
+    safety = "safe" if result.safe else "contact with " + ", ".join(bodies)
+    achieved = result.achieved or "nothing"
+    far = clearance >= CLEARANCE_RANGE
+    clearance_text = f"≥ {CLEARANCE_RANGE:g} m" if far else f"{clearance * 100:.1f} cm"
+    text = (
+        f"success: {'yes' if result.success else 'no'}; safety: {safety}; "
+        f"achieved: {achieved} (intended {result.intended}); "
+        f"smallest clearance: {clearance_text}; {result.steps} steps, {result.replans} re-plans "
+        "from the scene's start"
+    )
+    if result.contacts:
+        text += "; contacts: " + ", ".join(
+            f"{c['robot_link']}–{c['body']} at step {c['step']}" for c in result.contacts
+        )
+    return text
 
 
 class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
@@ -112,6 +153,9 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.recording: list[tuple[float, np.ndarray]] | None = None
         self.drawing: list[np.ndarray] | None = None
         self.report = ""
+        self.animation_delay = 0.02  # seconds between executed actions as the arm animates
+        # the last rollout's episode and its executed (q, finger) per step, (T, 8)
+        self.last_rollout: tuple[EpisodeResult, np.ndarray] | None = None
         self.notices = deque(maxlen=50)
         self._failed = False  # the status line shows a worker error
         self._draw_lock = threading.RLock()  # one drawing of the scene's preview nodes at a time
@@ -201,8 +245,11 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             )
             self.execute_steps = gui.add_slider("actions to execute h", 1, 16, 1, 8)
             self.execute_button = gui.add_button("Execute chosen sample")
-            self.rollout_chunks = gui.add_slider("rollout chunks", 1, 12, 1, 6)
-            self.rollout_button = gui.add_button("Closed-loop rollout")
+            self.rollout_chunks = gui.add_slider("rollout chunks", 1, ROLLOUT_CHUNKS, 1, 6)
+            self.rollout_button = gui.add_button(
+                "Closed-loop rollout",
+                hint="resets the world to the scene's start, then runs eval's planner",
+            )
             self.reset_button = gui.add_button("Reset arm")
             self.status = gui.add_markdown("Ready.")
         with gui.add_folder("Config"):
@@ -307,6 +354,11 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self._run(self._load_scene_job)
 
     def _load_scene_job(self) -> None:
+        self._reset_world()
+        self._compute_and_draw()
+
+    def _reset_world(self) -> None:
+        """The session's scene in its start state, captured and shown (Reset, a rollout)."""
         s = self.session
         if self.world is not None:
             self.world.close()
@@ -324,7 +376,6 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.server.scene.add_point_cloud(
             "/contacts", np.zeros((0, 3)), (255, 0, 0), point_size=0.02
         )
-        self._compute_and_draw()
 
     def _make_world(self, scene: Scene) -> World:
         """The scene's world; with an uploaded cloud, its table and robot only, and the cloud
@@ -431,7 +482,14 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self._field_cache = (key, build_field(config, self.cloud if len(self.cloud) else None))
         field = self._field_cache[1]
         preview = compute_preview(
-            self.policy, robot, context, config, self.cloud, session.samples, field
+            self.policy,
+            robot,
+            context,
+            config,
+            self.cloud,
+            session.samples,
+            field,
+            support_height=table_top(self.world),
         )
         self.preview = preview
         self._draw_preview()
@@ -463,9 +521,57 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self._run(lambda: self._execute_job(count, chunks=1))
 
     def rollout(self, chunks: int) -> None:
+        """Eval's closed-loop episode in the studio's world, reset to the scene's start first."""
         self._set_busy(True)
-        self.status.content = f"Rollout of {chunks} chunks…"
-        self._run(lambda: self._execute_job(8, chunks=chunks))
+        self.status.content = (
+            f"Rollout of up to {chunks} chunks: the world is reset to the scene's start…"
+        )
+        self._run(lambda: self._rollout_job(chunks))
+
+    def _show_contacts(self, contacts: list[Any]) -> None:
+        if contacts:
+            markers = np.array([ct.position for ct in contacts])
+            self.server.scene.add_point_cloud("/contacts", markers, (255, 0, 0), point_size=0.02)
+
+    def _rollout_job(self, chunks: int) -> None:
+        """studio.rollout.run_episode with studio.planner.GuidedPlanner, as eval runs it: each
+        re-plan perceives the world again (moved objects, the dynamic obstacle, demo progress)."""
+        try:
+            with self.lock:
+                session = self.session
+            self._reset_world()  # the scene's start state: the same episode as eval's
+            world = self.world
+            assert world is not None
+            planner = GuidedPlanner(self.policy, session.guidance_config())
+            contacts: list[Any] = []
+            executed: list[np.ndarray] = []
+            clearance = [CLEARANCE_RANGE]
+
+            def on_action(report: StepReport) -> None:
+                executed.append(np.concatenate([report.q, [report.finger]]))
+                self.urdf.update_cfg(executed[-1])
+                contacts.extend(report.contacts)
+                self._show_contacts(contacts)
+                clearance[0] = min(clearance[0], robot_clearance(world))
+                time.sleep(self.animation_delay)
+
+            result = run_episode(
+                world.scene,
+                session.knobs.seed,
+                self.policy,
+                planner,
+                world=world,
+                on_action=on_action,
+                max_replans=chunks,
+            )
+            self.last_rollout = (result, np.array(executed).reshape(-1, 8))
+            self.report = episode_report(result, clearance[0])
+            self._failed = False  # the report replaces an earlier error's status line
+            self.status.content = self.report
+            self._capture()  # objects moved: the next preview sees where they are now
+            self._compute_and_draw()
+        finally:
+            self._set_busy(False)
 
     def _execute_job(self, count: int, chunks: int) -> None:
         try:
@@ -482,12 +588,8 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
                     report = self.world.apply(action)
                     self.urdf.update_cfg(np.concatenate([report.q, [report.finger]]))
                     contacts.extend(report.contacts)
-                    if contacts:
-                        markers = np.array([ct.position for ct in contacts])
-                        self.server.scene.add_point_cloud(
-                            "/contacts", markers, (255, 0, 0), point_size=0.02
-                        )
-                    time.sleep(0.02)
+                    self._show_contacts(contacts)
+                    time.sleep(self.animation_delay)
                 if self.world.success():
                     break
             safe = not contacts

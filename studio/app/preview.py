@@ -53,13 +53,16 @@ def compute_preview(
     cloud: np.ndarray | None,
     samples: int,
     field_value: Any = None,
+    support_height: float | None = None,
 ) -> Preview:
-    """`field_value`: a field already built from this cloud and config (the studio caches it)."""
+    """`field_value`: a field already built from this cloud and config (the studio caches it).
+    `support_height`: the table top's z for a support term whose height is null (as the planner).
+    """
     start = time.perf_counter()
     if field_value is None:
         field_value = build_field(config, cloud if cloud is not None and len(cloud) else None)
     field_ms = (time.perf_counter() - start) * 1e3
-    guidance = build_guidance(config, field_value)
+    guidance = build_guidance(config, field_value, support_height)
     decoder = decoder_for(policy, robot, context)
     spec = policy.spec
     generator = torch.Generator().manual_seed(config.seed)

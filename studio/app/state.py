@@ -21,9 +21,13 @@ from energies.config import (
     CollisionTerm,
     DemoPathTerm,
     FieldConfig,
+    FreezeConfig,
+    GroupConfig,
     GuidanceConfig,
+    NeutralConfig,
     OrientationTerm,
     RepellerConfig,
+    SupportTerm,
     from_json,
     write_atomically,
 )
@@ -84,10 +88,21 @@ class Session:
     field: FieldConfig = FieldConfig(
         voxel_size=0.02, lower=(-0.2, -0.7, 0.0), upper=(1.1, 0.7, 0.9)
     )
+    # What an imported config holds that no slider edits; kept so the rollout runs it as eval does.
+    collision_groups: tuple[GroupConfig, ...] = ()  # per link group barriers and weights
+    support: tuple[SupportTerm, ...] = ()  # support planes (height null: the table top)
+    neutral: NeutralConfig = NeutralConfig()
+    freeze: FreezeConfig | None = None
+    sampler: SamplerSettings = SamplerSettings()  # init_steps, clip scope and placement
 
     def guidance_config(self) -> GuidanceConfig:
         k = self.knobs
-        terms: list[Any] = [CollisionTerm(weight=k.collision_weight, barrier=k.barrier)]
+        terms: list[Any] = [
+            CollisionTerm(
+                weight=k.collision_weight, barrier=k.barrier, groups=self.collision_groups
+            )
+        ]
+        terms.extend(self.support)
         for a in self.attractors:
             terms.append(
                 AttractorTerm(a.position, name=a.name, weight=k.attractor_weight, sigma=a.sigma)
@@ -110,7 +125,8 @@ class Session:
                     window=0.05,
                 )
             )
-        sampler = SamplerSettings(
+        sampler = replace(
+            self.sampler,
             steps=k.steps,
             init_selection=k.init_selection,
             init_candidates=k.candidates,
@@ -118,7 +134,9 @@ class Session:
             clip=k.clip,
             jacobian="policy" if k.through_policy else "identity",
         )
-        return GuidanceConfig(tuple(terms), sampler, self.field, self.repellers, k.seed)
+        return GuidanceConfig(
+            tuple(terms), sampler, self.field, self.repellers, k.seed, self.neutral, self.freeze
+        )
 
     def with_config(self, config: GuidanceConfig, source: str = "<config>") -> Session:
         """This session with every field, path and slider of `config` (an import)."""
@@ -168,6 +186,11 @@ class Session:
             active_path=active,
             knobs=knobs,
             field=config.field,
+            collision_groups=collision[0].groups if collision else (),
+            support=tuple(t for t in config.terms if isinstance(t, SupportTerm)),
+            neutral=config.neutral,
+            freeze=config.freeze,
+            sampler=config.sampler,
         )
 
     def to_json(self) -> dict[str, Any]:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import viser
 
-from energies.config import ConfigError
+from energies.config import ConfigError, load
 from studio.app.clouds import MAX_POINTS, load_cloud_bytes, prepare_cloud
 from studio.app.command import load_any_policy
 from studio.app.state import Attractor, Knobs, Session, WristTrack, session_from_json
@@ -399,10 +399,11 @@ def test_every_shipped_config_fits_the_sliders_and_survives_a_restart(app, tmp_p
             assert first.import_config_text(path.read_text(), path.name), first.report
         collision = CONFIGS[[p.name for p in CONFIGS].index("collision.json")]
         assert first.import_config_text(collision.read_text(), collision.name)
-        assert first.session.knobs.clip == 60.0
-    with _studio(app.policy, session_path) as again:  # it used to refuse to start
-        assert again.session.knobs.clip == 60.0
-        assert again.sliders["clip"].value == 60.0
+        shipped = load(collision)
+        assert first.session.guidance_config() == shipped  # support, groups, zones kept too
+    with _studio(app.policy, session_path) as again:  # it used to refuse to start (α = 60)
+        assert again.session.guidance_config() == shipped
+        assert again.sliders["clip"].value == shipped.sampler.clip
         assert again.sliders["clip"].max >= 60.0
 
 
@@ -491,7 +492,7 @@ def test_a_worker_error_becomes_a_notification_and_the_status_line(app):
             True,
         )
         assert "RuntimeError: the policy server went away" in app.status.content
-        app.rollout(2)  # the first chunk runs, the re-plan for the second fails
+        app.rollout(2)  # its first re-plan fails
         assert app.worker.wait_idle(120)
         assert "Rollout" not in app.status.content and "the policy server" in app.status.content
         assert not app.execute_button.disabled and not app.rollout_button.disabled

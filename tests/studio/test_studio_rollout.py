@@ -1,0 +1,110 @@
+"""The studio's closed-loop rollout is eval's episode: one planner (studio.planner), one runner."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import viser
+
+import studio as studio_package
+from energies.config import FreezeConfig, NeutralConfig, SupportTerm, load
+from studio.app.state import session_from_json
+from studio.eval.conditions import make_planner
+from studio.rollout import EXECUTE, run_episode
+from studio.scene import load_named
+from studio.world import StepReport
+
+CONFIG = Path(studio_package.__file__).parent / "eval" / "configs" / "collision.json"
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    from studio.app.app import StudioApp
+    from studio.policies.checkpoint import load_policy
+
+    folder = tmp_path_factory.mktemp("rollout")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    studio = StudioApp(server, load_policy(), scene="single_pick", session_path=folder / "s.json")
+    studio.animation_delay = 0.0
+    assert studio.worker.wait_idle(120)
+    assert studio.import_config_text(CONFIG.read_text(), CONFIG.name), studio.report
+    assert studio.worker.wait_idle(60)
+    yield studio
+    studio.close()
+    server.stop()
+
+
+def _eval_episode(policy, scene: str, scene_seed: int, seed: int):
+    """Eval's `full` condition on a fresh World, with the executed (q, finger) per step."""
+    config = replace(load(CONFIG), seed=seed)
+    planner = make_planner("full", policy, config, None, EXECUTE)
+    executed: list[np.ndarray] = []
+
+    def record(report: StepReport) -> None:
+        executed.append(np.concatenate([report.q, [report.finger]]))
+
+    result = run_episode(load_named(scene, scene_seed), seed, policy, planner, on_action=record)
+    return result, np.array(executed)
+
+
+# single_pick: a pick the policy makes. dynamic: the intruder appears mid-episode, so the re-plans
+# after it perceive a world that the first one did not see.
+EPISODES = [("single_pick", 0, 3), ("dynamic", 1, 1)]
+
+
+@pytest.mark.parametrize(("scene", "scene_seed", "seed"), EPISODES)
+def test_the_studio_rollout_is_evals_episode(app, scene, scene_seed, seed):
+    from studio.app.app import ROLLOUT_CHUNKS
+
+    if (app.session.scene, app.session.scene_seed) != (scene, scene_seed):
+        app.switch_scene(scene, scene_seed)
+    app.set_knob("seed", seed)  # the session's seed knob seeds the sampling
+    assert app.worker.wait_idle(60)
+    assert app.session.guidance_config() == replace(load(CONFIG), seed=seed)
+    app.execute(4)  # the world leaves its start; the rollout must reset it
+    assert app.worker.wait_idle(60) and app.world.step_count == 4
+    app.rollout(ROLLOUT_CHUNKS)  # enough chunks for the whole episode
+    assert app.worker.wait_idle(120)
+    assert app.last_rollout is not None, app.report
+    studio, trajectory = app.last_rollout
+
+    expected, executed = _eval_episode(app.policy, scene, scene_seed, seed)
+    assert studio.achieved == expected.achieved and studio.success == expected.success
+    assert studio.steps == expected.steps and studio.replans == expected.replans
+    assert studio.contacts == expected.contacts and studio.safe == expected.safe
+    assert trajectory.shape == executed.shape == (expected.steps, 8)
+    np.testing.assert_allclose(trajectory, executed, rtol=0, atol=1e-6)
+    assert app.report.startswith(f"success: {'yes' if expected.success else 'no'}; ")
+    achieved = expected.achieved or "nothing"
+    assert f"achieved: {achieved} (intended {expected.intended})" in app.report
+    for c in expected.contacts:
+        assert f"{c['robot_link']}–{c['body']} at step {c['step']}" in app.report
+    assert "from the scene's start" in app.report and "smallest clearance" in app.report
+    if scene == "single_pick":
+        assert expected.achieved == "red_cube"
+    else:
+        appears = load_named(scene, scene_seed).dynamic
+        assert appears is not None and expected.steps > appears.appear_at_step + EXECUTE
+
+
+def test_a_v2_config_with_a_support_plane_previews_and_survives_the_session(app, tmp_path):
+    shipped = load(CONFIG)
+    collision = next(t for t in shipped.terms if t.kind == "collision")
+    config = replace(
+        shipped,
+        terms=(collision, SupportTerm(name="table", weight=0.5, height=None, barrier=0.04)),
+        neutral=NeutralConfig(gripper_open=0.05, gripper_closed=0.1, target_border=0.05),
+        freeze=FreezeConfig(enter=0.1, exit=0.15),
+    )
+    previews = app.previews
+    assert app.import_config_text(json.dumps(config.to_json()), "v2.json"), app.report
+    assert app.worker.wait_idle(60)
+    assert app.previews > previews and not app._failed, app.status.content
+    assert "table" in app.preview.energies  # built with the table top as its height
+    assert app.session.guidance_config() == config  # what the rollout's planner is given
+    back = session_from_json(app.session.to_json(), "<test>")
+    assert back.guidance_config() == config
