@@ -3,8 +3,29 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from importlib import metadata
 from pathlib import Path
+
+from studio.paths import HOME_ENV
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default (unless it is unset or a switch) and keeps epilogs' lines."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        unset = action.default is None or action.default is False  # 0 is a default to show
+        if unset or action.default == argparse.SUPPRESS or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
+def version() -> str:
+    try:
+        return metadata.version("omniguide")
+    except metadata.PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown (not installed)"
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -55,9 +76,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="omniguide",
         description="Guidance fields for flow-matching robot policies.",
+        formatter_class=HelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
+    parser.add_argument(
+        "--data-dir",
+        type=Path,
+        metavar="DIR",
+        help=f"user data directory: studio session, saved wrist paths and configs, eval results "
+        f"(default: ${HOME_ENV}, else ~/.omniguide)",
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    bench = commands.add_parser("bench", help="measure the cost of guidance (prints, writes JSON)")
+    bench = commands.add_parser(
+        "bench",
+        help="measure the cost of guidance (prints, writes JSON)",
+        formatter_class=HelpFormatter,
+    )
     bench.add_argument(
         "target",
         choices=["guidance", "policy", "studio"],
@@ -74,28 +108,43 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--policy", metavar="CHECKPOINT", help="policy: default the bundled one")
     bench.set_defaults(run=_bench)
 
-    train = commands.add_parser("train", help="generate demonstrations and train the base policy")
-    train.add_argument(
-        "--out", metavar="PATH", help="checkpoint to write (default: the bundled one)"
+    train = commands.add_parser(
+        "train",
+        help="generate demonstrations and train the base policy",
+        formatter_class=HelpFormatter,
     )
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--iterations", type=int, default=160_000)
+    train.add_argument(
+        "--out",
+        metavar="PATH",
+        help="checkpoint to write (default: the bundled one in a checkout, from an install "
+        "DATA_DIR/checkpoints/base_policy.pt)",
+    )
+    train.add_argument("--seed", type=int, default=0, help="demonstration and training seed")
+    train.add_argument("--iterations", type=int, default=160_000, help="training iterations")
     train.add_argument("--scale", type=float, default=1.0, help="multiply the demonstration counts")
     train.add_argument("--workers", type=int, default=2, help="processes for the demonstrations")
     train.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint")
     train.set_defaults(run=_train)
 
-    capture = commands.add_parser("capture", help="render a scene's cameras and write its cloud")
-    capture.add_argument("--scene", required=True, help="a shipped scene name (scenes/NAME.json)")
-    capture.add_argument("--seed", type=int, default=0)
-    capture.add_argument("--out", required=True, type=Path, metavar="FILE.ply")
+    capture = commands.add_parser(
+        "capture",
+        help="render a scene's cameras and write its cloud",
+        formatter_class=HelpFormatter,
+    )
+    capture.add_argument("--scene", required=True, help="a scene name (scenes/NAME.json)")
+    capture.add_argument("--seed", type=int, default=0, help="the scene's seed")
+    capture.add_argument(
+        "--out", required=True, type=Path, metavar="FILE.ply", help="the cloud to write"
+    )
     capture.add_argument("--voxel", type=float, default=0.01, help="down-sampling voxel (m)")
-    capture.add_argument("--overwrite", action="store_true")
+    capture.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     capture.set_defaults(run=_capture)
 
-    studio = commands.add_parser("studio", help="serve the guidance studio (Viser web app)")
-    studio.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
-    studio.add_argument("--port", type=int, default=8080)
+    studio = commands.add_parser(
+        "studio", help="serve the guidance studio (Viser web app)", formatter_class=HelpFormatter
+    )
+    studio.add_argument("--host", default="127.0.0.1", help="bind address")
+    studio.add_argument("--port", type=int, default=8080, help="port (0: any free one)")
     studio.add_argument(
         "--scene", help="a shipped scene name (default: the saved session's, else tabletop)"
     )
@@ -107,14 +156,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--policy", metavar="CHECKPOINT|module:factory", help="default: the bundled policy"
     )
     studio.add_argument(
-        "--session", metavar="FILE", help="session file (default ~/.omniguide/studio_session.json)"
+        "--session", metavar="FILE", help="session file (default DATA_DIR/studio_session.json)"
     )
     studio.set_defaults(run=_studio)
 
+    from studio.eval.command import add_arguments, epilog
+
     evaluate = commands.add_parser(
-        "eval", help="closed-loop evaluation: the paper's experiments, side by side"
+        "eval",
+        help="closed-loop evaluation: the paper's experiments, side by side",
+        description="Closed-loop evaluation in PyBullet: an experiment, or a task under chosen\n"
+        "conditions; writes results.json, results.md and rates.png to --out.",
+        epilog=epilog(),
+        formatter_class=HelpFormatter,
     )
-    from studio.eval.command import add_arguments
 
     add_arguments(evaluate)
     evaluate.set_defaults(run=_eval)
@@ -124,6 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
+    if args.data_dir is not None:  # the environment carries it to eval's worker processes too
+        os.environ[HOME_ENV] = str(args.data_dir.expanduser().resolve())
     if getattr(args, "repeats", 1) < 1:
         print("omniguide: --repeats must be >= 1", file=sys.stderr)
         return 2

@@ -43,10 +43,10 @@ from pathlib import Path
 from typing import Literal
 
 from energies.validation import ConfigError, JsonReader, Vec3, read_json_file
+from studio import paths
 
 FORMAT = "omniguide.scene"
 VERSION = 1
-SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"
 ASSET_URDF_DIR = Path(__file__).resolve().parent / "assets" / "urdf"
 
 Role = Literal["obstacle", "furniture", "candidate", "target", "articulated"]
@@ -387,13 +387,15 @@ GUIDANCE_SUFFIX = ".guidance.json"  # a guidance config saved beside its scene, 
 
 
 def shipped_scenes() -> list[str]:
-    return sorted(p.stem for p in SCENES_DIR.glob("*.json") if not p.name.endswith(GUIDANCE_SUFFIX))
+    """The scene names: the user's scenes folder's and the shipped ones (studio.paths)."""
+    return paths.names("scenes", ".json", exclude=GUIDANCE_SUFFIX)
 
 
 def load_named(name: str, seed: int | None = None) -> Scene:
-    """A shipped scene by name (scenes/NAME.json), randomised by `seed` when given."""
-    path = SCENES_DIR / f"{name}.json"
-    if not path.is_file():
+    """A scene by name (NAME.json in the user's scenes folder, else the shipped scenes/),
+    randomised by `seed` when given."""
+    path = paths.find("scenes", f"{name}.json") if name in shipped_scenes() else None
+    if path is None:
         raise ConfigError(f"no scene {name!r}; shipped scenes are {shipped_scenes()}")
     scene = load(path)
     return scene if seed is None else scene.randomised(seed)

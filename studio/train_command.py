@@ -7,6 +7,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from studio import paths
 from studio.demos import DEFAULT_MIX, generate
 from studio.policies.checkpoint import BUNDLED, save_policy
 from studio.policies.train import TrainSettings, summary, train
@@ -15,7 +16,9 @@ from studio.policies.train import TrainSettings, summary, train
 def main(
     out: str | None, seed: int, iterations: int, scale: float, workers: int, overwrite: bool
 ) -> int:
-    target = Path(out) if out else BUNDLED
+    # A checkout's bundled checkpoint is the source; an install never writes into its package.
+    default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
+    target = Path(out) if out else default
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
     mix = {name: max(1, round(count * scale)) for name, count in DEFAULT_MIX.items()}

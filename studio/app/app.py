@@ -40,11 +40,12 @@ from studio.app.ranges import DRAW_HEIGHT, FIELD_SIZE, KNOB_RANGES, SAMPLES, Ran
 from studio.app.state import Session, open_session, range_problems
 from studio.app.worker import LatestWorker
 from studio.app.wrist_import import resample, smooth
+from studio.paths import user_folder
 from studio.perception.cloud import scene_cloud
 from studio.planner import GuidedPlanner, table_top
 from studio.policies.observation import observe
 from studio.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult, robot_model, run_episode
-from studio.scene import GUIDANCE_SUFFIX, SCENES_DIR, Scene, load_named, shipped_scenes
+from studio.scene import GUIDANCE_SUFFIX, Scene, load_named, shipped_scenes
 from studio.world import CONTROL_HZ, StepReport, World
 
 NONE: str = "(none)"  # a dropdown's choice of nothing
@@ -638,7 +639,8 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.import_config_text(file.content.decode("utf-8", errors="replace"), file.name)
 
     def save_beside_scene(self) -> Path | None:
-        target = SCENES_DIR / f"{self.session.scene}{GUIDANCE_SUFFIX}"
+        # beside the scene in the user's scenes folder (studio.paths), never into the package
+        target = user_folder("scenes") / f"{self.session.scene}{GUIDANCE_SUFFIX}"
         from energies.config import save
 
         if target.exists():  # never over a file: the user decides what to keep

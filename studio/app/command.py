@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-SESSION = Path.home() / ".omniguide" / "studio_session.json"
+from studio import paths
 
 
 def load_any_policy(spec: str | None) -> Any:
@@ -52,7 +52,7 @@ def main(
         )
     chosen = load_any_policy(policy)
     server = viser.ViserServer(host=host, port=port, label="OmniGuide Studio")
-    app = StudioApp(server, chosen, scene, seed, cloud, session or SESSION)
+    app = StudioApp(server, chosen, scene, seed, cloud, session or paths.session_file())
     print(f"OmniGuide Studio on http://{host}:{server.get_port()} (Ctrl+C stops it)")
     try:
         server.sleep_forever()

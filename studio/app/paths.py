@@ -1,5 +1,6 @@
 """The studio's wrist paths: recorded by dragging a gizmo, drawn by clicks, imported (a file, or
-one of recordings/), edited, saved to recordings/."""
+a recording: the user's or a shipped one), edited, saved to the user's recordings folder
+(studio.paths)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from energies.config import ConfigError
+from studio import paths as data_paths
 from studio.app.core import StudioCore
 from studio.app.drawing import segments
 from studio.app.state import WristTrack
@@ -21,7 +23,6 @@ from studio.wrist_path import load as load_wrist_path
 from studio.wrist_path import save as save_wrist_path
 
 RECORD_HZ = 20.0  # wrist gizmo sampling rate while recording
-RECORDINGS_DIR = Path(__file__).resolve().parents[2] / "recordings"
 NAME = re.compile(r"[A-Za-z0-9_.-]+")  # a recording's file name, without .json
 
 
@@ -112,16 +113,18 @@ class PathsMixin(StudioCore):
         self.add_path(path.positions, path.timestamps, Path(file.name).stem)
 
     def recording_names(self) -> list[str]:
-        """The wrist paths in recordings/ (file names without .json)."""
-        return sorted(p.stem for p in RECORDINGS_DIR.glob("*.json"))
+        """The user's and the shipped recordings (file names without .json)."""
+        return data_paths.names("recordings")
 
     def load_recording(self, name: str) -> None:
-        """recordings/NAME.json becomes the active path (placed by its anchor, if it has one)."""
-        if name not in self.recording_names():
-            self.notify("Path not loaded", "choose a file of recordings/ first", error=True)
+        """Recording NAME (the user's, else the shipped one) becomes the active path (placed by its
+        anchor, if it has one)."""
+        found = data_paths.find("recordings", f"{name}.json")
+        if name not in self.recording_names() or found is None:
+            self.notify("Path not loaded", "choose a recording first", error=True)
             return
         try:
-            path = load_wrist_path(RECORDINGS_DIR / f"{name}.json")
+            path = load_wrist_path(found)
         except (ValueError, ConfigError) as error:
             self.notify("Path not loaded", str(error), error=True)
             return
@@ -163,11 +166,11 @@ class PathsMixin(StudioCore):
                 error=True,
             )
             return None
-        target = RECORDINGS_DIR / f"{name}.json"
-        if target.exists():  # never over a recording
+        target = data_paths.user_folder("recordings") / f"{name}.json"
+        if target.exists() or name in self.recording_names():  # never over or before a recording
             self.notify(
                 "Path not saved",
-                f"recordings/{name}.json exists already; choose another name in 'Save as'",
+                f"a recording {name!r} exists already; choose another name in 'Save as'",
                 error=True,
             )
             return None
@@ -177,7 +180,7 @@ class PathsMixin(StudioCore):
                 WristPath(np.array(track.positions), stamps, scene=self.session.scene), target
             )
         except FileExistsError:  # written by someone else in between
-            self.notify("Path not saved", f"recordings/{name}.json appeared; try again", error=True)
+            self.notify("Path not saved", f"{target} appeared; try again", error=True)
             return None
         except ValueError as error:
             self.notify("Path not saved", str(error), error=True)

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from energies.config import GuidanceConfig, load
+from studio import paths
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
-RECORDINGS_DIR = Path(__file__).resolve().parents[2] / "recordings"
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,9 @@ def default_config(task: str) -> GuidanceConfig:
 
 
 def recording_path(task: str, instruction_drawer: str | None) -> Path | None:
-    """The wrist path a task imitates: recordings/drawer_{top,bottom}.json for the drawer."""
+    """The wrist path a task imitates: drawer_{top,bottom}.json for the drawer, from the user's
+    recordings folder if it is there, else the shipped recordings/."""
     if task != "drawer" or instruction_drawer is None:
         return None
-    return RECORDINGS_DIR / f"drawer_{instruction_drawer}.json"
+    name = f"drawer_{instruction_drawer}.json"
+    return paths.find("recordings", name) or paths.recordings_dir() / name

@@ -255,19 +255,17 @@ def test_restart_restores_the_session(app):
 
 
 def test_config_saved_beside_the_scene_is_no_scene(app, tmp_path, monkeypatch):
-    import studio.app.app as module
     import studio.scene as scenes
     from energies.config import load
 
-    monkeypatch.setattr(module, "SCENES_DIR", tmp_path)
-    monkeypatch.setattr(scenes, "SCENES_DIR", tmp_path)
-    (tmp_path / "tabletop.json").write_text("{}")
+    monkeypatch.setenv("OMNIGUIDE_HOME", str(tmp_path))  # the user data directory, not the package
+    before = scenes.shipped_scenes()
     target = app.save_beside_scene()
-    assert target == tmp_path / "tabletop.guidance.json"
+    assert target == tmp_path / "scenes" / "tabletop.guidance.json"
     assert load(target) == app.session.guidance_config()
     assert app.save_beside_scene() is None  # never over an existing file
     assert "rename or delete that file" in app.report and "overwrite" not in app.report
-    assert scenes.shipped_scenes() == ["tabletop"]
+    assert scenes.shipped_scenes() == before
 
 
 def test_voxel_mesh_covers_every_point():
@@ -550,15 +548,15 @@ def test_active_path_shows_none_after_an_import_without_one(app):
 
 
 def test_recordings_are_offered_and_load_as_the_active_path(app):
-    from studio.app.paths import RECORDINGS_DIR
+    from studio.paths import recordings_dir
     from studio.wrist_path import load
 
-    shipped = sorted(p.stem for p in RECORDINGS_DIR.glob("*.json"))
+    shipped = sorted(p.stem for p in recordings_dir().glob("*.json"))
     assert shipped and set(shipped) <= set(app.recording_dropdown.options)
     app.recording_dropdown.value = shipped[0]
     app.load_recording(app.recording_dropdown.value)  # what the Load button does
     assert app.worker.wait_idle(60)
-    recorded = load(RECORDINGS_DIR / f"{shipped[0]}.json")
+    recorded = load(recordings_dir() / f"{shipped[0]}.json")
     assert app.session.active_path == shipped[0] and app.path_dropdown.value == shipped[0]
     # tabletop has no anchor object, so the path stays where it was recorded
     assert np.allclose(app.session.paths[shipped[0]].positions, recorded.positions)
@@ -625,14 +623,17 @@ def test_drawn_points_lie_at_the_height_slider(app):
 
 
 def test_save_errors_give_gui_advice(app, tmp_path, monkeypatch):
-    import studio.app.paths as paths
+    from studio.paths import recordings_dir
 
-    monkeypatch.setattr(paths, "RECORDINGS_DIR", tmp_path)
+    monkeypatch.setenv("OMNIGUIDE_HOME", str(tmp_path))  # saved paths go to the user's folder
     name = app.add_path(np.array([[0.3, 0.0, 0.4], [0.5, 0.0, 0.3]]), None, "advice")
-    assert app.save_path("mine") == tmp_path / "mine.json"
+    assert app.save_path("mine") == tmp_path / "recordings" / "mine.json"
     assert "mine" in app.recording_dropdown.options
     assert app.save_path("mine") is None
     assert "choose another name" in app.report and "overwrite" not in app.report
+    shipped = sorted(p.stem for p in recordings_dir().glob("*.json"))[0]
+    assert app.save_path(shipped) is None  # nor in front of a shipped recording
+    assert not (tmp_path / "recordings" / f"{shipped}.json").exists()
     assert app.save_path("../escape") is None and not (tmp_path.parent / "escape.json").exists()
     app.delete_path(name)
     assert app.worker.wait_idle(60)

@@ -73,6 +73,44 @@ def test_console_script_runs_the_same_cli() -> None:
     assert done.stdout == omniguide("--help").stdout
 
 
+def console(*args: str) -> subprocess.CompletedProcess[str]:
+    """The installed `omniguide` script, or the same entry point through the interpreter."""
+    script = shutil.which("omniguide")
+    command = [script] if script else [sys.executable, "-m", "studio.cli"]
+    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=120)
+
+
+def test_version_prints_the_package_version_and_no_banner() -> None:
+    from importlib.metadata import version
+
+    done = console("--version")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == f"omniguide {version('omniguide')}\n"
+    assert "pybullet build time" not in done.stdout + done.stderr
+
+
+def test_eval_help_explains_every_condition_and_experiment_with_defaults() -> None:
+    """`omniguide eval --help` names and explains each condition and experiment, shows the
+    defaults and the user data directory, and pybullet (imported by eval) prints no banner."""
+    from studio.eval.command import CONDITION_HELP, EXPERIMENT_HELP
+    from studio.eval.conditions import CONDITIONS
+    from studio.eval.experiments import EXPERIMENTS
+
+    assert set(CONDITION_HELP) == set(CONDITIONS) and set(EXPERIMENT_HELP) == set(EXPERIMENTS)
+    done = console("eval", "--help")
+    assert done.returncode == 0, done.stderr
+    text = " ".join(done.stdout.split())  # argparse wraps lines
+    for name in CONDITIONS:
+        assert f"{name} {' '.join(CONDITION_HELP[name].split())}" in text, name
+    for e in EXPERIMENTS.values():
+        assert f"{e.number} {e.name} {' '.join(EXPERIMENT_HELP[e.name].split())}" in text, e.name
+        assert f"tasks: {', '.join(e.tasks)}; config: {e.config}" in text
+    assert "episodes per condition (default: 50)" in text
+    assert "first scene seed (default: 0)" in text and "(default: None)" not in text
+    assert "OMNIGUIDE_HOME" in text
+    assert "pybullet build time" not in done.stdout + done.stderr
+
+
 def test_no_subcommand_is_a_usage_error() -> None:
     """Without a subcommand argparse exits 2 with a usage message."""
     done = omniguide()
@@ -151,6 +189,7 @@ def test_capture_writes_a_cloud_and_refuses_to_overwrite(tmp_path: Path) -> None
     out = tmp_path / "tabletop.ply"
     done = omniguide("capture", "--scene", "tabletop", "--seed", "0", "--out", str(out))
     assert done.returncode == 0, done.stderr
+    assert "pybullet build time" not in done.stdout + done.stderr
     cloud = read_ply(out)
     assert f"wrote {len(cloud.points)} points" in done.stdout and len(cloud.points) > 1000
     before = out.read_bytes()

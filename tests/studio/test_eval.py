@@ -14,12 +14,12 @@ from studio.eval.demodiffusion import DemoDiffusion, resample
 from studio.eval.experiments import (
     CONFIG_DIR,
     EXPERIMENTS,
-    RECORDINGS_DIR,
     experiment_config,
     recording_path,
 )
 from studio.eval.recordings import human_drawer_path
 from studio.eval.runner import Trial, run_trial, run_trials, summarise
+from studio.paths import recordings_dir
 from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe
@@ -70,14 +70,14 @@ def test_every_experiment_has_a_valid_config_and_known_conditions():
 
 def test_shipped_recordings_are_the_mismatched_human_paths():
     for drawer in ("top", "bottom"):
-        shipped = load_wrist_path(RECORDINGS_DIR / f"drawer_{drawer}.json")
+        shipped = load_wrist_path(recordings_dir() / f"drawer_{drawer}.json")
         fresh = human_drawer_path(drawer)
         assert np.allclose(shipped.positions, fresh.positions)
         assert np.allclose(shipped.timestamps, fresh.timestamps)
         # slower or faster than the robot's 10 Hz demonstrations, and not on the grasp point
         assert shipped.timestamps is not None
         assert abs(shipped.timestamps[-1] - 7.2) > 0.5
-    assert recording_path("drawer", "top") == RECORDINGS_DIR / "drawer_top.json"
+    assert recording_path("drawer", "top") == recordings_dir() / "drawer_top.json"
     assert recording_path("multi_choice", None) is None
 
 

@@ -15,14 +15,15 @@ import numpy as np
 import pytest
 
 from energies.validation import ConfigError
-from studio.scene import SCENES_DIR, from_json, load, load_named, shipped_scenes
+from studio.paths import scenes_dir
+from studio.scene import from_json, load, load_named, shipped_scenes
 
 SOURCE = "bad_scene.json"
 SEEDS = range(40)
 
 
 def shipped_document(name: str = "tabletop") -> dict[str, Any]:
-    return json.loads((SCENES_DIR / f"{name}.json").read_text())
+    return json.loads((scenes_dir() / f"{name}.json").read_text())
 
 
 def edited(edit) -> dict[str, Any]:
@@ -64,7 +65,7 @@ def test_shipped_scene_loads_with_cameras_and_a_named_target(name: str) -> None:
     """Each scene file validates, has >= 3 cameras and a task target that is one of its objects."""
     scene = load_named(name)
     assert scene.name == name
-    assert scene.source == str(SCENES_DIR / f"{name}.json")
+    assert scene.source == str(scenes_dir() / f"{name}.json")
     assert len(scene.cameras) >= 3
     assert len({c.name for c in scene.cameras}) == len(scene.cameras)
     names = [o.name for o in scene.objects]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import subprocess
 import time
 from pathlib import Path
 
@@ -26,6 +27,53 @@ FLAGS = [
     "--enable-unsafe-swiftshader",
     "--disable-background-networking",
 ]
+
+
+def ensure_chromium(path: str = CHROMIUM) -> str:
+    """Debian's chromium at `path`, installed with apt-get when it is missing and we are root (as
+    in CI, so the README's test command needs no separate step); skips only when not root."""
+    if Path(path).exists():
+        return path
+    if os.geteuid() != 0:
+        pytest.skip(
+            f"{path} is missing; as root this test installs it: apt-get install -y chromium"
+        )
+    if shutil.which("apt-get") is None:
+        pytest.fail(f"{path} is missing and there is no apt-get to install Debian's chromium")
+    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+    for command in (["apt-get", "update", "-qq"], ["apt-get", "install", "-y", "-qq", "chromium"]):
+        done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1200)
+        if done.returncode != 0:
+            pytest.fail(f"{' '.join(command)} failed ({done.returncode}): {done.stderr[-2000:]}")
+    assert Path(path).exists(), f"apt-get installed chromium, but {path} is not there"
+    return path
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    return ensure_chromium()
+
+
+def test_missing_chromium_is_installed_as_root_and_skipped_otherwise(tmp_path, monkeypatch):
+    """With a stand-in apt-get on PATH: as root the browser is installed, as a user it skips."""
+    browser = tmp_path / "chromium"
+    apt = tmp_path / "bin" / "apt-get"
+    apt.parent.mkdir()
+    apt.write_text(
+        f'#!/bin/sh\necho "$@" >> {tmp_path}/calls\n[ "$1" = install ] && touch {browser}\n:\n'
+    )
+    apt.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{apt.parent}{os.pathsep}{os.environ['PATH']}")
+    monkeypatch.setattr(os, "geteuid", lambda: 1000)
+    with pytest.raises(pytest.skip.Exception, match="as root this test installs it"):
+        ensure_chromium(str(browser))
+    assert not (tmp_path / "calls").exists()
+    monkeypatch.setattr(os, "geteuid", lambda: 0)
+    assert ensure_chromium(str(browser)) == str(browser) and browser.exists()
+    assert (tmp_path / "calls").read_text().splitlines() == [
+        "update -qq",
+        "install -y -qq chromium",
+    ]
 
 
 def _wait(predicate, timeout: float = 60.0, what: str = "") -> None:
@@ -50,13 +98,12 @@ def studio(tmp_path):
     server.stop()
 
 
-def test_studio_in_a_real_browser(studio, tmp_path):
+def test_studio_in_a_real_browser(chromium, studio, tmp_path):
     from playwright.sync_api import sync_playwright
 
     app, url = studio
-    assert Path(CHROMIUM).exists(), "Debian's chromium is needed: apt-get install -y chromium"
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
         page = browser.new_page(viewport={"width": 1400, "height": 900}, accept_downloads=True)
         page.goto(url)
         _wait(lambda: len(app.server.get_clients()) > 0, what="the page to connect")

@@ -28,7 +28,8 @@ from studio.expert import (
     pick_waypoints,
     top_down,
 )
-from studio.scene import SCENES_DIR, Scene, from_json, load_named, shipped_scenes
+from studio.paths import scenes_dir
+from studio.scene import Scene, from_json, load_named, shipped_scenes
 from studio.world import HIDDEN, Contact, StepReport, World
 
 HOLD_STEPS = 5
@@ -100,7 +101,7 @@ def cylinder_sdf(p: np.ndarray, centre, radius: float, height: float) -> np.ndar
 
 def dynamic_free() -> Scene:
     """The dynamic scene without its dynamic entry: the intruder stays parked far away."""
-    doc = json.loads((SCENES_DIR / "dynamic.json").read_text())
+    doc = json.loads((scenes_dir() / "dynamic.json").read_text())
     del doc["dynamic"]
     return from_json(doc, "dynamic.json without 'dynamic'")
 
@@ -189,7 +190,7 @@ def test_the_same_sweep_above_the_post_touches_nothing(ik: InverseKinematics) ->
 
 def test_the_fixed_base_on_the_table_is_never_reported() -> None:
     """The base is sunk 1 cm into the table top (its box overlaps the table): still no report."""
-    doc = json.loads((SCENES_DIR / "tabletop.json").read_text())
+    doc = json.loads((scenes_dir() / "tabletop.json").read_text())
     doc["robot"]["position"] = [0.0, 0.0, -0.01]
     with World(from_json(doc, "tabletop, base sunk 1 cm")) as world:
         low, high = pb.getAABB(world.robot, -1, physicsClientId=world.client)

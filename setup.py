@@ -1,0 +1,32 @@
+"""Build step: copy the shipped scenes and recordings into the wheel as studio/data/.
+
+The top-level scenes/ and recordings/ stay the sources (an editable install reads them there,
+see studio/paths.py); a built package carries copies under studio/data/scenes and
+studio/data/recordings. Everything else is configured in pyproject.toml.
+"""
+
+import shutil
+from pathlib import Path
+
+from setuptools import setup
+from setuptools.command.build_py import build_py
+
+ROOT = Path(__file__).resolve().parent
+SHIPPED = {"scenes": ("*.json", "*.ply"), "recordings": ("*.json",)}
+
+
+class BuildPyWithData(build_py):
+    def run(self) -> None:
+        super().run()
+        if self.editable_mode:  # an editable install reads the top-level folders themselves
+            return
+        for folder, patterns in SHIPPED.items():
+            target = Path(self.build_lib) / "studio" / "data" / folder
+            shutil.rmtree(target, ignore_errors=True)  # no stale copies from an earlier build
+            self.mkpath(str(target))
+            for pattern in patterns:
+                for source in sorted((ROOT / folder).glob(pattern)):
+                    self.copy_file(str(source), str(target / source.name))
+
+
+setup(cmdclass={"build_py": BuildPyWithData})
