@@ -232,6 +232,8 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             )
             self.play_button = gui.add_button("Play")
             self.ghost_slider = gui.add_slider("ghost at waypoint", 1, 16, 1, 16)
+            # A second Panda mesh costs a software-WebGL browser most of its frame rate.
+            self.ghost_toggle = gui.add_checkbox("Show ghost arm", True)
             self.energy_text = gui.add_markdown("Energies: —")
             self.energy_plot = gui.add_uplot(
                 (np.zeros(1), np.zeros(1)),
@@ -306,6 +308,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.step_slider.on_update(lambda _: self._draw_step())
         self.sample_dropdown.on_update(lambda _: self._run(self._draw_preview))
         self.ghost_slider.on_update(lambda _: self._draw_ghost())
+        self.ghost_toggle.on_update(lambda _: self.show_ghost(bool(self.ghost_toggle.value)))
         self.play_button.on_click(
             lambda _: threading.Thread(target=self._play, daemon=True).start()
         )
@@ -504,6 +507,11 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self._failed = True
         self.status.content = f"**Failed**: {message}"
         self.notify("Studio error", message, error=True)
+
+    def show_ghost(self, visible: bool) -> None:
+        self.ghost.show_visual = visible
+        if self.ghost_toggle.value != visible:
+            self.ghost_toggle.value = visible
 
     # ------------------------------------------------------------------------------ execution
     def _set_busy(self, busy: bool) -> None:

@@ -29,7 +29,7 @@ class Range:
 
 # keyed by the Knobs field each slider edits
 KNOB_RANGES: dict[str, Range] = {
-    "collision_weight": Range("λ collision", 0.0, 10.0, 0.01),
+    "collision_weight": Range("λ collision", 0.0, 100.0, 0.01),
     "attractor_weight": Range("λ attractor", 0.0, 20.0, 0.1),
     "orientation_weight": Range("λ orientation", 0.0, 2.0, 0.01),
     "demo_weight": Range("λ demo", 0.0, 5.0, 0.01),

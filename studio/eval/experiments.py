@@ -30,7 +30,7 @@ class Experiment:
     sweep: tuple[float, ...] = ()  # collision weights, for the sensitivity sweep
 
 
-# Around the shipped λ_C = 10 (paper clip: per waypoint, per term, α = 1), a decade below to one above.
+# Around the shipped λ_C = 10 (the paper clip: per waypoint, per term, α = 1): 0.1 to 100.
 SENSITIVITY_WEIGHTS = tuple(float(w) for w in np.geomspace(0.1, 100.0, 7))
 
 EXPERIMENTS = {

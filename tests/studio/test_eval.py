@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from energies import JointPositionDecoder
-from energies.config import GuidanceConfig, load
+from energies.config import CollisionTerm, GuidanceConfig, load
 from studio.cli import main
 from studio.eval.conditions import CONDITIONS, condition_config, make_planner
 from studio.eval.demodiffusion import DemoDiffusion, resample
@@ -38,7 +38,7 @@ def policy():
 def test_condition_switches_and_terms():
     config = load(CONFIG_DIR / "composition.json")
     kinds = {t.kind for t in config.terms}
-    assert kinds == {"collision", "attractor", "orientation"}
+    assert kinds == {"collision", "support", "attractor", "orientation"}
     switches = {
         c: (
             condition_config(config, c).sampler.init_selection,
@@ -51,7 +51,11 @@ def test_condition_switches_and_terms():
         "attractor",
         "orientation",
     }
-    assert {t.kind for t in condition_config(config, "collision").terms} == {"collision"}
+    # The support plane is a safety term: it goes with collision, not with the semantic terms.
+    assert {t.kind for t in condition_config(config, "collision").terms} == {
+        "collision",
+        "support",
+    }
     assert {t.kind for t in condition_config(config, "semantic+collision").terms} == kinds
     with pytest.raises(ValueError, match="unknown condition"):
         make_planner("magic", None, config, None, 8)  # type: ignore[arg-type]
@@ -65,7 +69,7 @@ def test_every_experiment_has_a_valid_config_and_known_conditions():
         assert isinstance(experiment_config(e), GuidanceConfig)
         assert set(e.conditions) <= set(CONDITIONS)
     sweep = EXPERIMENTS["sensitivity"].sweep
-    assert len(sweep) >= 8 and sweep[-1] / sweep[0] >= 1e3  # a log range
+    assert len(sweep) >= 7 and sweep[-1] / sweep[0] >= 1e3  # a log range, two points a decade
 
 
 def test_shipped_recordings_are_the_mismatched_human_paths():
@@ -194,14 +198,24 @@ def test_trace_of_one_episode(tmp_path, capsys):
     assert len(replans) == episode["replans"] > 0
     assert [r["step"] for r in replans] == list(range(0, 8 * len(replans), 8))
     config = load(CONFIG_DIR / "collision.json")
-    for r in replans:
+    collision = config.terms[0]
+    assert isinstance(collision, CollisionTerm) and config.sampler.clip_scope == "waypoint"
+    # Per term and per waypoint: each term adds at most λ_i·α on each of the 16 action rows.
+    bound = sum(t.weight for t in config.terms) * config.sampler.clip * 16**0.5
+    barriers = [g.barrier for g in collision.groups] + [collision.barrier]
+    guided = [r for r in replans if not r["frozen"]]
+    assert guided, "every re-plan was frozen"
+    for r in guided:
         assert len(r["step_gradient_norms"]) == config.sampler.steps
-        # the sampler clips each step's gradient to α (per-chunk L2 norm)
-        assert max(r["step_gradient_norms"]) <= config.sampler.clip * (1 + 1e-5)
+        assert max(r["step_gradient_norms"]) <= bound * (1 + 1e-5)
         assert len(r["min_clearance_per_waypoint"]) == 16 and len(r["init_energies"]) == 8
-        # zero collision energy exactly when every planned sphere is beyond the barrier d
-        beyond = min(r["min_clearance_per_waypoint"]) >= config.terms[0].barrier - 1e-4
-        assert beyond == (r["term_energies"]["collision"] == 0.0)
+        # every planned sphere beyond the largest barrier: no collision energy; energy 0: every
+        # sphere beyond at least the smallest one
+        clearance = min(r["min_clearance_per_waypoint"])
+        if clearance >= max(barriers) + 1e-4:
+            assert r["term_energies"]["collision"] == 0.0
+        if r["term_energies"]["collision"] == 0.0:
+            assert clearance >= min(barriers) - 1e-4
     printed = capsys.readouterr().out
     assert all(f"contact at step {c['step']}" in printed for c in episode["contacts"])
     assert main([*argv, "--out", str(tmp_path)]) == 1  # no silent overwrite

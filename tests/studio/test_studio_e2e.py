@@ -151,12 +151,18 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
             box = root.locator("xpath=..").locator("input.mantine-NumberInput-input")
             return float(box.input_value())
 
+        # The ghost arm's second Panda mesh costs software WebGL most of its frame rate; hiding
+        # it from the browser leaves the CPU to the second tab's start.
+        page.get_by_text("Show ghost arm", exact=True).click()
+        _wait(lambda: not app.ghost_toggle.value, what="the ghost toggle")
+        assert app.ghost.show_visual is False
+
         other = browser.new_page(viewport={"width": 1400, "height": 900})
         other.goto(url)
-        other.get_by_text("Connected").wait_for(timeout=60_000)
+        other.get_by_text("Connected").wait_for(timeout=120_000)
         assert shown_weight(other) == pytest.approx(app.session.knobs.collision_weight)
         other.reload()
-        other.get_by_text("Connected").wait_for(timeout=60_000)
+        other.get_by_text("Connected").wait_for(timeout=120_000)
         assert shown_weight(other) == pytest.approx(app.session.knobs.collision_weight)
         other.close()
 
