@@ -200,7 +200,12 @@ def _trace_gradients(
     for term in guidance.terms:
         with torch.enable_grad():
             value = term.weight * term.energy(leaf).sum()
-            g_ee, g_c = torch.autograd.grad(value, (ee, centres), allow_unused=True)
+            # A term that does not depend on the points (an empty field is a constant) has none.
+            g_ee, g_c = (
+                torch.autograd.grad(value, (ee, centres), allow_unused=True)
+                if value.requires_grad
+                else (None, None)
+            )
         out[term.name] = CartesianGradient(
             torch.zeros_like(ee) if g_ee is None else torch.nan_to_num(g_ee),
             torch.zeros_like(centres) if g_c is None else torch.nan_to_num(g_c),

@@ -30,6 +30,7 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from energies.config import ConfigError, build_field, from_json
+from energies.zones import neutral_mask
 from studio.app.cloud_world import cloud_obstacles, voxel_mesh
 from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
 from studio.app.drawing import DrawingMixin
@@ -40,9 +41,10 @@ from studio.app.ranges import DRAW_HEIGHT, FIELD_SIZE, KNOB_RANGES, SAMPLES, Ran
 from studio.app.state import Session, open_session, range_problems
 from studio.app.worker import LatestWorker
 from studio.app.wrist_import import resample, smooth
+from studio.eval.perceive import field_floor
 from studio.paths import user_folder
 from studio.perception.cloud import scene_cloud
-from studio.planner import GuidedPlanner, table_top
+from studio.planner import HOLD_OPENING, GuidedPlanner, table_top
 from studio.policies.observation import observe
 from studio.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult, robot_model, run_episode
 from studio.scene import GUIDANCE_SUFFIX, Scene, load_named, shipped_scenes
@@ -147,6 +149,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.worker = LatestWorker(on_error=self._worker_failed)
         self.world: World | None = None  # owned by the worker thread
         self.cloud = np.zeros((0, 3), np.float32)
+        self.field_cloud = self.cloud  # the cloud above the table top, what the field is built from
         self.cloud_ids: np.ndarray | None = None
         self.preview: Preview | None = None
         self.previews = 0  # previews drawn
@@ -413,7 +416,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             shown, colours, count = captured.points, captured.colours, len(captured)
         self.server.scene.add_point_cloud("/cloud", shown, colours, point_size=0.006)
         self.cloud_text.content = (
-            f"Cloud: {count} points ({len(shown)} shown, {len(self.cloud)} in the field)"
+            f"Cloud: {count} points ({len(shown)} shown, {len(self.cloud)} for the field)"
         )
 
     def _show_robot(self) -> None:
@@ -473,6 +476,24 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
 
     # ------------------------------------------------------------------------------ preview
 
+    def _field_points(self, session: Session) -> np.ndarray:
+        """The cloud the field is built from, as eval's planner makes it: the table top left to
+        the support term, and the neutral points (around the hand, and within the target border
+        of each attractor) taken out. Clicks and the view keep every point."""
+        assert self.world is not None
+        points = self.cloud[self.cloud[:, 2] >= field_floor(self.world)]
+        neutral = session.neutral
+        grasp = self.world.ee_pose()[0]
+        closed = self.world.joint_state()[1] < HOLD_OPENING
+        keep = np.ones(len(points), dtype=bool)
+        radius = neutral.gripper_closed if closed else neutral.gripper_open
+        for a in session.attractors:
+            at = np.asarray(a.position)
+            keep &= ~neutral_mask(points, grasp, radius, (at, at), neutral.target_border)
+        if not session.attractors:
+            keep &= ~neutral_mask(points, grasp, radius)
+        return points[keep]
+
     def _compute_and_draw(self) -> None:
         if self.world is None:
             return
@@ -481,16 +502,18 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         config = session.guidance_config()
         robot = robot_model(self.world.scene)
         context = self.policy.prepare(observe(self.world))
-        key = (id(self.cloud), config.field, config.repellers)
+        self.field_cloud = self._field_points(session)
+        key = (id(self.cloud), self.field_cloud.shape, config.field, config.repellers)
         if self._field_cache is None or self._field_cache[0] != key:
-            self._field_cache = (key, build_field(config, self.cloud if len(self.cloud) else None))
+            cloud = self.field_cloud if len(self.field_cloud) else None
+            self._field_cache = (key, build_field(config, cloud))
         field = self._field_cache[1]
         preview = compute_preview(
             self.policy,
             robot,
             context,
             config,
-            self.cloud,
+            self.field_cloud,
             session.samples,
             field,
             support_height=table_top(self.world),

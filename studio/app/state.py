@@ -29,13 +29,21 @@ from energies.config import (
     RepellerConfig,
     SupportTerm,
     from_json,
+    load,
     write_atomically,
 )
 from energies.sampler import SamplerSettings
 from energies.validation import ConfigError, JsonReader, Vec3, read_json_file
 from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, SAMPLES, Range
+from studio.eval.experiments import CONFIG_DIR
 
 log = logging.getLogger(__name__)
+
+# The table top and the neutral zones as eval's collision config has them: a plane with a small
+# barrier for the fingers, no repulsion around the hand and within 5 cm of a target.
+_EVAL = load(CONFIG_DIR / "collision.json")
+DEFAULT_SUPPORT = tuple(t for t in _EVAL.terms if isinstance(t, SupportTerm))
+DEFAULT_NEUTRAL = _EVAL.neutral
 
 SESSION_FORMAT = "omniguide.studio_session"
 SESSION_VERSION = 1
@@ -90,8 +98,9 @@ class Session:
     )
     # What an imported config holds that no slider edits; kept so the rollout runs it as eval does.
     collision_groups: tuple[GroupConfig, ...] = ()  # per link group barriers and weights
-    support: tuple[SupportTerm, ...] = ()  # support planes (height null: the table top)
-    neutral: NeutralConfig = NeutralConfig()
+    # support planes (height null: the table top); by default eval's, as the field leaves the table
+    support: tuple[SupportTerm, ...] = DEFAULT_SUPPORT
+    neutral: NeutralConfig = DEFAULT_NEUTRAL
     freeze: FreezeConfig | None = None
     sampler: SamplerSettings = SamplerSettings()  # init_steps, clip scope and placement
 

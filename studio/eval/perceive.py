@@ -34,6 +34,12 @@ TARGET_MARGIN = 0.02  # metres around the target's box whose points leave the cl
 TABLE_CLEARANCE = 0.01  # the field starts this far above the table top
 
 
+def field_floor(world: World) -> float:
+    """The height where the obstacle field starts: just above the table top. The table itself is
+    the support term's plane, so its barrier can be small where the fingers must reach."""
+    return float(world.scene.table_centre[2] + world.scene.table_size[2] / 2.0 + TABLE_CLEARANCE)
+
+
 @dataclass
 class Perception:
     points: np.ndarray  # (N, 3) the obstacle cloud for the field
@@ -92,7 +98,7 @@ def perceive(
             target = (low + high) / 2.0
             target_box = (low, high)
             regions.append(Region(tuple(low - TARGET_MARGIN), tuple(high + TARGET_MARGIN)))
-    floor = world.scene.table_centre[2] + world.scene.table_size[2] / 2.0 + TABLE_CLEARANCE
+    floor = field_floor(world)
     lower = (bounds.lower[0], bounds.lower[1], max(bounds.lower[2], floor))
     box = Region(lower, bounds.upper)
     cloud = scene_cloud(world, voxel_size, remove_inside=regions, bounds=box, frames=frames)

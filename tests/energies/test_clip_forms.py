@@ -151,3 +151,32 @@ def test_lambda_still_matters_once_the_clip_binds_only_with_the_per_term_clip() 
     assert summed[1] == summed[2]
     assert per_term[0] < per_term[1] < per_term[2]
     assert per_term[2] > summed[2] + 0.1
+
+
+@pytest.mark.parametrize("placement", ["sum", "term"])
+def test_a_collision_term_over_an_empty_field_traces_zero_gradients(placement: str) -> None:
+    """An empty field (no cloud, no repeller) is a constant: the traced sample is the attractor's
+    alone and the collision term's arrows are zero, not an autograd error."""
+    from energies import CollisionEnergy, UnionField
+
+    policy = GaussianMixturePolicy(MEANS, WEIGHTS, STD, 6)
+    noise = torch.randn(3, 2, 3, generator=seeded(5), dtype=F64)
+    settings = SamplerSettings(steps=6, init_selection=False, clip_placement=placement)  # type: ignore[arg-type]
+    empty = Term("collision", 1.0, CollisionEnergy(UnionField(())))
+    attract = Term("a0", LAMBDAS[0], AttractorEnergy(TARGETS[0], sigma=SIGMAS[0]))
+    both = sample(
+        policy,
+        PointDecoder(),
+        Guidance([empty, attract]),
+        None,
+        3,
+        settings,
+        noise=noise,
+        trace=True,
+        dtype=F64,
+    )
+    alone = sample(
+        policy, PointDecoder(), Guidance([attract]), None, 3, settings, noise=noise, dtype=F64
+    )
+    torch.testing.assert_close(both.actions, alone.actions, atol=1e-12, rtol=0)
+    assert all(float(s.gradients["collision"].sphere_centres.abs().max()) == 0 for s in both.trace)

@@ -327,7 +327,7 @@ def test_barrier_shell_lies_at_distance_d_from_the_cloud(app):
         radii = np.array([r.radius for r in repellers])
         gap = np.linalg.norm(shell[:, None] - centres[None], axis=-1) - radii[None]
         shell = shell[gap.min(1) > 0.12]
-    distance, _ = cKDTree(app.cloud).query(shell)  # independent of the voxel field
+    distance, _ = cKDTree(app.field_cloud).query(shell)  # independent of the voxel field
     assert np.percentile(np.abs(distance - 0.1), 95) < 0.03
 
 
@@ -636,4 +636,28 @@ def test_save_errors_give_gui_advice(app, tmp_path, monkeypatch):
     assert not (tmp_path / "recordings" / f"{shipped}.json").exists()
     assert app.save_path("../escape") is None and not (tmp_path.parent / "escape.json").exists()
     app.delete_path(name)
+    assert app.worker.wait_idle(60)
+
+
+def test_the_field_leaves_the_table_and_the_neutral_points_out_as_eval_does(app):
+    """The table top is the support term's plane, not part of the field; cloud points within the
+    target border of an attractor and around the hand do not repel; clicks keep every point."""
+    from studio.eval.perceive import field_floor
+
+    floor = field_floor(app.world)
+    assert (app.cloud[:, 2] < floor).sum() > 1000  # the captured table is still in the view
+    assert any(t.kind == "support" for t in app.session.guidance_config().terms)
+    cube = app.world.object_position(app.world.scene.task.target)
+    name = app.add_attractor(tuple(cube))
+    assert app.worker.wait_idle(60)
+    field = app.field_cloud
+    assert len(field) > 0 and field[:, 2].min() >= floor
+    border = app.session.neutral.target_border
+    assert border > 0
+    assert np.linalg.norm(field - cube, axis=1).min() > border
+    near = np.linalg.norm(app.cloud - cube, axis=1) < border
+    assert (near & (app.cloud[:, 2] >= floor)).sum() > 10  # the cube's own points were there
+    hand = app.world.ee_pose()[0]
+    assert np.linalg.norm(field - hand, axis=1).min() > app.session.neutral.gripper_open
+    app.delete_field(name)
     assert app.worker.wait_idle(60)
