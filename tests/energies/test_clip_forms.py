@@ -5,10 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-
-from energies import AttractorEnergy, Guidance, SamplerSettings, Term, sample
-from energies.sampler import clip_gradient
-from tests.energies.flow_fixtures import (
+from flow_fixtures import (
     F64,
     MODE,
     GaussianMixturePolicy,
@@ -18,6 +15,9 @@ from tests.energies.flow_fixtures import (
     seeded,
     two_mode_policy,
 )
+
+from energies import AttractorEnergy, Guidance, SamplerSettings, Term, sample
+from energies.sampler import clip_gradient
 
 # Two modes over 2-waypoint chunks, so the chunk and waypoint scopes differ.
 MEANS = torch.tensor(
