@@ -120,6 +120,7 @@ def run_episode(
     world: World | None = None,
     on_action: Callable[[StepReport], None] | None = None,
     max_replans: int | None = None,
+    noise_seed: int | None = None,
 ) -> EpisodeResult:
     """One closed-loop episode of `scene` (already randomised), sampling seeded by `seed`.
 
@@ -128,7 +129,7 @@ def run_episode(
     chunk count)."""
     planner = planner or BasePlanner(policy)
     robot = robot_model(scene)
-    generator = torch.Generator().manual_seed(seed)
+    generator = torch.Generator().manual_seed(seed if noise_seed is None else noise_seed)
     limit = round(EPISODE_SECONDS[scene.task.kind] * CONTROL_HZ)
     intended = scene.task.drawer if scene.task.kind == "drawer" else scene.task.target
     contacts: dict[tuple[str, str], dict] = {}

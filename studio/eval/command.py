@@ -68,6 +68,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     what.add_argument("--task", help="a scene name: run it under --condition")
     what.add_argument(
+        "--coverage",
+        nargs="+",
+        metavar="SCENE",
+        help="support coverage: for each scene and each of --trials seeds, --samples base "
+        "episodes; the fraction of seeds with at least one safe success",
+    )
+    what.add_argument(
         "--make-recordings",
         action="store_true",
         help="write the drawer experiment's wrist paths (into recordings/ of a checkout, "
@@ -81,6 +88,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --task, one of the conditions below; repeat for several (default: base, full)",
     )
     parser.add_argument("--trials", type=int, default=50, help="episodes per condition")
+    parser.add_argument(
+        "--samples", type=int, default=16, help="with --coverage: base episodes per seed"
+    )
     parser.add_argument("--seed", type=int, default=0, help="first scene seed")
     parser.add_argument("--workers", type=int, default=2, help="trial processes")
     parser.add_argument("--ray", metavar="ADDRESS", help="run trials on a Ray cluster ('local')")
@@ -146,6 +156,23 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         return make_recordings(args.overwrite)
     if args.trials < 1 or args.workers < 1:
         raise ValueError("--trials and --workers must be >= 1")
+    command = "omniguide " + " ".join(shlex.quote(a) for a in argv)
+    if args.coverage:
+        from studio.eval import coverage
+
+        unknown = [t for t in args.coverage if t not in shipped_scenes()]
+        if unknown or args.samples < 1:
+            raise ValueError(
+                f"--coverage needs shipped scenes ({shipped_scenes()}), got {unknown}, "
+                "and --samples >= 1"
+            )
+        out = args.out or paths.results_dir("coverage")
+        seeds = range(args.seed, args.seed + args.trials)
+        coverage.run(
+            tuple(args.coverage), seeds, args.samples, out, args.workers, args.ray,
+            args.policy, args.overwrite, command,
+        )  # fmt: skip
+        return 0
     sweep: tuple[float, ...] = ()
     if args.experiment:
         experiment = EXPERIMENTS[args.experiment]
@@ -177,7 +204,7 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
     seconds = progress.close()
     report: dict[str, Any] = {
         "title": title,
-        "command": "omniguide " + " ".join(shlex.quote(a) for a in argv),
+        "command": command,
         "trials": args.trials,
         "seed": args.seed,
         "seconds": seconds,

@@ -34,6 +34,7 @@ class Trial:
     config: dict[str, Any]  # a guidance config's JSON
     label: str = ""
     checkpoint: str | None = None
+    noise_seed: int | None = None  # the sampling's seed, if not the scene's (support coverage)
 
 
 _POLICIES: dict[str | None, Any] = {}
@@ -51,9 +52,12 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     recording = recording_path(trial.task, drawer)
     path = load_wrist_path(recording) if recording is not None else None
     planner = make_planner(trial.condition, policy, config, path, EXECUTE)
-    result = run_episode(scene, trial.seed, policy, planner).as_dict()
-    result.update(condition=trial.condition, task=trial.task, label=trial.label)
-    return result
+    result = run_episode(scene, trial.seed, policy, planner, noise_seed=trial.noise_seed)
+    episode = result.as_dict()
+    episode.update(
+        condition=trial.condition, task=trial.task, label=trial.label, noise_seed=trial.noise_seed
+    )
+    return episode
 
 
 def _local(trials: list[Trial], workers: int) -> Iterator[dict[str, Any]]:
@@ -92,8 +96,13 @@ def run_trials(
         done.append(episode)
         if progress is not None:
             progress(episode)
-    order = {(t.task, t.condition, t.label, t.seed): i for i, t in enumerate(trials)}
-    return sorted(done, key=lambda e: order[(e["task"], e["condition"], e["label"], e["seed"])])
+
+    def key(t: Any) -> tuple:
+        get = t.get if isinstance(t, dict) else lambda k: getattr(t, k)
+        return (get("task"), get("condition"), get("label"), get("seed"), get("noise_seed"))
+
+    order = {key(t): i for i, t in enumerate(trials)}
+    return sorted(done, key=lambda e: order[key(e)])
 
 
 def safe_success(episodes: list[dict[str, Any]]) -> dict[str, Any]:
