@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -19,6 +20,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from energies.ik import inverse_kinematics
 from energies.robot import Panda
+from studio.scene import Task
 from studio.world import CONTROL_HZ, World
 
 OPEN, CLOSED = 0.04, 0.0
@@ -27,6 +29,7 @@ LIFT_HEIGHT = 0.15
 DRAWER_STANDOFF = 0.12
 DRAWER_PULL = 0.13
 DRAWER_PITCH = 0.6  # radians below horizontal
+FRONT_STANDOFF = 0.2  # m: where the front approach starts, back along the grasp axis
 REST_Q = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])  # elbow up, hand forward-down
 
 
@@ -121,6 +124,162 @@ def grasp_yaw(cube_yaw: float, hand_yaw: float) -> float:
     return min(options, key=lambda a: abs(math.remainder(a - hand_yaw, 2 * math.pi)))
 
 
+@dataclass(frozen=True)
+class ApproachStyle:
+    """How one demonstrator performs one episode (see draw_style for the distribution).
+
+    transit_height: height (m above the table top) of the via point and of the point above the
+    target from which the hand descends vertically; lateral: sideways offset (m) of the via point,
+    perpendicular to the line from the hand's start to the target; approach: "top" (vertical
+    descent) or "front" (horizontal-ish move in from the front, for a target under a board);
+    speed: every motion segment's duration is divided by it; hover: seconds held above the grasp
+    before descending; yaw_face: the grasp yaw is the cube-face-aligned yaw nearest the hand's
+    plus yaw_face·90° (the cube's four equivalent faces); drawer: which drawer ("" for picks)."""
+
+    transit_height: float = 0.3
+    lateral: float = 0.0
+    approach: Literal["top", "front"] = "top"
+    speed: float = 1.0
+    hover: float = 0.0
+    yaw_face: int = 0
+    drawer: str = ""
+
+
+TRANSIT_HEIGHTS = (0.10, 0.45)  # m above the table
+LATERAL = 0.2  # m, via point offset bound
+SPEEDS = (0.7, 1.3)
+HOVERS = (0.0, 0.5)  # s
+YAW_FACES = (-1, 0, 1, 2)  # multiples of 90° from the nearest face-aligned yaw
+
+
+def draw_style(rng: random.Random, task: Task, covered: bool = False) -> ApproachStyle:
+    """One teleoperator's way of doing `task`, drawn independently per episode:
+
+    - transit_height ~ U(0.10, 0.45) m above the table;
+    - lateral ~ U(−0.2, 0.2) m (the via point's sideways offset);
+    - approach: "top"; for a reach task "top" or "front" with probability 1/2 each, and "front"
+      whenever the target is `covered` (under a board, as in shelf_reach);
+    - speed ~ U(0.7, 1.3) (segment durations divided by it);
+    - hover ~ U(0, 0.5) s above the grasp;
+    - yaw_face uniform over {−1, 0, 1, 2} (quarter turns from the nearest face-aligned yaw);
+    - drawer (drawer tasks): "top" or "bottom" with probability 1/2 each, so both are
+      demonstrated in equal numbers in expectation.
+    Every field is drawn on every call (the stream of draws does not depend on the task)."""
+    transit = rng.uniform(*TRANSIT_HEIGHTS)
+    lateral = rng.uniform(-LATERAL, LATERAL)
+    front = rng.random() < 0.5
+    speed = rng.uniform(*SPEEDS)
+    hover = rng.uniform(*HOVERS)
+    face = rng.choice(YAW_FACES)
+    drawer = rng.choice(("top", "bottom"))
+    if covered:
+        approach = "front"
+    elif task.kind == "reach" and front:
+        approach = "front"
+    else:
+        approach = "top"
+    return ApproachStyle(
+        transit, lateral, approach, speed, hover, face, drawer if task.kind == "drawer" else ""
+    )
+
+
+def covered(world: World, target: str) -> bool:
+    """Whether a static body overhangs the target (a board above it, as in shelf_reach)."""
+    centre = world.object_position(target)
+    for obj in world.scene.objects:
+        if obj.role not in ("obstacle", "furniture") or obj.shape != "box":
+            continue
+        half = np.asarray(obj.size) / 2
+        c, s = math.cos(obj.yaw), math.sin(obj.yaw)
+        d = centre[:2] - np.asarray(obj.position[:2])
+        local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+        if np.all(np.abs(local) <= half[:2]) and obj.position[2] - half[2] > centre[2]:
+            return True
+    return False
+
+
+OBSTACLE_MARGIN = 0.12  # m: transit this far above the tallest obstacle (hand spheres + 3 cm+)
+
+
+def obstacle_aware_style(world: World, target: str) -> ApproachStyle:
+    """The careful expert's style for a cluttered scene: transit OBSTACLE_MARGIN above the top
+    of the tallest obstacle (a dynamic one where it will appear), no sideways via point, then a
+    vertical descent; a front approach where the target is covered by a board."""
+    scene = world.scene
+    tops = [0.0]
+    for obj in scene.objects:
+        if obj.role != "obstacle":
+            continue
+        z = (
+            scene.dynamic.position[2]
+            if scene.dynamic and scene.dynamic.object == obj.name
+            else (obj.position[2])
+        )
+        half = obj.size[2] / 2 if obj.shape == "box" else obj.height / 2
+        tops.append(z + half if obj.shape != "sphere" else z + obj.radius)
+    approach = "front" if covered(world, target) else "top"
+    return ApproachStyle(transit_height=max(tops) + OBSTACLE_MARGIN, approach=approach)
+
+
+def styled_pick_waypoints(world: World, target: str, style: ApproachStyle) -> list[Waypoint]:
+    """A pick (or reach) in `style`: a joint-space transit to the via point (sideways of the
+    straight route, at the transit height), straight on to above the target, a hover, a
+    vertical descent, close, lift. The "front" approach instead comes in along the grasp axis,
+    pitched DRAWER_PITCH below horizontal, from a stand-off in front of the target."""
+    obj = world.scene.object(target)
+    centre = world.object_position(target)
+    start, quat = world.ee_pose()
+    hand = Rotation.from_quat([quat[1], quat[2], quat[3], quat[0]])
+    hand_yaw = -float(hand.as_euler("zyx")[0])
+    base = np.asarray(world.scene.robot_position, dtype=float)
+    reach = world.scene.task.kind == "reach"
+    speed = style.speed
+    if style.approach == "front":
+        heading = math.atan2(centre[1] - base[1], centre[0] - base[0])
+        ready = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))
+        front = (
+            Rotation.from_euler("z", heading)
+            * Rotation.from_euler("y", DRAWER_PITCH - math.pi / 2)
+            * ready
+        )
+        inward = front.apply([0.0, 0.0, 1.0])
+        goal = centre + np.array([0.0, 0.0, 0.01])
+        approach = goal - FRONT_STANDOFF * inward
+        waypoints = [
+            Waypoint(approach, front, OPEN, 2.2 / speed),
+            Waypoint(approach, front, OPEN, max(style.hover, 0.1)),
+            Waypoint(goal, front, OPEN, 1.6 / speed),
+            Waypoint(goal, front, OPEN, 0.6),
+        ]
+        return waypoints
+    yaw = grasp_yaw(obj.yaw, hand_yaw) + style.yaw_face * math.pi / 2
+    down = top_down(yaw)
+    grasp = centre + np.array([0.0, 0.0, 0.005])
+    height = max(style.transit_height, grasp[2] + 0.08)
+    above = np.array([grasp[0], grasp[1], height])
+    middle = (start[:2] + grasp[:2]) / 2
+    direction = grasp[:2] - start[:2]
+    side = np.array([-direction[1], direction[0]]) / max(float(np.linalg.norm(direction)), 1e-9)
+    via = np.array([*(middle + style.lateral * side), height])
+    descent = height - grasp[2]
+    waypoints = [
+        Waypoint(via, down, OPEN, 1.8 / speed),
+        Waypoint(above, down, OPEN, 1.2 / speed),
+    ]
+    if style.hover > 0:
+        waypoints.append(Waypoint(above, down, OPEN, style.hover))
+    waypoints.append(Waypoint(grasp, down, OPEN, (0.8 + 4.0 * descent) / speed))
+    if reach:
+        return [*waypoints, Waypoint(grasp, down, OPEN, 0.6)]
+    lifted = grasp + np.array([0.0, 0.0, LIFT_HEIGHT])
+    return [
+        *waypoints,
+        Waypoint(grasp, down, CLOSED, 0.8),
+        Waypoint(lifted, down, CLOSED, 1.4 / speed),
+        Waypoint(lifted, down, CLOSED, 0.6),
+    ]
+
+
 def pick_waypoints(world: World, target: str) -> list[Waypoint]:
     obj = world.scene.object(target)
     centre = world.object_position(target)
@@ -142,7 +301,9 @@ def pick_waypoints(world: World, target: str) -> list[Waypoint]:
     ]
 
 
-def drawer_waypoints(world: World, drawer: str) -> list[Waypoint]:
+def drawer_waypoints(
+    world: World, drawer: str, style: ApproachStyle | None = None
+) -> list[Waypoint]:
     handle = world.handle_position(drawer)
     cabinet_yaw = world.scene.object(world.scene.task.target).yaw
     # From the ready orientation (grasp z down), pitch up until the grasp z points into the
@@ -158,6 +319,16 @@ def drawer_waypoints(world: World, drawer: str) -> list[Waypoint]:
     outward = Rotation.from_euler("z", cabinet_yaw).apply([-1.0, 0.0, 0.0])
     approach = handle - DRAWER_STANDOFF * inward
     pulled = handle + DRAWER_PULL * outward
+    if style is not None:
+        speed = style.speed
+        return [
+            Waypoint(approach + np.array([0.0, 0.0, 0.1]), front, OPEN, 2.2 / speed),
+            Waypoint(approach, front, OPEN, 0.8 / speed + style.hover),
+            Waypoint(handle, front, OPEN, 1.2),  # the grasp and pull keep their pace
+            Waypoint(handle, front, CLOSED, 0.8),
+            Waypoint(pulled, front, CLOSED, 1.8),
+            Waypoint(pulled, front, CLOSED, 0.4),
+        ]
     return [
         Waypoint(approach + np.array([0.0, 0.0, 0.1]), front, OPEN, 2.2),  # clear of the table
         Waypoint(approach, front, OPEN, 0.8),
@@ -213,15 +384,35 @@ class Demonstration:
 
 
 def demonstrate(
-    world: World, rng: random.Random, ik: InverseKinematics, observe, perturbation: float = 0.0
+    world: World,
+    rng: random.Random,
+    ik: InverseKinematics,
+    observe,
+    perturbation: float = 0.0,
+    style: ApproachStyle | None = None,
+    choice: str | None = None,
 ) -> Demonstration:
     """Runs one scripted episode in `world`; `observe(world)` gives the policy's observation.
+
+    Without `style` it is the original demonstrator (one approach per task; the draws from `rng`
+    are unchanged, so the shipped checkpoint's data is reproducible). With a style (draw_style)
+    the episode follows it: picks through styled_pick_waypoints, drawers in style.drawer.
+    `choice` names the object to pick (default: a candidate at random).
 
     With `perturbation` (rad), the executed joint targets carry a smooth random offset of that
     size (two sinusoids per joint) while the recorded actions stay the plan's: the data then shows
     how to return to the plan from nearby states (noise injection, as in DART)."""
     task = world.scene.task
-    if task.kind == "drawer":
+    if style is not None and task.kind == "drawer":
+        choice = style.drawer or choice or "top"
+        waypoints = drawer_waypoints(world, choice, style)
+        actions = joint_trajectory(world, waypoints, ik, joint_transit=True)
+    elif style is not None:
+        if choice is None:
+            choice = rng.choice([o.name for o in world.scene.candidates()])
+        waypoints = styled_pick_waypoints(world, choice, style)
+        actions = joint_trajectory(world, waypoints, ik, joint_transit=True)
+    elif task.kind == "drawer":
         choice = rng.choice(("top", "bottom"))
         actions = joint_trajectory(world, drawer_waypoints(world, choice), ik, joint_transit=True)
     else:
@@ -241,6 +432,9 @@ def demonstrate(
         world.apply(action + offset)
     if task.kind == "drawer":
         succeeded = world.drawer_opening(choice) >= task.open_distance
+    elif task.kind == "reach":
+        ee, _ = world.ee_pose()
+        succeeded = bool(np.linalg.norm(ee - world.object_position(choice)) <= task.tolerance)
     else:
         succeeded = world.lifted(choice) >= task.lift
     return Demonstration(

@@ -1,0 +1,85 @@
+"""The demonstrator's approach styles: the distribution's statistics, and styled episodes that
+succeed in real PyBullet physics."""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import Counter
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import torch
+
+from studio.expert import (
+    HOVERS,
+    LATERAL,
+    SPEEDS,
+    YAW_FACES,
+    InverseKinematics,
+    demonstrate,
+    draw_style,
+)
+from studio.scene import load_named
+from studio.world import World
+
+DRAWS = 2000
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread() -> Iterator[None]:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_style_distribution_spans_its_documented_ranges() -> None:
+    rng = random.Random(0)
+    task = load_named("single_pick").task
+    styles = [draw_style(rng, task) for _ in range(DRAWS)]
+    heights = [s.transit_height for s in styles]
+    assert min(heights) < 0.13 and max(heights) > 0.42
+    assert all(0.10 <= h <= 0.45 for h in heights)
+    lateral = [s.lateral for s in styles]
+    assert min(lateral) < -0.9 * LATERAL and max(lateral) > 0.9 * LATERAL
+    speeds = [s.speed for s in styles]
+    assert SPEEDS[0] <= min(speeds) < 0.75 and 1.25 < max(speeds) <= SPEEDS[1]
+    hovers = [s.hover for s in styles]
+    assert HOVERS[0] <= min(hovers) < 0.05 and 0.45 < max(hovers) <= HOVERS[1]
+    faces = Counter(s.yaw_face for s in styles)
+    assert set(faces) == set(YAW_FACES)
+    assert min(faces.values()) > DRAWS / len(YAW_FACES) * 0.8
+    assert {s.approach for s in styles} == {"top"}  # a pick on an open table
+    assert {s.drawer for s in styles} == {""}
+
+
+def test_drawers_balanced_within_a_binomial_99_percent_band() -> None:
+    rng = random.Random(1)
+    task = load_named("drawer").task
+    top = sum(draw_style(rng, task).drawer == "top" for _ in range(DRAWS))
+    half_width = 2.576 * math.sqrt(DRAWS * 0.25)
+    assert abs(top - DRAWS / 2) <= half_width, top
+
+
+def test_reach_tasks_also_approach_from_the_front_and_covered_ones_always() -> None:
+    rng = random.Random(2)
+    task = load_named("shelf_reach").task
+    approaches = Counter(draw_style(rng, task).approach for _ in range(400))
+    assert 150 < approaches["front"] < 250 and approaches["top"] > 150
+    assert all(draw_style(rng, task, covered=True).approach == "front" for _ in range(50))
+
+
+@pytest.mark.parametrize(
+    ("scene", "seed"),
+    [("single_pick", 0), ("single_pick", 2), ("single_pick", 4), ("drawer", 0), ("drawer", 7)],
+)
+def test_styled_episode_completes_its_task(scene: str, seed: int) -> None:
+    rng = random.Random(seed)
+    with World(load_named(scene, seed)) as world:
+        style = draw_style(rng, world.scene.task)
+        demo = demonstrate(world, rng, InverseKinematics(), lambda _: np.zeros(1), style=style)
+    assert demo.success, (scene, seed, style)
+    if scene == "drawer":
+        assert demo.choice == style.drawer
