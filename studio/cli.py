@@ -46,7 +46,13 @@ def _train(args: argparse.Namespace) -> int:
     from studio import train_command
 
     return train_command.main(
-        args.out, args.seed, args.iterations, args.scale, args.workers, args.overwrite
+        args.out,
+        args.seed,
+        args.iterations,
+        args.scale,
+        args.workers,
+        args.overwrite,
+        args.architecture,
     )
 
 
@@ -124,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--scale", type=float, default=1.0, help="multiply the demonstration counts")
     train.add_argument("--workers", type=int, default=2, help="processes for the demonstrations")
     train.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint")
+    train.add_argument(
+        "--architecture",
+        choices=("mlp", "transformer"),
+        default="mlp",
+        help="the network: the bundled flow-matching MLP or the chunk transformer",
+    )
     train.set_defaults(run=_train)
 
     capture = commands.add_parser(

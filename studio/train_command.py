@@ -10,15 +10,23 @@ from tqdm import tqdm
 from studio import paths
 from studio.demos import DEFAULT_MIX, generate
 from studio.policies.checkpoint import BUNDLED, save_policy
+from studio.policies.network import Architecture
 from studio.policies.train import TrainSettings, summary, train
 
 
 def main(
-    out: str | None, seed: int, iterations: int, scale: float, workers: int, overwrite: bool
+    out: str | None,
+    seed: int,
+    iterations: int,
+    scale: float,
+    workers: int,
+    overwrite: bool,
+    architecture: Architecture = "mlp",
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
     target = Path(out) if out else default
+    settings = TrainSettings(iterations=iterations, seed=seed, architecture=architecture)
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
     mix = {name: max(1, round(count * scale)) for name, count in DEFAULT_MIX.items()}
@@ -31,17 +39,16 @@ def main(
         f"{len(data.observations)} chunks, in {demo_seconds:.0f} s"
     )
     start = time.perf_counter()
-    with tqdm(total=iterations, desc="training", unit="it") as bar:
+    with tqdm(total=iterations, desc=f"training ({architecture})", unit="it") as bar:
 
         def progress(done: int, loss: float) -> None:
             bar.update(100)
             bar.set_postfix(loss=f"{loss:.4f}")
 
-        policy, losses = train(
-            data, TrainSettings(iterations=iterations, seed=seed), progress=progress
-        )
+        policy, losses = train(data, settings, progress=progress)
     train_seconds = time.perf_counter() - start
     meta = {
+        "architecture": architecture,
         "seed": seed,
         "mix": mix,
         "episodes": data.episodes,

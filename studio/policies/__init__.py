@@ -1,5 +1,21 @@
 """Policies behind the core's FlowPolicy protocol."""
 
-from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
+from studio.policies.network import (
+    ARCHITECTURES,
+    BasePolicy,
+    ChunkTransformer,
+    FlowMatchingMLP,
+    NetworkShape,
+    TransformerShape,
+    build_network,
+)
 
-__all__ = ["BasePolicy", "FlowMatchingMLP", "NetworkShape"]
+__all__ = [
+    "ARCHITECTURES",
+    "BasePolicy",
+    "ChunkTransformer",
+    "FlowMatchingMLP",
+    "NetworkShape",
+    "TransformerShape",
+    "build_network",
+]

@@ -1,4 +1,9 @@
-"""Saving and loading the base policy (a few MB, shipped in the package)."""
+"""Saving and loading the base policy (a few MB, shipped in the package).
+
+The payload names its network's architecture ("mlp" or "transformer", see
+studio.policies.network.ARCHITECTURES) beside the shape, so load_policy rebuilds the right one; a
+checkpoint written before the field existed is an MLP.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,14 @@ from typing import Any
 
 import torch
 
-from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
+from studio.policies.network import (
+    ARCHITECTURES,
+    BasePolicy,
+    NetworkShape,
+    TransformerShape,
+    architecture_of,
+    build_network,
+)
 
 BUNDLED = Path(__file__).resolve().parent / "checkpoints" / "base_policy.pt"
 
@@ -24,6 +36,7 @@ def save_policy(
     payload = {
         "format": "omniguide.base_policy",
         "version": 1,
+        "architecture": architecture_of(policy.network),
         "shape": asdict(policy.network.shape),
         "state_dict": policy.network.state_dict(),
         "observation_mean": policy.observation_mean,
@@ -57,7 +70,14 @@ def load_policy(path: str | os.PathLike[str] | None = None) -> BasePolicy:
         raise ValueError(
             f"{source}: version: this build reads version 1, got {payload.get('version')!r}"
         )
-    network = FlowMatchingMLP(NetworkShape(**payload["shape"]))
+    architecture = payload.get("architecture", "mlp")
+    if architecture not in ARCHITECTURES:
+        raise ValueError(
+            f"{source}: architecture must be one of {{{', '.join(ARCHITECTURES)}}}, "
+            f"got {architecture!r}"
+        )
+    shape_type = TransformerShape if architecture == "transformer" else NetworkShape
+    network = build_network(architecture, shape_type(**payload["shape"]))
     network.load_state_dict(payload["state_dict"])
     return BasePolicy(
         network,

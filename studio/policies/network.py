@@ -1,14 +1,20 @@
-"""The bundled base policy's network: a flow-matching MLP over whole action chunks.
+"""The base policy's networks: a flow-matching MLP or a chunk transformer over whole action chunks.
 
-v_θ(A^τ, τ, o): the flattened chunk goes through residual blocks modulated (FiLM) by an embedding
-of the flow time τ and the observation o (proprioception and task-object poses). It is trained with
-the linear-path loss ‖v_θ(τA¹ + (1 − τ)A⁰, τ, o) − (A¹ − A⁰)‖², in normalised action units.
+v_θ(A^τ, τ, o), two architectures selected by name (ARCHITECTURES; "mlp" is the bundled one):
+- "mlp" (FlowMatchingMLP): the flattened chunk goes through residual blocks modulated (FiLM) by an
+  embedding of the flow time τ and the observation o (proprioception and task-object poses).
+- "transformer" (ChunkTransformer): like π0's action expert, one token per waypoint plus a few
+  observation tokens, full self-attention, τ injected by adaptive layer norm; one velocity per
+  action token.
+Both are trained with the linear-path loss ‖v_θ(τA¹ + (1 − τ)A⁰, τ, o) − (A¹ − A⁰)‖², in
+normalised action units.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal, TypeAlias
 
 import numpy as np
 import torch
@@ -78,11 +84,128 @@ class FlowMatchingMLP(nn.Module):
         return self.out(x).view_as(actions)
 
 
+@dataclass(frozen=True)
+class TransformerShape:
+    horizon: int = 16
+    action_dim: int = 8
+    observation_dim: int = 65  # studio.policies.observation.OBSERVATION_DIM
+    width: int = 256
+    layers: int = 4
+    heads: int = 4
+    observation_tokens: int = 2  # the observation vector projected to this many tokens
+    mlp_ratio: int = 4
+
+
+def _modulate(x: Tensor, shift: Tensor, scale: Tensor) -> Tensor:
+    """adaLN: a (B, T, W) normalised stream shifted and scaled per sample by (B, W)."""
+    return x * (1.0 + scale[:, None]) + shift[:, None]
+
+
+class _TransformerLayer(nn.Module):
+    """Pre-norm self-attention and GELU MLP, each with adaLN shift, scale and gate from τ (DiT)."""
+
+    def __init__(self, width: int, heads: int, mlp_ratio: int) -> None:
+        super().__init__()
+        if width % heads:
+            raise ValueError(f"TransformerShape.width ({width}) must divide by heads ({heads})")
+        self.heads = heads
+        self.norm1 = nn.LayerNorm(width, elementwise_affine=False)
+        self.qkv = nn.Linear(width, 3 * width)
+        self.proj = nn.Linear(width, width)
+        self.norm2 = nn.LayerNorm(width, elementwise_affine=False)
+        self.mlp = nn.Sequential(
+            nn.Linear(width, mlp_ratio * width), nn.GELU(), nn.Linear(mlp_ratio * width, width)
+        )
+        self.modulation = nn.Linear(width, 6 * width)
+
+    def forward(self, x: Tensor, condition: Tensor) -> Tensor:
+        shift1, scale1, gate1, shift2, scale2, gate2 = self.modulation(condition).chunk(6, -1)
+        batch, tokens, width = x.shape
+        qkv = self.qkv(_modulate(self.norm1(x), shift1, scale1))
+        q, k, v = qkv.view(batch, tokens, 3, self.heads, width // self.heads).unbind(2)
+        attended = nn.functional.scaled_dot_product_attention(
+            q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2)
+        )
+        attended = attended.transpose(1, 2).reshape(batch, tokens, width)
+        x = x + (1.0 + gate1[:, None]) * self.proj(attended)
+        return x + (1.0 + gate2[:, None]) * self.mlp(_modulate(self.norm2(x), shift2, scale2))
+
+
+class ChunkTransformer(nn.Module):
+    """H action tokens (one per waypoint, linear embedding plus a learned position) and
+    `observation_tokens` tokens projected from the observation vector attend to each other in
+    `layers` pre-norm layers; a sinusoidal embedding of τ through an MLP conditions every layer and
+    the output norm by adaLN. The action tokens' outputs are the velocity, (B, H, D)."""
+
+    def __init__(self, shape: TransformerShape = TransformerShape()) -> None:
+        super().__init__()
+        self.shape = shape
+        width = shape.width
+        self.action_in = nn.Linear(shape.action_dim, width)
+        self.position = nn.Parameter(0.02 * torch.randn(shape.horizon, width))
+        self.observation_in = nn.Linear(shape.observation_dim, shape.observation_tokens * width)
+        self.observation_position = nn.Parameter(
+            0.02 * torch.randn(shape.observation_tokens, width)
+        )
+        self.time = nn.Sequential(nn.Linear(width, width), nn.SiLU(), nn.Linear(width, width))
+        self.layers = nn.ModuleList(
+            _TransformerLayer(width, shape.heads, shape.mlp_ratio) for _ in range(shape.layers)
+        )
+        self.out_norm = nn.LayerNorm(width, elementwise_affine=False)
+        self.out_modulation = nn.Linear(width, 2 * width)
+        self.out = nn.Linear(width, shape.action_dim)
+
+    def forward(self, actions: Tensor, tau: Tensor, observation: Tensor) -> Tensor:
+        """actions (B, H, D), tau (B,), observation (B, O) -> velocity (B, H, D)."""
+        shape = self.shape
+        condition = nn.functional.silu(self.time(time_embedding(tau, shape.width)))
+        action_tokens = self.action_in(actions) + self.position
+        observation_tokens = self.observation_in(observation).view(
+            -1, shape.observation_tokens, shape.width
+        )
+        x = torch.cat([action_tokens, observation_tokens + self.observation_position], 1)
+        for layer in self.layers:
+            x = layer(x, condition)
+        shift, scale = self.out_modulation(condition).chunk(2, -1)
+        x = _modulate(self.out_norm(x[:, : shape.horizon]), shift, scale)
+        return self.out(x)
+
+
+Architecture: TypeAlias = Literal["mlp", "transformer"]
+ChunkNetwork: TypeAlias = FlowMatchingMLP | ChunkTransformer
+ShapeOf: TypeAlias = NetworkShape | TransformerShape
+ARCHITECTURES: tuple[Architecture, ...] = ("mlp", "transformer")
+
+
+def architecture_of(network: ChunkNetwork) -> Architecture:
+    return "transformer" if isinstance(network, ChunkTransformer) else "mlp"
+
+
+def build_network(architecture: str, shape: ShapeOf | None = None, **fields: int) -> ChunkNetwork:
+    """The named architecture with `shape` (or its default shape with `fields` replaced)."""
+    if architecture not in ARCHITECTURES:
+        raise ValueError(
+            f"architecture must be one of {{{', '.join(ARCHITECTURES)}}}, got {architecture!r}"
+        )
+    if architecture == "transformer":
+        if shape is None:
+            shape = TransformerShape(**fields)
+        if not isinstance(shape, TransformerShape):
+            raise ValueError(f"architecture 'transformer' needs a TransformerShape, got {shape}")
+        return ChunkTransformer(shape)
+    if shape is None:
+        shape = NetworkShape(**fields)
+    if not isinstance(shape, NetworkShape):
+        raise ValueError(f"architecture 'mlp' needs a NetworkShape, got {shape}")
+    return FlowMatchingMLP(shape)
+
+
 PROPRIOCEPTION = slice(0, 8)  # (q1..q7, finger) at the front of every observation
 
 
 class BasePolicy:
-    """FlowPolicy over normalised absolute joint-position chunks (H = 16, 7 joints + gripper).
+    """FlowPolicy over normalised absolute joint-position chunks (H = 16, 7 joints + gripper),
+    with either network (FlowMatchingMLP or ChunkTransformer).
 
     prepare(observation (O,)) returns the normalised observation; velocity broadcasts it over any
     number of chunks. A chunk is normalised relative to where the robot is: a = (A − p) / std − m,
@@ -93,7 +216,7 @@ class BasePolicy:
 
     def __init__(
         self,
-        network: FlowMatchingMLP,
+        network: ChunkNetwork,
         observation_mean: Tensor | None = None,
         observation_std: Tensor | None = None,
         action_mean: Tensor | None = None,

@@ -4,6 +4,9 @@
 
 in normalised units: observations by their per-dimension mean and std, chunks relative to the
 observed (q, finger) and then by the mean and std of those offsets (see BasePolicy).
+Either architecture (TrainSettings.architecture: "mlp", the bundled one, or "transformer") trains
+on the same data with the same loss, optimiser (AdamW, lr 1e-3, weight decay 1e-4, cosine decay,
+gradient-norm clip 1) and batch.
 """
 
 from __future__ import annotations
@@ -16,7 +19,15 @@ import numpy as np
 import torch
 
 from studio.demos import ChunkDataset
-from studio.policies.network import PROPRIOCEPTION, BasePolicy, FlowMatchingMLP, NetworkShape
+from studio.policies.network import (
+    ARCHITECTURES,
+    PROPRIOCEPTION,
+    Architecture,
+    BasePolicy,
+    ChunkNetwork,
+    ShapeOf,
+    build_network,
+)
 
 STD_FLOOR = 1e-3  # constant features (flags) keep unit scale instead of dividing by zero
 
@@ -27,10 +38,18 @@ class TrainSettings:
     batch: int = 256
     learning_rate: float = 1e-3
     seed: int = 0
+    architecture: Architecture = "mlp"
+
+    def __post_init__(self) -> None:
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(
+                f"TrainSettings.architecture must be one of {{{', '.join(ARCHITECTURES)}}}, "
+                f"got {self.architecture!r}"
+            )
 
 
 def flow_matching_loss(
-    network: FlowMatchingMLP,
+    network: ChunkNetwork,
     clean: torch.Tensor,
     observation: torch.Tensor,
     generator: torch.Generator,
@@ -44,10 +63,13 @@ def flow_matching_loss(
 def train(
     data: ChunkDataset,
     settings: TrainSettings = TrainSettings(),
-    shape: NetworkShape | None = None,
+    shape: ShapeOf | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> tuple[BasePolicy, list[float]]:
-    """Returns the trained policy and the loss every 100 iterations."""
+    """Returns the trained policy and the loss every 100 iterations.
+
+    shape: the network's shape (NetworkShape for "mlp", TransformerShape for "transformer");
+    by default the architecture's default widths with the data's H, D and O."""
     torch.manual_seed(settings.seed)
     generator = torch.Generator().manual_seed(settings.seed)
     observations = torch.as_tensor(data.observations, dtype=torch.float32)
@@ -58,13 +80,12 @@ def train(
     act_mean, act_std = flat.mean(0), flat.std(0).clamp(min=STD_FLOOR)
     observations = (observations - obs_mean) / obs_std
     chunks = (chunks - act_mean) / act_std
-    if shape is None:
-        shape = NetworkShape(
-            horizon=chunks.shape[1],
-            action_dim=chunks.shape[2],
-            observation_dim=observations.shape[1],
-        )
-    network = FlowMatchingMLP(shape)
+    sizes = {
+        "horizon": chunks.shape[1],
+        "action_dim": chunks.shape[2],
+        "observation_dim": observations.shape[1],
+    }
+    network = build_network(settings.architecture, shape, **({} if shape is not None else sizes))
     optimiser = torch.optim.AdamW(
         network.parameters(), lr=settings.learning_rate, weight_decay=1e-4
     )
