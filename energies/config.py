@@ -414,8 +414,11 @@ def load(path: str | os.PathLike[str]) -> GuidanceConfig:
     return from_json(read_json_file(path), str(path))
 
 
-def write_atomically(path: str | os.PathLike[str], text: str, overwrite: bool = False) -> None:
-    """Writes through a temporary file in the same folder and renames it into place."""
+def write_atomically(
+    path: str | os.PathLike[str], data: str | bytes, overwrite: bool = False
+) -> None:
+    """Writes text or bytes through a temporary file in the same folder and renames it into
+    place, so a reader never sees a partial file."""
     target = Path(path)
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass overwrite=True to replace it")
@@ -424,8 +427,8 @@ def write_atomically(path: str | os.PathLike[str], text: str, overwrite: bool = 
         dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"
     )
     try:
-        with os.fdopen(handle, "w") as out:
-            out.write(text)
+        with os.fdopen(handle, "wb" if isinstance(data, bytes) else "w") as out:
+            out.write(data)
             out.flush()
             os.fsync(out.fileno())
         umask = os.umask(0)

@@ -8,7 +8,6 @@ with a 95% Wilson interval.
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import time
 from collections import Counter
@@ -16,6 +15,7 @@ from functools import partial
 from typing import Any
 
 import torch
+from scipy.stats import binomtest
 
 from studio.bench import run_and_report
 from studio.policies.checkpoint import load_policy
@@ -25,15 +25,12 @@ from studio.scene import load_named
 SCENES = ("single_pick", "multi_choice", "drawer", "clutter_pick", "shelf_reach")
 
 
-def wilson(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+def wilson(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial rate (scipy.stats); (0, 1) for no trials."""
     if trials == 0:
         return (0.0, 1.0)
-    p = successes / trials
-    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
-    half = (
-        z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
-    )
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    interval = binomtest(successes, trials).proportion_ci(confidence, method="wilson")
+    return (float(interval.low), float(interval.high))
 
 
 _POLICY = None

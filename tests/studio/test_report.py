@@ -1,6 +1,7 @@
 """The evaluation report: rows with three rates, the Markdown table and the plots, at every rate."""
 
 import json
+import math
 from typing import Any
 
 import pytest
@@ -90,3 +91,19 @@ def test_sensitivity_plot_is_written_with_rates_of_zero_and_one(tmp_path):
     assert [r["safe_success"]["rate"] for r in rows] == [0.0, 0.0, 1.0]
     with pytest.raises(FileExistsError):
         write_report(report_of(episodes, sweep), tmp_path, overwrite=False)
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 50), (50, 50), (10, 50), (1, 2), (3, 7)])
+def test_the_wilson_interval_is_the_closed_form(k, n):
+    """scipy's Wilson interval against the formula written out (z = Φ⁻¹(0.975))."""
+    from scipy.stats import norm
+
+    from studio.bench.policy import wilson
+
+    z, p = norm.ppf(0.975), k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    low, high = wilson(k, n)
+    assert low == pytest.approx(max(0.0, centre - half), abs=1e-12)
+    assert high == pytest.approx(min(1.0, centre + half), abs=1e-12)
+    assert wilson(0, 0) == (0.0, 1.0)
