@@ -158,6 +158,8 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.drawing: list[np.ndarray] | None = None
         self.report = ""
         self.animation_delay = 0.02  # seconds between executed actions as the arm animates
+        self.play_delay = 0.25  # seconds per denoising step while Play walks the step slider
+        self._playing = threading.Event()
         # the last rollout's episode and its executed (q, finger) per step, (T, 8)
         self.last_rollout: tuple[EpisodeResult, np.ndarray] | None = None
         self.notices = deque(maxlen=50)
@@ -241,7 +243,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self.energy_plot = gui.add_uplot(
                 (np.zeros(1), np.zeros(1)),
                 ({"label": "step"}, {"label": "energy", "stroke": "red"}),
-                title="chosen sample's energy per step",
+                title="chosen sample's unweighted energy L per step",
                 scales={"x": {"time": False}},  # type: ignore[dict-item]
                 aspect=1.6,
             )
@@ -312,9 +314,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.sample_dropdown.on_update(lambda _: self._run(self._draw_preview))
         self.ghost_slider.on_update(lambda _: self._draw_ghost())
         self.ghost_toggle.on_update(lambda _: self.show_ghost(bool(self.ghost_toggle.value)))
-        self.play_button.on_click(
-            lambda _: threading.Thread(target=self._play, daemon=True).start()
-        )
+        self.play_button.on_click(lambda _: self.toggle_play())
         self.execute_button.on_click(lambda _: self.execute(int(self.execute_steps.value)))
         self.rollout_button.on_click(lambda _: self.rollout(int(self.rollout_chunks.value)))
         self.reset_button.on_click(lambda _: self._run(self._load_scene_job))

@@ -42,6 +42,9 @@ class DrawingMixin(StudioCore):
     last_sent: float
     _draw_lock: threading.RLock  # taken before server.atomic(), never inside it
     _arrow_nodes: set[str]
+    play_button: Any
+    _playing: threading.Event  # set while Play walks the step slider
+    play_delay: float  # seconds per denoising step while playing
 
     def _draw_preview(self) -> None:
         preview = self.preview
@@ -75,8 +78,11 @@ class DrawingMixin(StudioCore):
                 series.append({"label": "energy", "stroke": "gray"})
             self.energy_plot.data = tuple(data)
             self.energy_plot.series = tuple(series)  # type: ignore[assignment]
-            lines = [f"{name}: {values[-1]:.3g}" for name, values in preview.energies.items()]
-            self.energy_text.content = "Energies (chosen sample, last step): " + (
+            lines = [
+                f"{name}: {values[-1]:.3g} (λ·L {preview.weights.get(name, 0.0) * values[-1]:.3g})"
+                for name, values in preview.energies.items()
+            ]
+            self.energy_text.content = "Energies L, unweighted (chosen sample, last step): " + (
                 ", ".join(lines) or "none"
             )
         self.previews += 1
@@ -143,9 +149,28 @@ class DrawingMixin(StudioCore):
                 self.server.scene.remove_by_name(f"/arrows/{name}")
             self._arrow_nodes -= names
 
-    def _play(self) -> None:
-        if self.preview is None:
+    def toggle_play(self) -> None:
+        """Play walks the step slider over the denoising steps; pressed again, it pauses there."""
+        if self._playing.is_set():
+            self._playing.clear()
             return
-        for k in range(len(self.preview.taus)):
-            self.step_slider.value = k  # its on_update redraws that step
-            time.sleep(0.25)
+        self._playing.set()
+        threading.Thread(target=self._play, daemon=True).start()
+
+    def _play(self) -> None:
+        self.play_button.label = "Pause"
+        try:
+            preview = self.preview
+            if preview is None:
+                return
+            start = int(self.step_slider.value) + 1
+            if start >= len(preview.taus):
+                start = 0  # at the end: play again from the first step
+            for k in range(start, len(preview.taus)):
+                if not self._playing.is_set():
+                    break
+                self.step_slider.value = k  # its on_update redraws that step
+                time.sleep(self.play_delay)
+        finally:
+            self._playing.clear()
+            self.play_button.label = "Play"

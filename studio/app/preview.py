@@ -26,7 +26,8 @@ class Preview:
     guided_paths: np.ndarray  # (K, B, H, 3) Tweedie estimate's end-effector path per step
     unguided_paths: np.ndarray  # (K, B, H, 3) the same noise, no guidance
     gradients: dict[str, np.ndarray]  # term -> (K, B, H, 3) ∇(λ L) at the waypoints
-    energies: dict[str, np.ndarray]  # term -> (K,) unweighted energy of the chosen sample
+    energies: dict[str, np.ndarray]  # term -> (K,) unweighted energy L_i of the chosen sample
+    weights: dict[str, float]  # term -> λ_i
     final_paths: np.ndarray  # (B, H, 3) clean guided paths
     final_energy: np.ndarray  # (B,) weighted total
     chosen: int  # index of the lowest-energy sample
@@ -95,6 +96,7 @@ def compute_preview(
         final = decoder(guided.actions).ee_pos.numpy()
         chunks = _robot_units(policy, guided.actions, context).numpy()
     return Preview(
+        weights={t.name: t.weight for t in guidance.terms},
         taus=np.array([s.tau for s in guided.trace]),
         guided_paths=np.stack([s.trajectory.ee_pos.numpy() for s in guided.trace]),
         unguided_paths=np.stack([s.trajectory.ee_pos.numpy() for s in plain.trace]),
