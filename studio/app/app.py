@@ -30,10 +30,10 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from energies.config import ConfigError, build_field, from_json
-from energies.zones import neutral_mask
 from studio.app.cloud_world import cloud_obstacles, voxel_mesh
 from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
 from studio.app.drawing import DrawingMixin
+from studio.app.field_points import FieldPoints, draw_field_points, split_cloud
 from studio.app.fields import FieldsMixin
 from studio.app.paths import PathsMixin
 from studio.app.preview import Preview, compute_preview
@@ -150,6 +150,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.world: World | None = None  # owned by the worker thread
         self.cloud = np.zeros((0, 3), np.float32)
         self.field_cloud = self.cloud  # the cloud above the table top, what the field is built from
+        self.field_view: FieldPoints | None = None  # its repulsive / neutral / attractive split
         self.cloud_ids: np.ndarray | None = None
         self.preview: Preview | None = None
         self.previews = 0  # previews drawn
@@ -194,6 +195,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self.cloud_upload = gui.add_upload_button("Load cloud (.ply/.pcd)", icon=None)
             self.cloud_text = gui.add_markdown("Cloud: —")
             self.show_shell = gui.add_checkbox("Show barrier shell", False)
+            self.show_field_points = gui.add_checkbox("Show repulsive/neutral points", False)
             self.relevant_dropdown = gui.add_dropdown(
                 "Task-relevant object", (NONE,), hint="its points leave the collision field"
             )
@@ -286,6 +288,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         )
         self.cloud_upload.on_upload(lambda _: self._upload_cloud())
         self.show_shell.on_update(lambda _: self._run(self._draw_shell))
+        self.show_field_points.on_update(lambda _: self._draw_field_points())
         self.relevant_dropdown.on_update(
             lambda _: self.choose_relevant(self.relevant_dropdown.value)
         )
@@ -481,18 +484,23 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         the support term, and the neutral points (around the hand, and within the target border
         of each attractor) taken out. Clicks and the view keep every point."""
         assert self.world is not None
-        points = self.cloud[self.cloud[:, 2] >= field_floor(self.world)]
-        neutral = session.neutral
-        grasp = self.world.ee_pose()[0]
-        closed = self.world.joint_state()[1] < HOLD_OPENING
-        keep = np.ones(len(points), dtype=bool)
-        radius = neutral.gripper_closed if closed else neutral.gripper_open
-        for a in session.attractors:
-            at = np.asarray(a.position)
-            keep &= ~neutral_mask(points, grasp, radius, (at, at), neutral.target_border)
-        if not session.attractors:
-            keep &= ~neutral_mask(points, grasp, radius)
-        return points[keep]
+        targets = [np.asarray(a.position) for a in session.attractors]
+        self.field_view = split_cloud(
+            self.cloud,
+            field_floor(self.world),
+            self.world.ee_pose()[0],
+            self.world.joint_state()[1] < HOLD_OPENING,
+            session.neutral,
+            targets,
+        )
+        self._draw_field_points()
+        return self.field_view.repulsive
+
+    def _draw_field_points(self) -> None:
+        session = self.session
+        targets = [np.asarray(a.position) for a in session.attractors]
+        visible = bool(self.show_field_points.value)
+        draw_field_points(self.server.scene, self.field_view, targets, session.freeze, visible)
 
     def _compute_and_draw(self) -> None:
         if self.world is None:

@@ -700,3 +700,46 @@ def test_energies_are_labelled_unweighted_with_their_weighted_value(app):
     assert f"{name}: {value:.3g} (λ·L {weight * value:.3g})" in text
     app.delete_field(name)
     assert app.worker.wait_idle(60)
+
+
+def test_repulsive_neutral_and_attractive_points_and_the_zones_on_demand(app):
+    """The reference viewer's colours: the three sets partition the cloud above the table, the
+    repulsive one is what the field is built from, the hand's set lies in its clearance sphere."""
+    from studio.app.field_points import ATTRACTIVE, NEUTRAL, REPULSIVE
+    from studio.eval.perceive import field_floor
+
+    scene = app.server.scene
+    cube = app.world.object_position(app.world.scene.task.target)
+    name = app.add_attractor(tuple(cube))
+    assert app.worker.wait_idle(60)
+    assert scene.get_handle_by_name("/field/repulsive") is None  # off by default
+    app.show_field_points.value = True
+    deadline = time.perf_counter() + 10
+    while scene.get_handle_by_name("/field/repulsive") is None:
+        assert time.perf_counter() < deadline
+        time.sleep(0.05)
+    view = app.field_view
+    above = (app.cloud[:, 2] >= field_floor(app.world)).sum()
+    assert len(view.repulsive) + len(view.neutral) + len(view.attractive) == above
+    assert np.array_equal(view.repulsive, app.field_cloud)
+    assert len(view.attractive) > 10  # the cube's own points
+    assert np.linalg.norm(view.attractive - cube, axis=1).max() <= app.session.neutral.target_border
+    if len(view.neutral):
+        assert np.linalg.norm(view.neutral - view.hand, axis=1).max() <= view.hand_radius
+    for node, colour, points in (
+        ("repulsive", REPULSIVE, view.repulsive),
+        ("neutral", NEUTRAL, view.neutral),
+        ("attractive", ATTRACTIVE, view.attractive),
+    ):
+        handle = scene.get_handle_by_name(f"/field/{node}")
+        assert handle is not None and len(handle.points) == len(points)
+        assert tuple(np.asarray(handle.colors).reshape(-1, 3)[0]) == colour
+    sphere = scene.get_handle_by_name("/field/clearance")
+    assert sphere is not None and sphere.radius == pytest.approx(view.hand_radius)
+    app.show_field_points.value = False
+    deadline = time.perf_counter() + 10
+    while scene.get_handle_by_name("/field/repulsive") is not None:
+        assert time.perf_counter() < deadline
+        time.sleep(0.05)
+    app.delete_field(name)
+    assert app.worker.wait_idle(60)
