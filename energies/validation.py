@@ -138,9 +138,11 @@ def read_json_file(path: str | os.PathLike[str]) -> Any:
     """Parses a JSON file; unreadable files and syntax errors become a ConfigError naming it."""
     source = str(path)
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as error:
         raise ConfigError(f"{source}: cannot read ({error.strerror})") from error
+    except UnicodeDecodeError as error:
+        raise ConfigError(f"{source}: not UTF-8 text (byte {error.start})") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as error:

@@ -38,7 +38,7 @@ def parse_wrist_file(name: str, content: bytes) -> WristPath:
     if suffix == ".npy":
         try:
             rows = np.load(io.BytesIO(content), allow_pickle=False)
-        except ValueError as error:
+        except (ValueError, EOFError) as error:  # an empty or cut file ends early
             raise ValueError(f"{name}: not a NumPy array file ({error})") from None
         return _from_rows(np.asarray(rows, dtype=np.float64), name)
     text = content.decode("utf-8", errors="replace")
@@ -55,7 +55,10 @@ def parse_wrist_file(name: str, content: bytes) -> WristPath:
             raise ValueError(f"{name}: expected a list of [x, y, z] rows") from None
         return _from_rows(rows, name)
     if suffix == ".csv":
-        lines = [row for row in csv.reader(io.StringIO(text)) if row]
+        try:
+            lines = [row for row in csv.reader(io.StringIO(text, newline="")) if row]
+        except csv.Error as error:  # stray carriage returns, NUL bytes
+            raise ValueError(f"{name}: not a CSV table ({error})") from None
         try:
             float(lines[0][0])
         except (ValueError, IndexError):
