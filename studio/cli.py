@@ -37,6 +37,10 @@ def _bench(args: argparse.Namespace) -> int:
         from studio.bench import studio
 
         return studio.main(args.json, args.repeats, args.overwrite)
+    if args.target == "solvability":
+        from studio.bench import solvability
+
+        return solvability.main(args.seeds, args.json, args.overwrite)
     from studio.bench import policy
 
     return policy.main(args.trials, args.seed, args.json, args.overwrite, args.policy)
@@ -100,9 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "target",
-        choices=["guidance", "policy", "studio"],
+        choices=["guidance", "policy", "studio", "solvability"],
         help="guidance: its cost per chunk; policy: the unguided base policy in closed loop; "
-        "studio: slider change to scene update",
+        "studio: slider change to scene update; solvability: the obstacle-aware scripted expert "
+        "in each clutter scene, solved with >= 3 cm sphere clearance",
     )
     bench.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     bench.add_argument(
@@ -112,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--trials", type=int, default=50, help="policy: episodes per scene")
     bench.add_argument("--seed", type=int, default=0, help="policy: first scene seed")
     bench.add_argument("--policy", metavar="CHECKPOINT", help="policy: default the bundled one")
+    bench.add_argument(
+        "--seeds", default="0-99", help="solvability: scene seeds, FIRST-LAST or one seed"
+    )
     bench.set_defaults(run=_bench)
 
     train = commands.add_parser(

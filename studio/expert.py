@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -20,7 +21,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from energies.ik import inverse_kinematics
 from energies.robot import Panda
-from studio.scene import Task
+from studio.scene import Scene, SceneObject, Task
 from studio.world import CONTROL_HZ, World
 
 OPEN, CLOSED = 0.04, 0.0
@@ -30,6 +31,7 @@ DRAWER_STANDOFF = 0.12
 DRAWER_PULL = 0.13
 DRAWER_PITCH = 0.6  # radians below horizontal
 FRONT_STANDOFF = 0.2  # m: where the front approach starts, back along the grasp axis
+FRONT_PITCH = 0.6  # radians below horizontal of the front approach's grasp axis
 REST_Q = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])  # elbow up, hand forward-down
 
 
@@ -201,24 +203,83 @@ def covered(world: World, target: str) -> bool:
 OBSTACLE_MARGIN = 0.12  # m: transit this far above the tallest obstacle (hand spheres + 3 cm+)
 
 
-def obstacle_aware_style(world: World, target: str) -> ApproachStyle:
+def distance_to(obj: SceneObject, position: Sequence[float], points: np.ndarray) -> np.ndarray:
+    """Exact distance (m, 0 inside) from points (N, 3) to a box, upright cylinder or sphere
+    `obj` centred at `position`."""
+    local = points - np.asarray(position)
+    if obj.shape == "cylinder":
+        radial = np.linalg.norm(local[:, :2], axis=1) - obj.radius
+        vertical = np.abs(local[:, 2]) - obj.height / 2
+        outside = np.stack([np.maximum(radial, 0), np.maximum(vertical, 0)], 1)
+        return np.linalg.norm(outside, axis=1)
+    if obj.shape == "sphere":
+        return np.maximum(np.linalg.norm(local, axis=1) - obj.radius, 0)
+    if obj.shape != "box":
+        raise ValueError(f"{obj.name}: no distance for shape {obj.shape!r}")
+    c, s = math.cos(obj.yaw), math.sin(obj.yaw)
+    x = c * local[:, 0] + s * local[:, 1]
+    y = -s * local[:, 0] + c * local[:, 1]
+    q = np.abs(np.stack([x, y, local[:, 2]], 1)) - np.asarray(obj.size) / 2
+    return np.linalg.norm(np.maximum(q, 0), axis=1)
+
+
+def obstacle_poses(scene: Scene) -> list[tuple[SceneObject, tuple[float, float, float]]]:
+    """Every obstacle and furniture object with where it stands (a dynamic one where it will
+    appear)."""
+    found = []
+    for obj in scene.objects:
+        if obj.role not in ("obstacle", "furniture"):
+            continue
+        position = obj.position
+        if scene.dynamic is not None and scene.dynamic.object == obj.name:
+            position = scene.dynamic.position
+        found.append((obj, position))
+    return found
+
+
+def sphere_clearance(robot: Panda, scene: Scene, q: np.ndarray) -> float:
+    """Smallest distance (m) from any collision sphere's surface to any obstacle over q (N, 7)."""
+    state = robot.forward(torch.as_tensor(np.atleast_2d(q), dtype=torch.float64))
+    points = state.sphere_centres.reshape(-1, 3).numpy()
+    radii = np.tile(robot.sphere_radii.numpy(), len(np.atleast_2d(q)))
+    least = float("inf")
+    for obj, position in obstacle_poses(scene):
+        least = min(least, float((distance_to(obj, position, points) - radii).min()))
+    return least
+
+
+def obstacle_aware_style(world: World, target: str, ik: InverseKinematics) -> ApproachStyle:
     """The careful expert's style for a cluttered scene: transit OBSTACLE_MARGIN above the top
     of the tallest obstacle (a dynamic one where it will appear), no sideways via point, then a
-    vertical descent; a front approach where the target is covered by a board."""
+    vertical descent with the grasp face whose grasp pose (and the pose 8 cm above it) keeps the
+    collision spheres farthest from the obstacles; a front approach where the target is covered
+    by a board."""
     scene = world.scene
     tops = [0.0]
-    for obj in scene.objects:
-        if obj.role != "obstacle":
+    for obj, position in obstacle_poses(scene):
+        if obj.role == "obstacle":
+            half = obj.size[2] / 2 if obj.shape == "box" else obj.height / 2
+            tops.append(position[2] + (obj.radius if obj.shape == "sphere" else half))
+    height = max(tops) + OBSTACLE_MARGIN
+    if covered(world, target):
+        return ApproachStyle(transit_height=height, approach="front")
+    obj = scene.object(target)
+    grasp = world.object_position(target) + np.array([0.0, 0.0, 0.005])
+    _, quat = world.ee_pose()
+    hand = Rotation.from_quat([quat[1], quat[2], quat[3], quat[0]])
+    nearest = grasp_yaw(obj.yaw, -float(hand.as_euler("zyx")[0]))
+    best, best_gap = 0, -float("inf")
+    for face in YAW_FACES:
+        down = top_down(nearest + face * math.pi / 2)
+        try:
+            q = ik.solve_global(grasp, down, np.asarray(scene.start_q))
+            q_above = ik.solve(grasp + np.array([0.0, 0.0, 0.08]), down, q)
+        except ValueError:
             continue
-        z = (
-            scene.dynamic.position[2]
-            if scene.dynamic and scene.dynamic.object == obj.name
-            else (obj.position[2])
-        )
-        half = obj.size[2] / 2 if obj.shape == "box" else obj.height / 2
-        tops.append(z + half if obj.shape != "sphere" else z + obj.radius)
-    approach = "front" if covered(world, target) else "top"
-    return ApproachStyle(transit_height=max(tops) + OBSTACLE_MARGIN, approach=approach)
+        gap = sphere_clearance(ik.robot, scene, np.stack([q, q_above]))
+        if gap > best_gap:
+            best, best_gap = face, gap
+    return ApproachStyle(transit_height=height, yaw_face=best)
 
 
 def styled_pick_waypoints(world: World, target: str, style: ApproachStyle) -> list[Waypoint]:
@@ -239,14 +300,18 @@ def styled_pick_waypoints(world: World, target: str, style: ApproachStyle) -> li
         ready = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))
         front = (
             Rotation.from_euler("z", heading)
-            * Rotation.from_euler("y", DRAWER_PITCH - math.pi / 2)
+            * Rotation.from_euler("y", FRONT_PITCH - math.pi / 2)
             * ready
         )
         inward = front.apply([0.0, 0.0, 1.0])
-        goal = centre + np.array([0.0, 0.0, 0.01])
+        goal = centre + np.array([0.0, 0.0, 0.02])
+        # The hand turns where it starts (a joint-space move, well away from the target and
+        # whatever covers it), then goes straight to a stand-off on the grasp axis and straight
+        # in along it.
         approach = goal - FRONT_STANDOFF * inward
         waypoints = [
-            Waypoint(approach, front, OPEN, 2.2 / speed),
+            Waypoint(start, front, OPEN, 1.6 / speed),
+            Waypoint(approach, front, OPEN, 1.8 / speed),
             Waypoint(approach, front, OPEN, max(style.hover, 0.1)),
             Waypoint(goal, front, OPEN, 1.6 / speed),
             Waypoint(goal, front, OPEN, 0.6),

@@ -31,6 +31,7 @@ Instructions may hold {colour} (the target's name up to its first '_') and {draw
 Positions are metres in the world frame (z up, table top at z = 0); yaw in radians about z.
 A placement with `relative_to` draws x and y as offsets from that object's position after the
 placements before it (so clutter keeps its distance to a randomised target); yaw stays absolute.
+A dynamic object with a placement appears at the placement's x and y and the dynamic block's z.
 """
 
 from __future__ import annotations
@@ -165,6 +166,11 @@ class Scene:
             moved[p.object] = replace(
                 obj, position=(x, y, obj.position[2]), yaw=rng.uniform(*p.yaw)
             )
+        dynamic = self.dynamic
+        if dynamic is not None and any(p.object == dynamic.object for p in self.placements):
+            # A placed dynamic obstacle appears where its placement put it (at its own height).
+            x, y, _ = moved[dynamic.object].position
+            dynamic = replace(dynamic, position=(x, y, dynamic.position[2]))
         task = self.task
         if self.target_from:
             name = rng.choice(self.target_from)
@@ -179,7 +185,8 @@ class Scene:
             colour=moved[task.target].colour_name, drawer=task.drawer
         )
         task = replace(task, instruction=instruction)
-        return replace(self, objects=tuple(moved[o.name] for o in self.objects), task=task)
+        objects = tuple(moved[o.name] for o in self.objects)
+        return replace(self, objects=objects, task=task, dynamic=dynamic)
 
 
 def _read_object(r: JsonReader) -> SceneObject:

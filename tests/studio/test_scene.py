@@ -105,8 +105,9 @@ def test_randomised_placements_stay_in_their_ranges_at_the_same_height(name: str
             x0, y0 = moved.object(p.relative_to).position[:2] if p.relative_to else (0.0, 0.0)
             x, y, z = after.position
             x, y = x - x0, y - y0
-            assert p.x[0] <= x <= p.x[1]
-            assert p.y[0] <= y <= p.y[1]
+            eps = 1e-9  # x0 + offset - x0 need not give the offset back exactly ([a, a] ranges)
+            assert p.x[0] - eps <= x <= p.x[1] + eps
+            assert p.y[0] - eps <= y <= p.y[1] + eps
             assert p.yaw[0] <= after.yaw <= p.yaw[1]
             assert z == before.position[2]
         placed = {p.object for p in scene.placements}
@@ -437,3 +438,16 @@ def test_unknown_shipped_scene_lists_the_shipped_ones() -> None:
     message = str(error.value)
     assert "'kitchen'" in message
     assert all(name in message for name in shipped_scenes())
+
+
+def test_a_placed_dynamic_obstacle_appears_where_its_placement_puts_it() -> None:
+    """dynamic's intruder follows the cube: it appears beside it, at the dynamic block's z."""
+    scene = load_named("dynamic")
+    assert scene.dynamic is not None
+    for seed in SEEDS:
+        moved = scene.randomised(seed)
+        assert moved.dynamic is not None
+        cube = np.array(moved.object("red_cube").position[:2])
+        appear = np.array(moved.dynamic.position)
+        assert appear[2] == scene.dynamic.position[2]
+        assert 0.10 <= appear[1] - cube[1] <= 0.12 and abs(appear[0] - cube[0]) <= 0.011
