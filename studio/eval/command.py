@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from energies.config import CollisionTerm, GuidanceConfig, load
+from energies.config import CollisionTerm, GuidanceConfig, load, write_atomically
 from studio import paths
 from studio.eval.conditions import CONDITIONS
 from studio.eval.experiments import EXPERIMENTS, default_config, experiment_config
 from studio.eval.recordings import human_drawer_path, recording_name
-from studio.eval.report import check_out_dir, write_report
-from studio.eval.runner import Progress, Trial, run_trials, summarise
+from studio.eval.report import JOURNAL, check_out_dir, write_report
+from studio.eval.runner import Progress, Trial, read_journal, run_trials, summarise
 from studio.scene import shipped_scenes
 from studio.wrist_path import save as save_wrist_path
 
@@ -104,6 +105,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--policy", metavar="CHECKPOINT", help="default: the bundled one")
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a stopped run in --out: its finished episodes (episodes.jsonl) are kept",
+    )
     parser.add_argument(
         "--trace",
         type=int,
@@ -197,10 +203,22 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         return trace.main(
             tasks[0], conditions[0], args.trace, config, args.policy, out, args.overwrite
         )
-    check_out_dir(out, args.overwrite)
+    journal = out / JOURNAL
+    finished: list[dict[str, Any]] = []
+    if args.resume:
+        if not journal.exists():
+            raise FileNotFoundError(f"{journal}: no stopped run to resume")
+        finished = read_journal(journal)
+        # Rewritten without the line the stop cut short, so the next lines start clean.
+        text = "".join(json.dumps(e) + "\n" for e in finished)
+        write_atomically(journal, text, overwrite=True)
+    else:
+        check_out_dir(out, args.overwrite)
+        out.mkdir(parents=True, exist_ok=True)
+        journal.unlink(missing_ok=True)
     trials = _trials(tasks, conditions, config, args, sweep)
     progress = Progress(len(trials))
-    episodes = run_trials(trials, args.workers, args.ray, progress)
+    episodes = run_trials(trials, args.workers, args.ray, progress, journal, finished)
     seconds = progress.close()
     report: dict[str, Any] = {
         "title": title,
@@ -215,7 +233,10 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         "rows": summarise(episodes),
         "episodes": episodes,
     }
-    for path in write_report(report, out, args.overwrite):
+    for path in write_report(report, out, args.overwrite or args.resume):
         print(f"wrote {path}")
     print((out / "results.md").read_text())
-    return 0
+    failed = [e for e in episodes if "error" in e]
+    for e in failed:
+        print(f"trial {e['task']}/{e['condition']} seed {e['seed']} failed: {e['error']}")
+    return 1 if failed else 0

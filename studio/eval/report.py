@@ -14,7 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from energies.config import write_atomically  # noqa: E402
 
-OUTPUTS = ("results.json", "results.md", "rates.png", "sensitivity.png")
+JOURNAL = "episodes.jsonl"  # one line per finished episode, written as they finish
+OUTPUTS = ("results.json", "results.md", "rates.png", "sensitivity.png", JOURNAL)
 # the three rates of a row, as (key, legend label, colour); safe success is the paper's headline
 RATES = (
     ("success", "success", "#3a7"),

@@ -6,11 +6,14 @@ label tells apart runs of one condition with different configs (the sensitivity 
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
+from contextlib import nullcontext
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -60,12 +63,36 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     return episode
 
 
+def trial_key(t: Trial | dict[str, Any]) -> tuple:
+    """What tells one trial from another, for a Trial or its episode dict."""
+    get = t.get if isinstance(t, dict) else lambda k: getattr(t, k)
+    return (get("task"), get("condition"), get("label"), get("seed"), get("noise_seed"))
+
+
+def run_trial_or_error(trial: Trial) -> dict[str, Any]:
+    """run_trial, or, if it raises (a policy that fails or returns NaN), that trial's error as
+    an episode marked "error", so the other trials go on."""
+    try:
+        return run_trial(trial)
+    except Exception as error:  # any failure of one trial is that trial's result
+        return {
+            "task": trial.task,
+            "condition": trial.condition,
+            "label": trial.label,
+            "seed": trial.seed,
+            "noise_seed": trial.noise_seed,
+            "error": f"{type(error).__name__}: {error}",
+            "success": False,
+            "safe": False,
+        }
+
+
 def _local(trials: list[Trial], workers: int) -> Iterator[dict[str, Any]]:
     if workers <= 1:
-        yield from map(run_trial, trials)
+        yield from map(run_trial_or_error, trials)
         return
     with multiprocessing.get_context("fork").Pool(workers) as pool:
-        yield from pool.imap_unordered(run_trial, trials)
+        yield from pool.imap_unordered(run_trial_or_error, trials)
 
 
 def _ray(trials: list[Trial], address: str) -> Iterator[dict[str, Any]]:
@@ -76,7 +103,7 @@ def _ray(trials: list[Trial], address: str) -> Iterator[dict[str, Any]]:
             ray.init(include_dashboard=False, log_to_driver=False)
         else:
             ray.init(address=address, log_to_driver=False)
-    remote = ray.remote(run_trial)
+    remote = ray.remote(run_trial_or_error)
     pending = [remote.remote(t) for t in trials]
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
@@ -88,21 +115,40 @@ def run_trials(
     workers: int = 2,
     ray_address: str | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
+    journal: Path | None = None,
+    finished: list[dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
-    """Every trial's episode dict, in the order given (they finish in any order)."""
-    source = _ray(trials, ray_address) if ray_address else _local(trials, workers)
-    done = []
-    for episode in source:
-        done.append(episode)
-        if progress is not None:
-            progress(episode)
+    """Every trial's episode dict, in the order given (they finish in any order).
 
-    def key(t: Any) -> tuple:
-        get = t.get if isinstance(t, dict) else lambda k: getattr(t, k)
-        return (get("task"), get("condition"), get("label"), get("seed"), get("noise_seed"))
+    `journal`: each episode is appended to it (one JSON line) as it finishes, so a stopped run
+    loses nothing; `finished`: episodes of an earlier run of these trials (from its journal),
+    not run again."""
+    done = list(finished or [])
+    have = {trial_key(e) for e in done}
+    todo = [t for t in trials if trial_key(t) not in have]
+    source = _ray(todo, ray_address) if ray_address else _local(todo, workers)
+    with open(journal, "a") if journal is not None else nullcontext() as log:
+        for episode in source:
+            done.append(episode)
+            if log is not None:
+                log.write(json.dumps(episode) + "\n")
+                log.flush()
+            if progress is not None:
+                progress(episode)
+    order = {trial_key(t): i for i, t in enumerate(trials)}
+    mine = [e for e in done if trial_key(e) in order]
+    return sorted(mine, key=lambda e: order[trial_key(e)])
 
-    order = {key(t): i for i, t in enumerate(trials)}
-    return sorted(done, key=lambda e: order[key(e)])
+
+def read_journal(journal: Path) -> list[dict[str, Any]]:
+    """The episodes a stopped run wrote; a line cut short by the stop is dropped."""
+    episodes = []
+    for line in journal.read_text().splitlines():
+        try:
+            episodes.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return episodes
 
 
 def safe_success(episodes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -115,8 +161,13 @@ def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (task, condition, label): success, safety and safe success with Wilson
     intervals, latency by part."""
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    errors: Counter = Counter()
     for e in episodes:
-        groups.setdefault((e["task"], e["condition"], e["label"]), []).append(e)
+        key = (e["task"], e["condition"], e["label"])
+        if "error" in e:  # a trial that failed to run has no rates; it is counted apart
+            errors[key] += 1
+        else:
+            groups.setdefault(key, []).append(e)
     rows = []
     for (task, condition, label), mine in groups.items():
         parts = sorted({k for e in mine for k in e["timings"]})
@@ -136,6 +187,7 @@ def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "control_hz": float(np.mean([e["control_hz"] for e in mine])),
                 "replans": float(np.mean([e["replans"] for e in mine])),
                 "achieved": dict(Counter(str(e["achieved"]) for e in mine)),
+                "errors": errors[(task, condition, label)],
             }
         )
     return rows
