@@ -10,6 +10,7 @@ import contextlib
 import io
 import json
 import math
+import os
 import xml.etree.ElementTree as ET
 from importlib import resources
 from pathlib import Path
@@ -297,6 +298,8 @@ def test_sphere_data_is_the_shared_table() -> None:
         Path(__file__).resolve().parents[3] / "shared" / "data" / "panda_collision_spheres.json"
     )
     if not shared.exists():
+        if os.environ.get("CI"):  # CI lays shared/ beside the clone: missing is a defect there
+            pytest.fail(f"no shared table at {shared}")
         pytest.skip(f"no shared table at {shared}")
     assert json.loads(shared.read_text())["spheres"] == shipped_sphere_table()
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -67,6 +68,8 @@ def test_console_script_runs_the_same_cli() -> None:
     """The installed `omniguide` console script answers --help with the same subcommands."""
     script = shutil.which("omniguide")
     if script is None:
+        if os.environ.get("CI"):  # CI installs the project: a missing script is a defect there
+            pytest.fail("CI installed the project, yet there is no omniguide console script")
         pytest.skip("the omniguide console script is not installed in this environment")
     done = subprocess.run([script, "--help"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
