@@ -83,3 +83,16 @@ def test_styled_episode_completes_its_task(scene: str, seed: int) -> None:
     assert demo.success, (scene, seed, style)
     if scene == "drawer":
         assert demo.choice == style.drawer
+
+
+def test_generate_with_styles_is_opt_in() -> None:
+    """The default data is the shipped checkpoint's (no style drawn); styles=True changes it."""
+    from studio.demos import generate
+
+    plain = generate({"single_pick": 2}, seed=3, workers=1)
+    again = generate({"single_pick": 2}, seed=3, workers=1, styles=False)
+    styled = generate({"single_pick": 2}, seed=3, workers=1, styles=True)
+    np.testing.assert_array_equal(plain.chunks, again.chunks)
+    # With start jitter and joint noise some episodes fail, styled or not (generate drops them).
+    assert styled.episodes + styled.failed == 2 and styled.episodes >= 1
+    assert plain.chunks.shape != styled.chunks.shape or not np.allclose(plain.chunks, styled.chunks)
