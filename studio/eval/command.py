@@ -226,6 +226,8 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         "trials": args.trials,
         "seed": args.seed,
         "seconds": seconds,
+        # this run's own trials (a resumed run's earlier ones excluded) per wall-clock minute
+        "trials_per_minute": 60.0 * (len(trials) - len(finished)) / max(seconds, 1e-9),
         "workers": 0 if args.ray else args.workers,
         "ray": args.ray,
         "guidance": config.to_json(),
@@ -236,6 +238,8 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
     for path in write_report(report, out, args.overwrite or args.resume):
         print(f"wrote {path}")
     print((out / "results.md").read_text())
+    where = f"Ray at {args.ray}" if args.ray else f"{args.workers} workers"
+    print(f"{report['trials_per_minute']:.1f} trials per minute ({where})")
     failed = [e for e in episodes if "error" in e]
     for e in failed:
         print(f"trial {e['task']}/{e['condition']} seed {e['seed']} failed: {e['error']}")

@@ -49,6 +49,8 @@ def test_a_stopped_run_resumes_without_rerunning_finished_trials(tmp_path, capsy
     argv = ["eval", "--task", "single_pick", "--condition", "base", "--trials", "3", "--seed", "4"]
     argv += ["--workers", "1", "--out", str(tmp_path)]
     assert main(argv) == 0
+    assert json.loads((tmp_path / "results.json").read_text())["trials_per_minute"] > 0
+    assert "trials per minute (1 workers)" in capsys.readouterr().out
     journal = tmp_path / "episodes.jsonl"
     lines = journal.read_text().splitlines()
     assert len(lines) == 3
