@@ -24,7 +24,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from energies.decoders import Decoder
+from energies.decoders import Decoder, joint_trajectory
 from energies.policy import ActionSpace, PolicySpec
 from energies.robot import Panda
 from energies.trajectory import RobotTrajectory
@@ -119,11 +119,4 @@ class JointVelocityDecoder:
         steps = actions[..., :7].clamp(-1.0, 1.0)
         q = self.q0.to(actions) + self.dt * torch.cumsum(steps, dim=1)
         finger = 0.04 * (1.0 - actions[..., 7].clamp(0.0, 1.0))
-        state = self.robot.forward(q, finger)
-        return RobotTrajectory(
-            ee_pos=state.ee_pos,
-            ee_rot=state.ee_rot,
-            sphere_centres=state.sphere_centres,
-            sphere_radii=self.robot.sphere_radii.to(actions.dtype),
-            gripper=actions[..., 7],
-        )
+        return joint_trajectory(self.robot, q, finger, actions[..., 7])

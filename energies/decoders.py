@@ -57,6 +57,19 @@ class Unnormalizer:
         return (actions + 1.0) * 0.5 * (high - low) + low
 
 
+def joint_trajectory(robot: Panda, q: Tensor, finger: Tensor, gripper: Tensor) -> RobotTrajectory:
+    """The Cartesian trajectory of joint chunks q (B, H, 7) with finger openings (B, H) in
+    metres; `gripper` (B, H) is kept in the policy's own units."""
+    state = robot.forward(q, finger)
+    return RobotTrajectory(
+        ee_pos=state.ee_pos,
+        ee_rot=state.ee_rot,
+        sphere_centres=state.sphere_centres,
+        sphere_radii=robot.sphere_radii.to(q.dtype),
+        gripper=gripper,
+    )
+
+
 def _check_actions(actions: Tensor, dim: int, who: str) -> None:
     if actions.ndim != 3 or actions.shape[-1] != dim:
         raise ValueError(f"{who} expects actions (B, H, {dim}), got {tuple(actions.shape)}")
@@ -74,14 +87,7 @@ class JointPositionDecoder:
         _check_actions(actions, self.action_dim, "JointPositionDecoder")
         if self.unnormalize is not None:
             actions = self.unnormalize(actions)
-        state = self.robot.forward(actions[..., :7], actions[..., 7])
-        return RobotTrajectory(
-            ee_pos=state.ee_pos,
-            ee_rot=state.ee_rot,
-            sphere_centres=state.sphere_centres,
-            sphere_radii=self.robot.sphere_radii.to(actions.dtype),
-            gripper=actions[..., 7],
-        )
+        return joint_trajectory(self.robot, actions[..., :7], actions[..., 7], actions[..., 7])
 
 
 @dataclass

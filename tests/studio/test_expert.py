@@ -6,11 +6,9 @@ from __future__ import annotations
 import math
 import random
 from collections import Counter
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import torch
 
 from studio.expert import (
     HOVERS,
@@ -27,12 +25,7 @@ from studio.world import World
 DRAWS = 2000
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread() -> Iterator[None]:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_style_distribution_spans_its_documented_ranges() -> None:

@@ -4,25 +4,17 @@ PyBullet physics with every Panda collision sphere at least 3 cm from every obst
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from studio.bench.solvability import CLEARANCE, SCENES, expert_episode
 from studio.cli import build_parser
 from studio.expert import distance_to
 from studio.scene import SceneObject
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread() -> Iterator[None]:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_distances_to_a_cylinder_and_a_yawed_box() -> None:
