@@ -1,4 +1,7 @@
-"""Fixtures shared by the test files."""
+"""Fixtures shared by the studio's test files.
+
+(Not in tests/conftest.py: that would put tests/ on sys.path, where tests/energies/ would then
+shadow the installed energies package as a namespace package.)"""
 
 from __future__ import annotations
 
