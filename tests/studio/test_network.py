@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import pytest
 import torch
@@ -12,7 +10,13 @@ from torch import Tensor
 
 from energies import FlowPolicy, PolicySpec
 from energies.sampler import integrate
-from studio.policies import BasePolicy, FlowMatchingMLP, NetworkShape
+from studio.policies import (
+    BasePolicy,
+    ChunkTransformer,
+    FlowMatchingMLP,
+    NetworkShape,
+    TransformerShape,
+)
 from studio.policies.network import time_embedding
 from studio.policies.observation import OBSERVATION_DIM
 
@@ -21,15 +25,7 @@ TINY = NetworkShape(
 )
 
 
-@contextmanager
-def single_thread() -> Iterator[None]:
-    """Tiny networks train far faster on one intra-op thread on a shared CPU; restores the count."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_base_policy_is_a_flow_policy_with_the_network_spec() -> None:
@@ -40,12 +36,22 @@ def test_base_policy_is_a_flow_policy_with_the_network_spec() -> None:
     assert policy.spec == PolicySpec(16, 8, "joint_position", 7)
 
 
-def test_velocity_shape_and_dependence_on_actions_tau_and_observation() -> None:
-    """The default network maps (B, 16, 8) chunks to (B, 16, 8) velocities, and changing the
-    actions, τ or the observation each changes the output."""
+def _mlp() -> BasePolicy:
     torch.manual_seed(0)
-    network = FlowMatchingMLP()
-    policy = BasePolicy(network)
+    return BasePolicy(FlowMatchingMLP())
+
+
+def _small_transformer() -> BasePolicy:
+    torch.manual_seed(0)
+    return BasePolicy(ChunkTransformer(TransformerShape(width=64, layers=2, heads=4)))
+
+
+@pytest.mark.parametrize("make", [_mlp, _small_transformer], ids=["mlp", "transformer"])
+def test_velocity_shape_and_dependence_on_actions_tau_and_observation(make) -> None:
+    """Either network maps (B, 16, 8) chunks to (B, 16, 8) finite velocities; changing the
+    actions, τ or the observation each changes the output; and each chunk's velocity is that
+    chunk's alone (no mixing across the batch)."""
+    policy = make()
     generator = torch.Generator().manual_seed(1)
     actions = torch.randn(5, 16, 8, generator=generator)
     tau = torch.full((5,), 0.3)
@@ -56,10 +62,12 @@ def test_velocity_shape_and_dependence_on_actions_tau_and_observation() -> None:
         moved_actions = policy.velocity(actions + 0.5, tau, context)
         moved_tau = policy.velocity(actions, torch.full((5,), 0.8), context)
         moved_observation = policy.velocity(actions, tau, policy.prepare(observation + 1.0))
+        alone = policy.velocity(actions[2:3], tau[2:3], context)
     assert base.shape == (5, 16, 8)
     assert bool(torch.isfinite(base).all())
     for changed in (moved_actions, moved_tau, moved_observation):
         assert (changed - base).abs().max().item() > 1e-3
+    torch.testing.assert_close(alone[0], base[2], atol=1e-5, rtol=1e-5)
 
 
 def test_velocity_broadcasts_the_context_and_keeps_chunks_apart() -> None:
@@ -118,24 +126,23 @@ def test_training_on_one_mode_lowers_the_loss_and_samples_the_mode() -> None:
     """300 Adam steps on a one-mode dataset cut the held-out flow-matching loss by far, and the
     trained BasePolicy's samples gather at that mode."""
     torch.manual_seed(0)
-    with single_thread():
-        network = FlowMatchingMLP(TINY)
-        with torch.no_grad():
-            before = flow_matching_loss(network, torch.Generator().manual_seed(99), 512).item()
-        optimiser = torch.optim.Adam(network.parameters(), lr=1e-3)
-        generator = torch.Generator().manual_seed(1)
-        for _ in range(300):
-            loss = flow_matching_loss(network, generator, 128)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-        with torch.no_grad():
-            after = flow_matching_loss(network, torch.Generator().manual_seed(99), 512).item()
-        assert after < 0.2 * before, (before, after)
+    network = FlowMatchingMLP(TINY)
+    with torch.no_grad():
+        before = flow_matching_loss(network, torch.Generator().manual_seed(99), 512).item()
+    optimiser = torch.optim.Adam(network.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(1)
+    for _ in range(300):
+        loss = flow_matching_loss(network, generator, 128)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    with torch.no_grad():
+        after = flow_matching_loss(network, torch.Generator().manual_seed(99), 512).item()
+    assert after < 0.2 * before, (before, after)
 
-        policy = BasePolicy(network, steps=10)
-        context = policy.prepare(OBSERVATION)
-        noise = torch.randn(256, 4, 2, generator=torch.Generator().manual_seed(3))
-        actions = integrate(policy, noise, policy.spec.default_steps, context)
+    policy = BasePolicy(network, steps=10)
+    context = policy.prepare(OBSERVATION)
+    noise = torch.randn(256, 4, 2, generator=torch.Generator().manual_seed(3))
+    actions = integrate(policy, noise, policy.spec.default_steps, context)
     torch.testing.assert_close(actions.mean(0), MODE, atol=0.1, rtol=0)
     assert actions.std(0).max().item() < 0.3  # noise has std 1; the data 0.05

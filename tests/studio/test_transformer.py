@@ -1,10 +1,9 @@
-"""The chunk transformer (architecture "transformer"): shape and conditioning, checkpoint round
+"""The chunk transformer (architecture "transformer"; its velocity's shape and conditioning are
+tested with the MLP's in test_network.py): size, checkpoint round
 trip and the old-checkpoint default, seeded sampling, guidance through its Jacobian, training."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
 
@@ -31,14 +30,7 @@ from studio.policies.train import TrainSettings, flow_matching_loss, train
 SMALL = TransformerShape(width=64, layers=2, heads=4, observation_tokens=2)
 
 
-@contextmanager
-def single_thread() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def small_policy(seed: int = 0) -> BasePolicy:
@@ -57,28 +49,6 @@ def test_default_transformer_has_a_few_million_parameters_and_the_policy_spec() 
     assert (policy.spec.horizon, policy.spec.action_dim) == (16, 8)
     with pytest.raises(ValueError, match="architecture must be one of"):
         build_network("resnet")
-
-
-def test_velocity_shape_and_dependence_on_actions_tau_and_observation() -> None:
-    """(B, 16, 8) in, (B, 16, 8) out, finite; changing the actions, τ or the observation changes
-    it; and each chunk's velocity is that chunk's alone (no mixing across the batch)."""
-    policy = small_policy()
-    generator = torch.Generator().manual_seed(1)
-    actions = torch.randn(5, 16, 8, generator=generator)
-    tau = torch.full((5,), 0.3)
-    observation = torch.randn(OBSERVATION_DIM, generator=generator)
-    context = policy.prepare(observation)
-    with torch.no_grad():
-        base = policy.velocity(actions, tau, context)
-        moved_actions = policy.velocity(actions + 0.5, tau, context)
-        moved_tau = policy.velocity(actions, torch.full((5,), 0.8), context)
-        moved_observation = policy.velocity(actions, tau, policy.prepare(observation + 1.0))
-        alone = policy.velocity(actions[2:3], tau[2:3], context)
-    assert base.shape == (5, 16, 8)
-    assert bool(torch.isfinite(base).all())
-    for changed in (moved_actions, moved_tau, moved_observation):
-        assert (changed - base).abs().max().item() > 1e-3
-    torch.testing.assert_close(alone[0], base[2], atol=1e-5, rtol=1e-5)
 
 
 def test_checkpoint_round_trip_gives_identical_velocities(tmp_path: Path) -> None:
@@ -179,8 +149,7 @@ def test_a_short_training_run_lowers_the_flow_matching_loss() -> None:
     shape = TransformerShape(
         horizon=horizon, action_dim=8, observation_dim=12, width=64, layers=2, heads=4
     )
-    with single_thread():
-        policy, losses = train(data, settings, shape=shape)
+    policy, losses = train(data, settings, shape=shape)
     assert isinstance(policy.network, ChunkTransformer)
     assert policy.network.shape == shape
     assert len(losses) == 2
