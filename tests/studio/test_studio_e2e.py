@@ -154,8 +154,12 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         # The ghost arm's second Panda mesh costs software WebGL most of its frame rate; hiding
         # it from the browser leaves the CPU to the second tab's start.
         page.get_by_text("Show ghost arm", exact=True).click()
-        _wait(lambda: not app.ghost_toggle.value, what="the ghost toggle")
-        assert app.ghost.show_visual is False
+        # viser sets the checkbox's value before it runs the callback that hides the meshes, so
+        # wait for the meshes themselves.
+        _wait(
+            lambda: not app.ghost_toggle.value and app.ghost.show_visual is False,
+            what="the ghost arm to hide",
+        )
 
         other = browser.new_page(viewport={"width": 1400, "height": 900})
         other.goto(url)
