@@ -57,6 +57,7 @@ def _train(args: argparse.Namespace) -> int:
         args.workers,
         args.overwrite,
         args.architecture,
+        args.styles,
     )
 
 
@@ -143,6 +144,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("mlp", "transformer"),
         default="mlp",
         help="the network: the bundled flow-matching MLP or the chunk transformer",
+    )
+    train.add_argument(
+        "--styles",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="draw an approach style per demonstration (studio.expert.draw_style: transit "
+        "height, via point, speed, hover, grasp face, drawer); --no-styles: one approach per task",
     )
     train.set_defaults(run=_train)
 

@@ -22,6 +22,7 @@ def main(
     workers: int,
     overwrite: bool,
     architecture: Architecture = "mlp",
+    styles: bool = True,
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
@@ -32,7 +33,9 @@ def main(
     mix = {name: max(1, round(count * scale)) for name, count in DEFAULT_MIX.items()}
     start = time.perf_counter()
     with tqdm(total=sum(mix.values()), desc="demonstrations", unit="episode") as bar:
-        data = generate(mix, seed=seed, workers=workers, progress=lambda done, total: bar.update(1))
+        data = generate(
+            mix, seed=seed, workers=workers, styles=styles, progress=lambda *_: bar.update(1)
+        )
     demo_seconds = time.perf_counter() - start
     print(
         f"{data.episodes} successful demonstrations ({data.failed} failed), "
@@ -49,6 +52,7 @@ def main(
     train_seconds = time.perf_counter() - start
     meta = {
         "architecture": architecture,
+        "styles": styles,
         "seed": seed,
         "mix": mix,
         "episodes": data.episodes,
