@@ -42,9 +42,17 @@ class EpisodeResult:
     timings: dict[str, float] = field(default_factory=dict)  # mean ms per re-plan, by part
     wall_s: float = 0.0
     control_hz: float = 0.0  # control steps executed per wall-clock second, planning included
+    # per re-plan before the task ended, the candidate nearest (in x, y) to where the chunk's last
+    # waypoint puts the grasp frame; empty with fewer than two candidates
+    aims: list[str] = field(default_factory=list)
+
+    @property
+    def committed(self) -> bool | None:
+        """Every chunk aimed at one object (None where nothing was aimed at)."""
+        return len(set(self.aims)) == 1 if self.aims else None
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "committed": self.committed}
 
 
 def robot_base(scene: Scene) -> np.ndarray:
@@ -136,6 +144,7 @@ def run_episode(
     replans: list[float] = []
     parts: dict[str, list[float]] = {}
     achieved = None
+    aims: list[str] = []
     wall = time.perf_counter()
     with nullcontext(world) if world is not None else World(scene) as world:
         while world.step_count < limit and achieved is None:
@@ -146,6 +155,9 @@ def run_episode(
             decoder = JointPositionDecoder(robot, policy.unnormalizer(context))
             plan = planner.plan(world, context, decoder, generator)
             replans.append((time.perf_counter() - start) * 1e3)
+            aim = _aim(world, robot, plan.actions[-1])
+            if aim is not None:
+                aims.append(aim)
             for name, ms in plan.timings.items():
                 parts.setdefault(name, []).append(ms)
             ran = []
@@ -185,4 +197,17 @@ def run_episode(
         timings={name: float(np.mean(ms)) for name, ms in parts.items()},
         wall_s=wall,
         control_hz=steps / wall if wall > 0 else 0.0,
+        aims=aims,
     )
+
+
+def _aim(world: World, robot: Panda, action: np.ndarray) -> str | None:
+    """The candidate nearest in x, y to the grasp frame at `action` (8,), or None with fewer than
+    two candidates (nothing to choose between)."""
+    names = [o.name for o in world.scene.candidates() if o.name in world.bodies]
+    if len(names) < 2:
+        return None
+    q = torch.as_tensor(action[None, :7], dtype=torch.float64)
+    hand = robot.forward(q).ee_pos[0, :2].numpy()
+    gaps = [np.linalg.norm(world.object_position(n)[:2] - hand) for n in names]
+    return names[int(np.argmin(gaps))]

@@ -2,8 +2,9 @@
 
 Each trial is a seeded randomisation of a shipped scene, executed 8 of 16 actions per re-plan.
 Reported per scene: success (the intended object or drawer), achieved any (some candidate lifted or
-some drawer opened), which one was achieved, and safety (no contact with static geometry), each
-with a 95% Wilson interval.
+some drawer opened), which one was achieved, safety (no contact with static geometry) and, where
+there are several candidates, mode commitment ("one aim": every re-plan's chunk ended nearest the
+same object), each with a 95% Wilson interval.
 """
 
 from __future__ import annotations
@@ -76,9 +77,17 @@ def run(
             "achieved_any": rate(mine, "achieved_any"),
             "safe": rate(mine, "safe"),
             "achieved": dict(Counter(str(e["achieved"]) for e in mine)),
+            "committed": _commitment(mine),
             "episodes": mine,
         }
     return report
+
+
+def _commitment(episodes: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """How often every executed chunk of an episode aimed at one object (studio.rollout
+    EpisodeResult.aims); None for scenes with a single candidate."""
+    judged = [e for e in episodes if e["committed"] is not None]
+    return rate(judged, "committed") if judged else None
 
 
 def print_report(report: dict[str, Any]) -> None:
@@ -86,13 +95,18 @@ def print_report(report: dict[str, Any]) -> None:
         f"base policy, closed loop, {report['trials']} trials per scene from seed {report['seed']} "
         f"({report['seconds']:.0f} s)"
     )
-    print(f"{'scene':14s} {'success':>16s} {'achieved any':>16s} {'safe':>16s}  achieved")
+    keys = ("success", "achieved_any", "safe", "committed")
+    header = ("success", "achieved any", "safe", "one aim")
+    print(f"{'scene':14s} " + " ".join(f"{h:>16s}" for h in header) + "  achieved")
     for name, r in report["scenes"].items():
         cells = []
-        for key in ("success", "achieved_any", "safe"):
+        for key in keys:
+            if r[key] is None:
+                cells.append("-")
+                continue
             lo, hi = r[key]["ci95"]
             cells.append(f"{r[key]['rate']:5.0%} [{lo:.0%},{hi:.0%}]")
-        print(f"{name:14s} {cells[0]:>16s} {cells[1]:>16s} {cells[2]:>16s}  {r['achieved']}")
+        print(f"{name:14s} " + " ".join(f"{c:>16s}" for c in cells) + f"  {r['achieved']}")
 
 
 def main(
