@@ -41,15 +41,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import torch
 
 from energies.field import DistanceField, SphereRepeller, UnionField, VoxelDistanceField
+from energies.files import write_atomically
 from energies.guidance import Guidance, Term
 from energies.robot import read_collision_spheres
 from energies.sampler import CLIP_PLACEMENTS, CLIP_SCOPES, SamplerSettings
@@ -414,34 +413,12 @@ def load(path: str | os.PathLike[str]) -> GuidanceConfig:
     return from_json(read_json_file(path), str(path))
 
 
-def write_atomically(
-    path: str | os.PathLike[str], data: str | bytes, overwrite: bool = False
-) -> None:
-    """Writes text or bytes through a temporary file in the same folder and renames it into
-    place, so a reader never sees a partial file."""
-    target = Path(path)
-    if target.exists() and not overwrite:
-        raise FileExistsError(f"{target}: exists; pass overwrite=True to replace it")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(
-        dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"
-    )
-    try:
-        with os.fdopen(handle, "wb" if isinstance(data, bytes) else "w") as out:
-            out.write(data)
-            out.flush()
-            os.fsync(out.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
-        os.replace(temporary, target)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
 def save(config: GuidanceConfig, path: str | os.PathLike[str], overwrite: bool = False) -> None:
-    write_atomically(path, json.dumps(config.to_json(), indent=2) + "\n", overwrite)
+    """Writes `config` atomically; a config that `load` would refuse (a NaN weight, say) raises
+    the same ConfigError, naming the file and the field, and nothing is written."""
+    document = config.to_json()
+    from_json(document, str(path))
+    write_atomically(path, json.dumps(document, indent=2) + "\n", overwrite)
 
 
 def build_field(

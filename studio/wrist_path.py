@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from energies.config import write_atomically
+from energies.files import write_atomically
 from energies.validation import ConfigError, JsonReader, read_json_file
 
 FORMAT = "omniguide.wrist_path"
@@ -115,7 +115,11 @@ def load(path: str | os.PathLike[str]) -> WristPath:
 
 
 def save(path_value: WristPath, path: str | os.PathLike[str], overwrite: bool = False) -> None:
-    write_atomically(path, json.dumps(path_value.to_json(), indent=1) + "\n", overwrite)
+    """Writes the path atomically; one that `load` would refuse (an infinite timestamp, say)
+    raises the same ConfigError, naming the file and the field, and nothing is written."""
+    document = path_value.to_json()
+    from_json(document, str(path))
+    write_atomically(path, json.dumps(document, indent=1) + "\n", overwrite)
 
 
 __all__ = ["ConfigError", "WristPath", "from_json", "load", "save"]

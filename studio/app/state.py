@@ -30,8 +30,8 @@ from energies.config import (
     SupportTerm,
     from_json,
     load,
-    write_atomically,
 )
+from energies.files import write_atomically
 from energies.sampler import SamplerSettings
 from energies.validation import ConfigError, JsonReader, Vec3, read_json_file
 from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, SAMPLES, Range

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from energies.config import write_atomically
+from energies.files import write_atomically
 
 
 def run_and_report(

@@ -9,7 +9,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from energies.config import CollisionTerm, GuidanceConfig, load, write_atomically
+from energies.config import CollisionTerm, GuidanceConfig, load
+from energies.files import write_atomically
 from studio import paths
 from studio.eval.conditions import CONDITIONS
 from studio.eval.experiments import EXPERIMENTS, default_config, experiment_config

@@ -12,7 +12,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from energies.config import GuidanceConfig, write_atomically
+from energies.config import GuidanceConfig
+from energies.files import write_atomically
 from studio.bench.policy import rate
 from studio.eval.runner import Progress, Trial, run_trials
 

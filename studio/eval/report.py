@@ -12,7 +12,7 @@ import matplotlib
 matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
 
-from energies.config import write_atomically  # noqa: E402
+from energies.files import write_atomically  # noqa: E402
 
 JOURNAL = "episodes.jsonl"  # one line per finished episode, written as they finish
 OUTPUTS = ("results.json", "results.md", "rates.png", "sensitivity.png", JOURNAL)

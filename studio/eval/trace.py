@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from energies.config import GuidanceConfig, write_atomically
+from energies.config import GuidanceConfig
+from energies.files import write_atomically
 from studio.eval.conditions import make_planner
 from studio.eval.experiments import recording_path
 from studio.planner import GuidedPlanner

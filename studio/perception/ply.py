@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 
+from energies.files import write_atomically
 from studio.open3d_import import o3d
 from studio.perception.cloud import Cloud
 
@@ -51,53 +52,35 @@ def write_ply(
     overwrite: bool = False,
     nonfinite: NonFinite = "reject",
 ) -> Path:
-    """Writes `cloud` to `path` (a temp file in the same folder, then os.replace); returns it.
+    """Writes `cloud` to `path` atomically (energies.files.write_atomically); returns the path.
 
-    Raises FileExistsError if `path` exists and `overwrite` is false, PlyError for non-finite
-    points (see `nonfinite`) or a cloud left empty.
+    Raises FileExistsError if `path` exists and `overwrite` is false, FileNotFoundError if its
+    folder does not exist, PlyError for non-finite points (see `nonfinite`) or a cloud left empty.
     """
     path = Path(path)
     if path.suffix.lower() != ".ply":
         raise PlyError(f"{path}: a point cloud file must end in .ply")
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
     cloud = _finite(cloud, nonfinite, path)
     if len(cloud) == 0:
         raise PlyError(f"{path}: refusing to write a cloud with no points")
     if not path.parent.is_dir():
         raise FileNotFoundError(f"{path}: no such folder {path.parent}")
+    return write_atomically(path, _ply_bytes(cloud, binary, path), overwrite)
+
+
+def _ply_bytes(cloud: Cloud, binary: bool = True, name: str | os.PathLike[str] = "cloud") -> bytes:
+    """The .ply file's content for `cloud` (open3d writes it into a private folder)."""
     pcd = o3d.geometry.PointCloud()
     pcd.points = o3d.utility.Vector3dVector(np.asarray(cloud.points, dtype=np.float64))
     colours = np.asarray(cloud.colours)
     if colours.dtype != np.uint8:  # floats in [0, 1]
         colours = np.clip(np.rint(colours.astype(np.float64) * 255.0), 0, 255)
     pcd.colors = o3d.utility.Vector3dVector(colours.astype(np.float64) / 255.0)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".ply", dir=path.parent)
-    os.close(fd)
-    try:
-        if not o3d.io.write_point_cloud(Path(tmp), pcd, write_ascii=not binary):
-            raise PlyError(f"{path}: open3d could not write the file")
-        os.chmod(tmp, 0o644)  # mkstemp makes it 0600
-        if overwrite:
-            os.replace(tmp, path)
-        else:
-            _place_new(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
-
-
-def _place_new(tmp: str, path: Path) -> None:
-    """Moves `tmp` to `path` unless `path` exists (a hard link fails atomically if it does)."""
-    try:
-        os.link(tmp, path)
-    except FileExistsError:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it") from None
-    except OSError:  # no hard links on this file system: check, then replace
-        if path.exists():
-            raise FileExistsError(f"{path} exists; pass overwrite=True to replace it") from None
-        os.replace(tmp, path)
+    with tempfile.TemporaryDirectory(prefix="omniguide-ply-") as folder:
+        scratch = Path(folder) / "cloud.ply"
+        if not o3d.io.write_point_cloud(scratch, pcd, write_ascii=not binary):
+            raise PlyError(f"{name}: open3d could not write the file")
+        return scratch.read_bytes()
 
 
 def _header(path: Path) -> tuple[str, list[tuple[str, int, list[tuple[str, str]]]], int]:

@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from energies.files import write_atomically
 from studio.policies.network import (
     ARCHITECTURES,
     BasePolicy,
@@ -30,9 +31,7 @@ BUNDLED = Path(__file__).resolve().parent / "checkpoints" / "base_policy.pt"
 def save_policy(
     policy: BasePolicy, path: str | os.PathLike[str], meta: dict[str, Any], overwrite: bool = False
 ) -> None:
-    target = Path(path)
-    if target.exists() and not overwrite:
-        raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
+    """Writes the policy atomically; raises FileExistsError if `path` exists and not `overwrite`."""
     payload = {
         "format": "omniguide.base_policy",
         "version": 1,
@@ -47,11 +46,8 @@ def save_policy(
         "meta": meta,
     }
     buffer = io.BytesIO()
-    torch.save(payload, buffer)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    temporary = target.with_name(f".{target.name}.tmp")
-    temporary.write_bytes(buffer.getvalue())
-    os.replace(temporary, target)
+    torch.save(payload, buffer)  # in memory first: a failure here leaves the target as it was
+    write_atomically(path, buffer.getvalue(), overwrite)
 
 
 def load_policy(path: str | os.PathLike[str] | None = None) -> BasePolicy:

@@ -541,18 +541,3 @@ def test_groups_and_the_support_plane_reach_the_energies():
     assert float(support.field(torch.tensor([0.0, 0.0, 0.25]))) == pytest.approx(0.24)
     with pytest.raises(ValueError, match="height null"):
         build_guidance(config, SphereRepeller((0.0, 0.0, -5.0), 0.1))
-
-
-def test_write_atomically_writes_text_or_bytes_and_never_replaces_silently(tmp_path):
-    from energies.config import write_atomically
-
-    target = tmp_path / "blob.bin"
-    payload = bytes(range(256)) * 3
-    write_atomically(target, payload)
-    assert target.read_bytes() == payload
-    with pytest.raises(FileExistsError):
-        write_atomically(target, "text")
-    assert target.read_bytes() == payload
-    write_atomically(target, "text\n", overwrite=True)
-    assert target.read_text() == "text\n"
-    assert [p.name for p in tmp_path.iterdir()] == ["blob.bin"]  # no temporary left behind
