@@ -3,7 +3,9 @@
 Everything the studio draws comes out of here as numpy arrays, so the GUI thread never touches
 torch or the simulator: per denoising step the guided end-effector paths, each term's Cartesian
 gradient on the predicted waypoints (collision gradients summed over a waypoint's spheres), the
-per-term energies, and at the end the chosen sample (lowest energy) with its joint chunk.
+per-term energies, and at the end the chosen sample (lowest energy) with its joint chunk, every
+sample's collision spheres along its path, and, when initial-noise selection ran, each candidate's
+clean estimate as selection scored it.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import torch
 from energies import JointPositionDecoder, SamplerSettings, sample
 from energies.config import GuidanceConfig, build_field, build_guidance
 from energies.robot import Panda
+from energies.sampler import integrate
 
 
 @dataclass
@@ -33,6 +36,13 @@ class Preview:
     chosen: int  # index of the lowest-energy sample
     chunks: np.ndarray  # (B, H, 8) every guided sample in robot units
     timings: dict[str, float] = field(default_factory=dict)
+    final_spheres: np.ndarray | None = None  # (B, H, S, 3) sphere centres along the clean paths
+    sphere_radii: np.ndarray | None = None  # (S,)
+    sphere_links: tuple[str, ...] | None = None  # (S,) the link each sphere rides on
+    # initial-noise selection (None when it did not run): each candidate's clean estimate after
+    # init_steps unguided steps, and its guidance energy; the lowest one started the guided pass
+    candidate_paths: np.ndarray | None = None  # (B, N, H, 3)
+    candidate_energies: np.ndarray | None = None  # (B, N)
 
 
 def _robot_units(policy: Any, actions: torch.Tensor, context: Any) -> torch.Tensor:
@@ -93,8 +103,12 @@ def compute_preview(
         for name in names
     }
     with torch.no_grad():
-        final = decoder(guided.actions).ee_pos.numpy()
+        decoded = decoder(guided.actions)
         chunks = _robot_units(policy, guided.actions, context).numpy()
+    candidates = candidate_energies = None
+    if guided.init_energies is not None:
+        candidates = _candidate_paths(policy, decoder, noise, settings.init_steps, context)
+        candidate_energies = guided.init_energies.numpy()
     return Preview(
         weights={t.name: t.weight for t in guidance.terms},
         taus=np.array([s.tau for s in guided.trace]),
@@ -102,9 +116,26 @@ def compute_preview(
         unguided_paths=np.stack([s.trajectory.ee_pos.numpy() for s in plain.trace]),
         gradients=gradients,
         energies=energies,
-        final_paths=final,
+        final_paths=decoded.ee_pos.numpy(),
         final_energy=guided.energy.numpy(),
         chosen=chosen,
         chunks=chunks,
         timings={"field": field_ms, "sampling": sample_ms, **guided.timings},
+        final_spheres=decoded.sphere_centres.numpy(),
+        sphere_radii=decoded.sphere_radii.numpy(),
+        sphere_links=tuple(robot.sphere_links),
+        candidate_paths=candidates,
+        candidate_energies=candidate_energies,
     )
+
+
+def _candidate_paths(
+    policy: Any, decoder: JointPositionDecoder, noise: torch.Tensor, steps: int, context: Any
+) -> np.ndarray:
+    """(B, N, H, 3) the end-effector path of each candidate noise (B, N, H, D) after `steps`
+    unguided steps: the clean estimate the sampler's selection stage scores."""
+    batch, count = noise.shape[:2]
+    clean = integrate(policy, noise.reshape(batch * count, *noise.shape[2:]), steps, context)
+    with torch.no_grad():
+        paths = decoder(clean).ee_pos
+    return paths.reshape(batch, count, *paths.shape[1:]).numpy()
