@@ -39,6 +39,7 @@ from studio.app.paths import PathsMixin
 from studio.app.preview import Preview, compute_preview
 from studio.app.ranges import DRAW_HEIGHT, FIELD_SIZE, KNOB_RANGES, SAMPLES, Range
 from studio.app.state import Session, open_session, range_problems
+from studio.app.views_panel import ViewsPanel
 from studio.app.worker import LatestWorker
 from studio.app.wrist_import import resample, smooth
 from studio.eval.perceive import field_floor
@@ -169,6 +170,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self._arrow_nodes: set[str] = set()  # the terms whose arrows are on screen
         self._field_cache: tuple[Any, Any] | None = None
         self._gizmos: dict[str, Any] = {}
+        self.arm_spheres = None  # the arm's collision spheres as it stands (views.SphereView)
         self.urdf = ViserUrdf(server, _panda_urdf(), root_node_name="/robot")
         self.ghost = ViserUrdf(
             server,
@@ -249,6 +251,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
                 scales={"x": {"time": False}},  # type: ignore[dict-item]
                 aspect=1.6,
             )
+        self.views = ViewsPanel(gui, self.session.field.lower, self.session.field.upper)
         with gui.add_folder("Execute"):
             self.sample_dropdown = gui.add_dropdown(
                 "Sample", ("lowest energy", *(str(k) for k in range(1, 17)))
@@ -324,6 +327,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.export_button.on_click(self._export)
         self.import_upload.on_upload(lambda _: self._import_upload())
         self.save_beside_button.on_click(lambda _: _ignore(self.save_beside_scene()))
+        self._wire_views()
         self.server.scene.on_click()(self._on_click)
 
     def _knob_handler(self, name: str, integer: bool = False, boolean: bool = False) -> Any:
@@ -509,6 +513,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             session = self.session
         config = session.guidance_config()
         robot = robot_model(self.world.scene)
+        self._set_arm_spheres(robot, *self.world.joint_state())
         context = self.policy.prepare(observe(self.world))
         self.field_cloud = self._field_points(session)
         key = (id(self.cloud), self.field_cloud.shape, config.field, config.repellers)

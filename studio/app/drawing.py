@@ -10,20 +10,18 @@ import numpy as np
 
 from studio.app.core import StudioCore
 from studio.app.preview import Preview
-
-TERM_COLOURS = {"collision": (230, 60, 60), "attractor": (60, 200, 90), "demo": (70, 120, 240)}
-ARROW_SCALE = 0.02  # metres of arrow per unit of gradient, before the cap
-ARROW_MAX = 0.08
-
-
-def term_colour(name: str) -> tuple[int, int, int]:
-    if name == "collision":
-        return TERM_COLOURS["collision"]
-    if name.startswith("demo"):
-        return TERM_COLOURS["demo"]
-    if name.endswith(":orientation"):
-        return (240, 190, 40)
-    return TERM_COLOURS["attractor"]
+from studio.app.views import (
+    PLOT_SCALES,
+    arm_sphere_view,
+    arrow_points,
+    candidate_segments,
+    energy_plot,
+    field_slice,
+    ghost_sphere_view,
+    term_colour,
+    total_gradient,
+)
+from studio.app.views_panel import SPHERES_AT, ViewsPanel
 
 
 def segments(paths: np.ndarray) -> np.ndarray:
@@ -45,6 +43,9 @@ class DrawingMixin(StudioCore):
     play_button: Any
     _playing: threading.Event  # set while Play walks the step slider
     play_delay: float  # seconds per denoising step while playing
+    views: ViewsPanel
+    arm_spheres: Any  # SphereView of the arm as it stands (after each preview), or None
+    _field_cache: tuple[Any, Any] | None  # (key, the field the last preview used)
 
     def _draw_preview(self) -> None:
         preview = self.preview
@@ -65,19 +66,10 @@ class DrawingMixin(StudioCore):
                 (255, 220, 0),
                 thickness=0.006,
             )
-            self._draw_ghost(preview)
-            x = np.arange(steps, dtype=np.float64)
-            series = [{"label": "step"}]
-            data = [x]
-            for name, values in preview.energies.items():
-                r, g, b = term_colour(name)
-                series.append({"label": name, "stroke": f"#{r:02x}{g:02x}{b:02x}"})
-                data.append(values.astype(np.float64))
-            if len(data) == 1:
-                data.append(np.zeros(steps))
-                series.append({"label": "energy", "stroke": "gray"})
-            self.energy_plot.data = tuple(data)
-            self.energy_plot.series = tuple(series)  # type: ignore[assignment]
+            self._draw_ghost(preview)  # and the spheres at the ghost's pose
+            if self.views.spheres_at.value == SPHERES_AT[1]:
+                self._draw_spheres(preview)
+            self.views.draw_candidates(scene, candidate_segments(preview, picked), picked)
             lines = [
                 f"{name}: {values[-1]:.3g} (λ·L {preview.weights.get(name, 0.0) * values[-1]:.3g})"
                 for name, values in preview.energies.items()
@@ -88,6 +80,8 @@ class DrawingMixin(StudioCore):
         self.previews += 1
         self.last_sent = time.perf_counter()
         self._draw_shell()
+        if self.views.show_slice.value:  # the field may have changed with the preview
+            self._draw_slice()
 
     def picked(self, preview: Preview) -> int:
         """The sample to show and execute: the one chosen in the GUI, else the lowest energy."""
@@ -104,6 +98,74 @@ class DrawingMixin(StudioCore):
         chunk = preview.chunks[self.picked(preview)]
         k = int(min(self.ghost_slider.value, len(chunk))) - 1
         self.ghost.update_cfg(np.concatenate([chunk[k, :7], [chunk[k, 7]]]))
+        if self.views.spheres_at.value == SPHERES_AT[0]:
+            self._draw_spheres(preview)
+
+    def _draw_spheres(self, preview: Preview | None = None) -> None:
+        """The collision spheres at the ghost's pose (the picked sample's waypoint) or the arm's."""
+        preview = preview or self.preview
+        if self.views.spheres_at.value == SPHERES_AT[1]:
+            view = self.arm_spheres
+        elif preview is not None:
+            waypoint = int(min(self.ghost_slider.value, len(preview.chunks[0]))) - 1
+            view = ghost_sphere_view(preview, self.picked(preview), waypoint)
+        else:
+            view = None
+        with self._draw_lock:
+            self.views.draw_spheres(self.server.scene, view)
+
+    def _wire_views(self) -> None:
+        v = self.views
+        v.show_spheres.on_update(lambda _: self._draw_spheres())
+        v.spheres_at.on_update(lambda _: self._draw_spheres())
+        v.show_total.on_update(lambda _: self._draw_step())
+        v.plot_weighted.on_update(lambda _: self._draw_energy_plot())
+        v.show_slice.on_update(lambda _: self.request_slice())
+        v.slice_axis.on_update(lambda _: self.request_slice())
+        v.slice_position.on_update(lambda _: self.request_slice())
+        v.show_candidates.on_update(lambda _: self._draw_candidates())
+
+    def _draw_energy_plot(self, preview: Preview | None = None) -> None:
+        """The energy plot, weighted or not, with its marker at the step slider's step."""
+        preview = preview or self.preview
+        if preview is None:
+            return
+        weighted = bool(self.views.plot_weighted.value)
+        plot = energy_plot(preview, int(self.step_slider.value), weighted)
+        with self._draw_lock:
+            self.energy_plot.scales = PLOT_SCALES
+            self.energy_plot.data = plot.data
+            self.energy_plot.series = plot.series  # type: ignore[assignment]
+            self.energy_plot.title = plot.title
+
+    def _draw_candidates(self) -> None:
+        preview = self.preview
+        if preview is not None:
+            picked = self.picked(preview)
+            with self._draw_lock:
+                self.views.draw_candidates(
+                    self.server.scene, candidate_segments(preview, picked), picked
+                )
+
+    def request_slice(self) -> None:
+        """The slice queries the field (torch): on the worker, the newest request winning."""
+        self.worker.submit(self._draw_slice, key="slice")
+
+    def _draw_slice(self) -> None:
+        view = None
+        cache = self._field_cache
+        box = self.session.field
+        self.views.set_box(box.lower, box.upper)  # an import may have changed it; fits the slider
+        if self.views.show_slice.value and cache is not None:
+            top = 2.0 * self.session.knobs.barrier
+            position = float(self.views.slice_position.value)
+            view = field_slice(cache[1], box.lower, box.upper, self.views.axis, position, top)
+        with self._draw_lock:
+            self.views.draw_slice(self.server.scene, view)
+
+    def _set_arm_spheres(self, robot: Any, q: np.ndarray, finger: float) -> None:
+        """The spheres of the arm as it stands now (shown when "Spheres at" says current arm)."""
+        self.arm_spheres = arm_sphere_view(robot, q, finger)
 
     def _draw_step(self, preview: Preview | None = None) -> None:
         with self._draw_lock:  # the step slider and the worker both draw
@@ -125,20 +187,18 @@ class DrawingMixin(StudioCore):
         scene.add_line_segments(
             "/traj/unguided", segments(preview.unguided_paths[k]), (150, 150, 150), thickness=0.003
         )
+        start = guided.reshape(-1, 3)
         for name, gradient in preview.gradients.items():
-            g = -gradient[k].reshape(-1, 3)  # the descent direction: where the term pushes
-            length = np.linalg.norm(g, axis=1, keepdims=True)
-            scaled = g * np.minimum(ARROW_SCALE, ARROW_MAX / np.maximum(length, 1e-12))
-            start = guided.reshape(-1, 3)
-            points = np.stack([start, start + scaled], axis=1)
             scene.add_arrows(
                 f"/arrows/{name}",
-                points,
+                arrow_points(start, gradient[k]),  # the descent direction: where the term pushes
                 term_colour(name),
                 shaft_radius=0.002,
                 head_radius=0.005,
                 head_length=0.01,
             )
+        self.views.draw_total(scene, start, total_gradient(preview)[k])
+        self._draw_energy_plot(preview)
         self._remove_arrows(self._arrow_nodes - set(preview.gradients))
         self._arrow_nodes = set(preview.gradients)
 
