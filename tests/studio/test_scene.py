@@ -73,8 +73,9 @@ def test_shipped_scene_loads_with_cameras_and_a_named_target(name: str) -> None:
     assert scene.target.name == scene.task.target
     if scene.task.kind == "drawer":
         assert scene.target.role == "articulated"
-    else:
-        assert scene.target.role == "target" or scene.target_from
+    else:  # a scene that draws its target lists it in target_from; the drawn one is "target"
+        assert scene.target.role == "target" or scene.target.name in scene.target_from
+        assert scene.randomised(3).target.role == "target"
 
 
 @pytest.mark.parametrize("name", shipped_scenes())

@@ -124,6 +124,7 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         label = page.get_by_text("λ collision", exact=True)
         slider = page.locator(f'[id="{label.evaluate("e => e.htmlFor")}"]')
         thumb = slider.get_by_role("slider")
+        computed_before = app.worker.completed  # (counts since the app started)
         thumb.focus()
         for _ in range(30):  # drag by keyboard: 30 steps of 0.01
             thumb.press("ArrowRight")
@@ -135,7 +136,7 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         moved = app.preview
         assert moved is not with_attractor
         # the latest request wins: fewer previews were computed than slider values were sent
-        assert app.worker.dropped > 0 or app.worker.completed < 30
+        assert app.worker.completed - computed_before < 30, app.worker.completed - computed_before
         changed = [
             not np.allclose(moved.gradients[k], with_attractor.gradients[k])
             for k in moved.gradients
