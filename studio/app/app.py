@@ -34,11 +34,12 @@ from studio.app.cloud_world import cloud_obstacles, voxel_mesh
 from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
 from studio.app.drawing import DrawingMixin
 from studio.app.field_points import FieldPoints, draw_field_points, split_cloud
-from studio.app.fields import FieldsMixin
+from studio.app.fields_panel import FieldsPanel, ray_hit
 from studio.app.paths import PathsMixin
 from studio.app.preview import Preview, compute_preview
-from studio.app.ranges import DRAW_HEIGHT, FIELD_SIZE, KNOB_RANGES, SAMPLES, Range
-from studio.app.state import Session, open_session, range_problems
+from studio.app.ranges import DRAW_HEIGHT, KNOB_RANGES, SAMPLES, Range
+from studio.app.state import Session, range_problems
+from studio.app.store import SessionStore
 from studio.app.views_panel import ViewsPanel
 from studio.app.worker import LatestWorker
 from studio.app.wrist_import import resample, smooth
@@ -110,7 +111,7 @@ def episode_report(result: EpisodeResult, clearance: float) -> str:
     return text
 
 
-class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
+class StudioApp(PathsMixin, DrawingMixin):
     def __init__(
         self,
         server: viser.ViserServer,
@@ -125,26 +126,10 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         torch.set_num_threads(1)
         self.server = server
         self.policy = policy
-        self.session_path = Path(session_path) if session_path else None
-        self.lock = threading.RLock()
         # an unreadable file is set aside and out-of-range values clamped: the studio always starts
-        self.session = open_session(self.session_path) if self.session_path else Session()
-        if self.session.scene not in shipped_scenes():
-            log.warning(
-                "%s: no scene %r any more; starting on %r",
-                self.session_path,
-                self.session.scene,
-                Session.scene,
-            )
-            self.session = replace(self.session, scene=Session.scene, task_relevant=())
-        if scene is not None or seed is not None:  # asked for on the command line: it wins
-            if scene is not None and scene not in shipped_scenes():
-                raise ValueError(f"no scene {scene!r}; shipped scenes are {shipped_scenes()}")
-            self.session = replace(
-                self.session,
-                scene=scene if scene is not None else self.session.scene,
-                scene_seed=seed if seed is not None else self.session.scene_seed,
-            )
+        self.store = SessionStore.open(session_path, shipped_scenes(), scene, seed)
+        self.lock = self.store.lock
+        self.store.subscribe(self._on_session_change)
         self.user_cloud: LoadedCloud | None = load_cloud_file(cloud_path) if cloud_path else None
         # after the checks above, so a refused start leaves no thread
         self.worker = LatestWorker(on_error=self._worker_failed)
@@ -169,7 +154,6 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self._draw_lock = threading.RLock()  # one drawing of the scene's preview nodes at a time
         self._arrow_nodes: set[str] = set()  # the terms whose arrows are on screen
         self._field_cache: tuple[Any, Any] | None = None
-        self._gizmos: dict[str, Any] = {}
         self.arm_spheres = None  # the arm's collision spheres as it stands (views.SphereView)
         self.urdf = ViserUrdf(server, _panda_urdf(), root_node_name="/robot")
         self.ghost = ViserUrdf(
@@ -181,8 +165,13 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         server.initial_camera.position = (1.45, -1.05, 0.95)
         server.initial_camera.look_at = (0.45, 0.0, 0.15)
         self._build_gui()
-        self._sync_fields()
+        self.fields.sync()
         self._run(self._load_scene_job)
+
+    def _on_session_change(self, before: Session, after: Session) -> None:
+        """Every change of the session re-samples; a new scene's load job samples it itself."""
+        if (before.scene, before.scene_seed) == (after.scene, after.scene_seed):
+            self.request_preview()
 
     # ------------------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
@@ -201,17 +190,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self.relevant_dropdown = gui.add_dropdown(
                 "Task-relevant object", (NONE,), hint="its points leave the collision field"
             )
-        with gui.add_folder("Fields"):
-            self.add_attractor_button = gui.add_button("Add attractor")
-            self.add_repeller_button = gui.add_button("Add repeller")
-            self.click_mode = gui.add_dropdown(
-                "Click on the cloud",
-                ("does nothing", "drops attractor", "drops repeller", "marks relevant"),
-            )
-            self.field_dropdown = gui.add_dropdown("Selected field", (NONE,))
-            self.field_size = _slider(FIELD_SIZE, 0.1)
-            self.field_orientation = gui.add_checkbox("Approach orientation", False)
-            self.delete_field_button = gui.add_button("Delete field")
+        self.fields = FieldsPanel(gui, self.server.scene, self.store, self._refresh_gui)
         with gui.add_folder("Wrist path"):
             self.record_button = gui.add_button("Record (drag the wrist gizmo)")
             self.draw_button = gui.add_button("Draw (click points)")
@@ -295,16 +274,6 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         self.relevant_dropdown.on_update(
             lambda _: self.choose_relevant(self.relevant_dropdown.value)
         )
-        self.add_attractor_button.on_click(lambda _: _ignore(self.add_attractor((0.5, 0, 0.15))))
-        self.add_repeller_button.on_click(
-            lambda _: _ignore(self.add_repeller((0.45, 0, 0.3), 0.05))
-        )
-        self.field_dropdown.on_update(lambda _: self._select_field())
-        self.field_size.on_update(
-            lambda _: self.resize_field(self.field_dropdown.value, float(self.field_size.value))
-        )
-        self.field_orientation.on_update(lambda _: self._set_orientation())
-        self.delete_field_button.on_click(lambda _: self.delete_field(self.field_dropdown.value))
         self.record_button.on_click(lambda _: self._toggle_record())
         self.draw_button.on_click(lambda _: self._toggle_draw())
         self.path_upload.on_upload(lambda _: self._upload_path())
@@ -347,8 +316,7 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         for name, handle in self.switches.items():
             if handle.value != getattr(s.knobs, name):
                 handle.value = getattr(s.knobs, name)
-        names = tuple(a.name for a in s.attractors) + tuple(r.name for r in s.repellers)
-        self.field_dropdown.options = names or (NONE,)
+        self.fields.refresh(s)
         self.path_dropdown.options = (NONE, *s.paths)
         active = s.active_path if s.active_path in s.paths else NONE
         if self.path_dropdown.value != active:
@@ -360,11 +328,9 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         if name not in shipped_scenes():
             self.notify("Scene", f"no scene {name!r}", error=True)
             return
-        with self.lock:
-            self.session = replace(self.session, scene=name, scene_seed=seed, task_relevant=())
+        self.store.update(scene=name, scene_seed=seed, task_relevant=())
         self.user_cloud = None
         self.relevant_dropdown.value = NONE  # the marks are the old scene's
-        self._persist()
         self._run(self._load_scene_job)
 
     def _load_scene_job(self) -> None:
@@ -464,6 +430,29 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             self.relevant_dropdown.value = name  # its on_update calls choose_relevant
         else:
             self.choose_relevant(name)
+
+    def _on_click(self, event: Any) -> None:
+        """A click in the scene: a point of the path being drawn, else what the Fields folder's
+        click mode says, on the cloud point under the cursor."""
+        if self.drawing is not None:  # a drawn point lies at the height slider's z
+            self.draw_point(event.ray_origin, event.ray_direction)
+            return
+        mode = self.fields.click_mode.value
+        if mode == "does nothing":
+            return
+        index = ray_hit(self.cloud, event.ray_origin, event.ray_direction)
+        if index is None:
+            return
+        hit = self.cloud[index].astype(np.float64)
+        if mode == "drops attractor":
+            self.fields.add_attractor(tuple(hit))
+        elif mode == "drops repeller":
+            self.fields.add_repeller(tuple(hit), 0.05)
+        elif mode == "marks relevant" and self.cloud_ids is not None and self.world is not None:
+            body = int(self.cloud_ids[index])
+            names = [n for n, b in self.world.bodies.items() if b == body]
+            if names:
+                self.mark_relevant(names[0])
 
     def shell_points(self, spacing: float = 0.02) -> np.ndarray:
         """The barrier shell: grid points where the field's distance is d (± 1 cm)."""
@@ -670,11 +659,8 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
         except ConfigError as error:
             self.notify("Config not imported", str(error), error=True)
             return False
-        with self.lock:
-            self.session = session
-            self.request_preview()
-        self._persist()
-        self._sync_fields()
+        self.store.put(session)
+        self.fields.sync()
         self._draw_paths()
         return True
 
@@ -701,6 +687,15 @@ class StudioApp(FieldsMixin, PathsMixin, DrawingMixin):
             return None
         self.notify("Saved", str(target))
         return target
+
+    # ------------------------------------------------------------------------------ aliases
+    # Names that callers outside the app's own tests use (the studio bench, the browser test).
+    @property
+    def click_mode(self) -> viser.GuiDropdownHandle:
+        return self.fields.click_mode
+
+    def add_attractor(self, position: tuple[float, float, float], sigma: float = 0.2) -> str:
+        return self.fields.add_attractor(position, sigma)
 
     def close(self) -> None:
         self.worker.stop()

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import threading
 from collections import deque
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +15,8 @@ import numpy as np
 import viser
 
 from studio.app.preview import Preview
-from studio.app.state import Session, save_session
+from studio.app.state import Session
+from studio.app.store import SessionStore
 from studio.app.worker import LatestWorker
 from studio.world import World
 
@@ -24,9 +24,8 @@ from studio.world import World
 class StudioCore:
     server: viser.ViserServer
     policy: Any
-    session: Session
-    session_path: Path | None
-    lock: threading.RLock
+    store: SessionStore
+    lock: threading.RLock  # the store's
     worker: LatestWorker
     world: World | None  # owned by the worker thread
     cloud: np.ndarray  # (N, 3) what the field is built from
@@ -66,19 +65,17 @@ class StudioCore:
         if error:
             self.report = f"{title}: {body}"
 
-    def _persist(self) -> None:
-        if self.session_path is not None:
-            with self.lock:
-                save_session(self.session, self.session_path)
+    @property
+    def session(self) -> Session:
+        return self.store.session
+
+    @property
+    def session_path(self) -> Path | None:
+        return self.store.path
 
     def edit(self, **changes: Any) -> None:
         """Change the session, save it and re-sample."""
-        with self.lock:  # a change is never visible without its preview already queued
-            self.session = replace(self.session, **changes)
-            self.request_preview()
-        self._persist()
+        self.store.update(**changes)
 
     def set_knob(self, name: str, value: Any) -> None:
-        with self.lock:
-            knobs = replace(self.session.knobs, **{name: value})
-        self.edit(knobs=knobs)
+        self.store.set_knob(name, value)

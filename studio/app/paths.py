@@ -32,6 +32,7 @@ class PathsMixin(StudioCore):
     path_upload: Any
     recording: list[tuple[float, np.ndarray]] | None
     drawing: list[np.ndarray] | None
+    draw_height: Any
     wrist_gizmo: Any
     recording_dropdown: Any
     _drawn_paths: set[str]
@@ -196,6 +197,22 @@ class PathsMixin(StudioCore):
         self.edit(paths=paths, active_path=active)
         self._refresh_gui()
         self._draw_paths()
+
+    def draw_point(self, ray_origin: Any, ray_direction: Any) -> np.ndarray | None:
+        """While drawing: the point where the click ray crosses the plane z = the height slider
+        (so it lies under the cursor at that height), added to the path being drawn."""
+        if self.drawing is None or ray_origin is None or ray_direction is None:
+            return None
+        origin, direction = np.asarray(ray_origin, float), np.asarray(ray_direction, float)
+        if abs(direction[2]) < 1e-9:
+            return None  # a ray parallel to the plane never meets it
+        along = (float(self.draw_height.value) - origin[2]) / direction[2]
+        if along <= 0:
+            return None  # the plane lies behind the camera
+        point = origin + along * direction
+        self.drawing.append(point)
+        self._draw_paths(extra=np.array(self.drawing))
+        return point
 
     def _draw_paths(self, extra: np.ndarray | None = None) -> None:
         scene = self.server.scene

@@ -166,7 +166,7 @@ def app(tmp_path_factory):
 
 def test_attractor_arrows_point_at_the_attractor(app):
     target = np.array([0.55, 0.2, 0.1])
-    name = app.add_attractor(tuple(target))
+    name = app.fields.add_attractor(tuple(target))
     assert app.worker.wait_idle(60)
     preview = app.preview
     k = len(preview.taus) - 1
@@ -176,7 +176,7 @@ def test_attractor_arrows_point_at_the_attractor(app):
         np.linalg.norm(pull, axis=1) * np.linalg.norm(towards, axis=1) + 1e-12
     )
     assert np.all(cosine > 0.999)  # ∇ of ‖x − x*‖²/(2σ²) is exactly along x − x*
-    app.delete_field(name)
+    app.fields.delete_field(name)
     assert app.worker.wait_idle(60)
     assert name not in app.preview.gradients
 
@@ -240,7 +240,7 @@ def test_execute_moves_the_arm_and_reports(app):
 def test_restart_restores_the_session(app):
     from studio.app.app import StudioApp
 
-    app.add_repeller((0.45, 0.1, 0.3), 0.07)
+    app.fields.add_repeller((0.45, 0.1, 0.3), 0.07)
     assert app.worker.wait_idle(60)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     again = StudioApp(server, app.policy, session_path=app.session_path)
@@ -412,7 +412,10 @@ def test_sliders_and_session_reader_share_one_table_of_ranges(app):
         handle = app.sliders[name]
         assert (handle.min, handle.max, handle.step) == (rng.low, rng.high, rng.step), name
     assert (app.samples_slider.min, app.samples_slider.max) == (SAMPLES.low, SAMPLES.high)
-    assert (app.field_size.min, app.field_size.max) == (FIELD_SIZE.low, FIELD_SIZE.high)
+    assert (app.fields.field_size.min, app.fields.field_size.max) == (
+        FIELD_SIZE.low,
+        FIELD_SIZE.high,
+    )
 
 
 def test_an_import_out_of_the_sliders_range_is_refused_with_the_range(app):
@@ -506,14 +509,14 @@ def test_a_worker_error_becomes_a_notification_and_the_status_line(app):
 def test_arrows_of_removed_terms_leave_the_scene(app):
     scene = app.server.scene
     without = app.session.guidance_config().to_json()
-    name = app.add_attractor((0.5, 0.1, 0.15))
+    name = app.fields.add_attractor((0.5, 0.1, 0.15))
     assert app.worker.wait_idle(60)
     assert scene.get_handle_by_name(f"/arrows/{name}") is not None
-    app.delete_field(name)
+    app.fields.delete_field(name)
     assert app.worker.wait_idle(60)
     assert scene.get_handle_by_name(f"/arrows/{name}") is None
     assert scene.get_handle_by_name("/arrows/collision") is not None  # the others stay
-    name = app.add_attractor((0.5, 0.1, 0.15))
+    name = app.fields.add_attractor((0.5, 0.1, 0.15))
     assert app.worker.wait_idle(60)
     assert app.import_config_text(json.dumps(without), "without.json")
     assert app.worker.wait_idle(60)
@@ -587,19 +590,19 @@ def test_task_relevant_object_can_be_unmarked_and_resets_on_a_scene_switch(app):
 
 
 def test_a_new_field_is_selected_so_the_size_slider_edits_it(app):
-    first = app.add_attractor((0.5, 0.2, 0.1))
-    second = app.add_repeller((0.45, -0.1, 0.3), 0.05)
-    assert app.field_dropdown.value == second and app.field_size.value == 0.05
-    app.field_size.value = 0.09
-    third = app.add_attractor((0.5, -0.2, 0.1))
-    assert app.field_dropdown.value == third
-    app.field_size.value = 0.33
+    first = app.fields.add_attractor((0.5, 0.2, 0.1))
+    second = app.fields.add_repeller((0.45, -0.1, 0.3), 0.05)
+    assert app.fields.field_dropdown.value == second and app.fields.field_size.value == 0.05
+    app.fields.field_size.value = 0.09
+    third = app.fields.add_attractor((0.5, -0.2, 0.1))
+    assert app.fields.field_dropdown.value == third
+    app.fields.field_size.value = 0.33
     assert app.worker.wait_idle(60)
     sizes = {a.name: a.sigma for a in app.session.attractors}
     sizes |= {r.name: r.radius for r in app.session.repellers}
     assert (sizes[first], sizes[second], sizes[third]) == (0.2, 0.09, 0.33)
     for name in (first, second, third):
-        app.delete_field(name)
+        app.fields.delete_field(name)
     assert app.worker.wait_idle(60)
 
 
@@ -648,7 +651,7 @@ def test_the_field_leaves_the_table_and_the_neutral_points_out_as_eval_does(app)
     assert (app.cloud[:, 2] < floor).sum() > 1000  # the captured table is still in the view
     assert any(t.kind == "support" for t in app.session.guidance_config().terms)
     cube = app.world.object_position(app.world.scene.task.target)
-    name = app.add_attractor(tuple(cube))
+    name = app.fields.add_attractor(tuple(cube))
     assert app.worker.wait_idle(60)
     field = app.field_cloud
     assert len(field) > 0 and field[:, 2].min() >= floor
@@ -659,7 +662,7 @@ def test_the_field_leaves_the_table_and_the_neutral_points_out_as_eval_does(app)
     assert (near & (app.cloud[:, 2] >= floor)).sum() > 10  # the cube's own points were there
     hand = app.world.ee_pose()[0]
     assert np.linalg.norm(field - hand, axis=1).min() > app.session.neutral.gripper_open
-    app.delete_field(name)
+    app.fields.delete_field(name)
     assert app.worker.wait_idle(60)
 
 
@@ -689,7 +692,7 @@ def test_play_walks_the_steps_and_pauses_where_pressed_again(app):
 
 
 def test_energies_are_labelled_unweighted_with_their_weighted_value(app):
-    name = app.add_attractor((0.5, 0.1, 0.2))
+    name = app.fields.add_attractor((0.5, 0.1, 0.2))
     assert app.worker.wait_idle(60)
     preview = app.preview
     text = app.energy_text.content
@@ -698,7 +701,7 @@ def test_energies_are_labelled_unweighted_with_their_weighted_value(app):
     weight = app.session.knobs.attractor_weight
     assert preview.weights[name] == weight
     assert f"{name}: {value:.3g} (λ·L {weight * value:.3g})" in text
-    app.delete_field(name)
+    app.fields.delete_field(name)
     assert app.worker.wait_idle(60)
 
 
@@ -710,7 +713,7 @@ def test_repulsive_neutral_and_attractive_points_and_the_zones_on_demand(app):
 
     scene = app.server.scene
     cube = app.world.object_position(app.world.scene.task.target)
-    name = app.add_attractor(tuple(cube))
+    name = app.fields.add_attractor(tuple(cube))
     assert app.worker.wait_idle(60)
     assert scene.get_handle_by_name("/field/repulsive") is None  # off by default
     app.show_field_points.value = True
@@ -741,5 +744,5 @@ def test_repulsive_neutral_and_attractive_points_and_the_zones_on_demand(app):
     while scene.get_handle_by_name("/field/repulsive") is not None:
         assert time.perf_counter() < deadline
         time.sleep(0.05)
-    app.delete_field(name)
+    app.fields.delete_field(name)
     assert app.worker.wait_idle(60)
