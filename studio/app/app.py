@@ -35,14 +35,13 @@ from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
 from studio.app.drawing import DrawingMixin
 from studio.app.field_points import FieldPoints, draw_field_points, split_cloud
 from studio.app.fields_panel import FieldsPanel, ray_hit
-from studio.app.paths import PathsMixin
+from studio.app.paths_panel import PathsPanel
 from studio.app.preview import Preview, compute_preview
-from studio.app.ranges import DRAW_HEIGHT, KNOB_RANGES, SAMPLES, Range
+from studio.app.ranges import KNOB_RANGES, SAMPLES, Range
 from studio.app.state import Session, range_problems
 from studio.app.store import SessionStore
 from studio.app.views_panel import ViewsPanel
 from studio.app.worker import LatestWorker
-from studio.app.wrist_import import resample, smooth
 from studio.eval.perceive import field_floor
 from studio.paths import user_folder
 from studio.perception.cloud import scene_cloud
@@ -111,7 +110,7 @@ def episode_report(result: EpisodeResult, clearance: float) -> str:
     return text
 
 
-class StudioApp(PathsMixin, DrawingMixin):
+class StudioApp(DrawingMixin):
     def __init__(
         self,
         server: viser.ViserServer,
@@ -141,8 +140,6 @@ class StudioApp(PathsMixin, DrawingMixin):
         self.preview: Preview | None = None
         self.previews = 0  # previews drawn
         self.last_sent = 0.0  # perf_counter when the last preview finished sending
-        self.recording: list[tuple[float, np.ndarray]] | None = None
-        self.drawing: list[np.ndarray] | None = None
         self.report = ""
         self.animation_delay = 0.02  # seconds between executed actions as the arm animates
         self.play_delay = 0.25  # seconds per denoising step while Play walks the step slider
@@ -191,19 +188,15 @@ class StudioApp(PathsMixin, DrawingMixin):
                 "Task-relevant object", (NONE,), hint="its points leave the collision field"
             )
         self.fields = FieldsPanel(gui, self.server.scene, self.store, self._refresh_gui)
-        with gui.add_folder("Wrist path"):
-            self.record_button = gui.add_button("Record (drag the wrist gizmo)")
-            self.draw_button = gui.add_button("Draw (click points)")
-            self.draw_height = _slider(DRAW_HEIGHT, 0.15)
-            self.path_upload = gui.add_upload_button("Import (.json/.csv/.npy)")
-            self.recording_dropdown = gui.add_dropdown("From recordings/", (NONE,))
-            self.load_recording_button = gui.add_button("Load recording")
-            self.path_dropdown = gui.add_dropdown("Active path", (NONE,))
-            self.smooth_button = gui.add_button("Smooth")
-            self.resample_button = gui.add_button("Resample (1 cm)")
-            self.path_name = gui.add_text("Save as", "wrist_path")
-            self.save_path_button = gui.add_button("Save to recordings/")
-            self.delete_path_button = gui.add_button("Delete path")
+        self.paths = PathsPanel(
+            gui,
+            self.server.scene,
+            self.store,
+            self.notify,
+            self._run,
+            lambda: self.world,
+            self._refresh_gui,
+        )
         with gui.add_folder("Guidance"):
             self.sliders = {
                 name: _slider(rng, getattr(k, name)) for name, rng in KNOB_RANGES.items()
@@ -274,17 +267,6 @@ class StudioApp(PathsMixin, DrawingMixin):
         self.relevant_dropdown.on_update(
             lambda _: self.choose_relevant(self.relevant_dropdown.value)
         )
-        self.record_button.on_click(lambda _: self._toggle_record())
-        self.draw_button.on_click(lambda _: self._toggle_draw())
-        self.path_upload.on_upload(lambda _: self._upload_path())
-        self.load_recording_button.on_click(
-            lambda _: self.load_recording(self.recording_dropdown.value)
-        )
-        self.path_dropdown.on_update(lambda _: self.activate_path(self.path_dropdown.value))
-        self.smooth_button.on_click(lambda _: self.transform_path(smooth))
-        self.resample_button.on_click(lambda _: self.transform_path(resample))
-        self.save_path_button.on_click(lambda _: _ignore(self.save_path(self.path_name.value)))
-        self.delete_path_button.on_click(lambda _: self.delete_path(self.path_dropdown.value))
         self.step_slider.on_update(lambda _: self._draw_step())
         self.sample_dropdown.on_update(lambda _: self._run(self._draw_preview))
         self.ghost_slider.on_update(lambda _: self._draw_ghost())
@@ -317,11 +299,7 @@ class StudioApp(PathsMixin, DrawingMixin):
             if handle.value != getattr(s.knobs, name):
                 handle.value = getattr(s.knobs, name)
         self.fields.refresh(s)
-        self.path_dropdown.options = (NONE, *s.paths)
-        active = s.active_path if s.active_path in s.paths else NONE
-        if self.path_dropdown.value != active:
-            self.path_dropdown.value = active
-        self.recording_dropdown.options = (NONE, *self.recording_names())
+        self.paths.refresh(s)
 
     # ------------------------------------------------------------------------------ scene
     def switch_scene(self, name: str, seed: int) -> None:
@@ -434,8 +412,8 @@ class StudioApp(PathsMixin, DrawingMixin):
     def _on_click(self, event: Any) -> None:
         """A click in the scene: a point of the path being drawn, else what the Fields folder's
         click mode says, on the cloud point under the cursor."""
-        if self.drawing is not None:  # a drawn point lies at the height slider's z
-            self.draw_point(event.ray_origin, event.ray_direction)
+        if self.paths.drawing is not None:  # a drawn point lies at the height slider's z
+            self.paths.draw_point(event.ray_origin, event.ray_direction)
             return
         mode = self.fields.click_mode.value
         if mode == "does nothing":
@@ -661,7 +639,7 @@ class StudioApp(PathsMixin, DrawingMixin):
             return False
         self.store.put(session)
         self.fields.sync()
-        self._draw_paths()
+        self.paths.draw()
         return True
 
     def _import_upload(self) -> None:

@@ -46,9 +46,6 @@ class StudioCore:
     def _refresh_gui(self) -> None:
         raise NotImplementedError
 
-    def _draw_paths(self, extra: np.ndarray | None = None) -> None:
-        raise NotImplementedError
-
     def _draw_shell(self) -> None:
         raise NotImplementedError
 

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from studio.app.core import StudioCore
 from studio.app.preview import Preview
+from studio.app.state import Session
 from studio.app.views import (
     PLOT_SCALES,
     arm_sphere_view,
@@ -27,6 +29,29 @@ from studio.app.views_panel import SPHERES_AT, ViewsPanel
 def segments(paths: np.ndarray) -> np.ndarray:
     """(B, H, 3) polylines -> (B·(H−1), 2, 3) segments."""
     return np.stack([paths[:, :-1], paths[:, 1:]], axis=2).reshape(-1, 2, 3)
+
+
+ACTIVE_PATH_COLOUR, PATH_COLOUR = (70, 120, 240), (150, 160, 190)
+
+
+@dataclass(frozen=True)
+class PathLines:
+    paths: dict[str, tuple[np.ndarray, tuple[int, int, int]]]  # name -> (segments, colour)
+    live: np.ndarray | None  # the segments of the path being recorded or drawn, if any
+
+
+def path_lines(session: Session, live: np.ndarray | None = None) -> PathLines:
+    """The session's wrist paths as segments, the active one in its own colour, and `live`
+    (N, 3), the path being made, when it has two points or more."""
+    paths = {
+        name: (
+            segments(np.array(track.positions)[None]),
+            ACTIVE_PATH_COLOUR if name == session.active_path else PATH_COLOUR,
+        )
+        for name, track in session.paths.items()
+    }
+    shown = segments(live[None]) if live is not None and len(live) > 1 else None
+    return PathLines(paths, shown)
 
 
 class DrawingMixin(StudioCore):

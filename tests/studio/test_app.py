@@ -213,11 +213,11 @@ def test_import_of_an_export_restores_it(app):
 
 
 def test_recorded_wrist_path_has_timestamps(app):
-    app._toggle_record()
+    app.paths.toggle_record()
     for k in range(8):  # drag the wrist gizmo, as a person would in the browser
-        app.wrist_gizmo.position = (0.4 + 0.02 * k, 0.0, 0.4 - 0.01 * k)
+        app.paths.wrist_gizmo.position = (0.4 + 0.02 * k, 0.0, 0.4 - 0.01 * k)
         time.sleep(0.12)
-    app._toggle_record()
+    app.paths.toggle_record()
     assert app.worker.wait_idle(60)
     track = app.session.paths[app.session.active_path]
     assert 6 <= len(track.positions) <= 9  # standing still between moves is dropped
@@ -521,10 +521,10 @@ def test_arrows_of_removed_terms_leave_the_scene(app):
     assert app.import_config_text(json.dumps(without), "without.json")
     assert app.worker.wait_idle(60)
     assert scene.get_handle_by_name(f"/arrows/{name}") is None
-    path = app.add_path(np.array([[0.3, 0.0, 0.4], [0.5, 0.0, 0.3]]), None, "gone")
+    path = app.paths.add_path(np.array([[0.3, 0.0, 0.4], [0.5, 0.0, 0.3]]), None, "gone")
     assert app.worker.wait_idle(60)
     assert scene.get_handle_by_name(f"/arrows/demo:{path}") is not None
-    app.delete_path(path)
+    app.paths.delete_path(path)
     app.switch_scene("single_pick", 0)
     assert app.worker.wait_idle(120)
     assert scene.get_handle_by_name(f"/arrows/demo:{path}") is None
@@ -535,18 +535,18 @@ def test_arrows_of_removed_terms_leave_the_scene(app):
 
 def test_active_path_shows_none_after_an_import_without_one(app):
     without = replace(app.session, paths={}, active_path=None).guidance_config().to_json()
-    name = app.add_path(np.array([[0.3, 0.1, 0.4], [0.5, 0.1, 0.3]]), None, "kept")
-    assert app.worker.wait_idle(60) and app.path_dropdown.value == name
+    name = app.paths.add_path(np.array([[0.3, 0.1, 0.4], [0.5, 0.1, 0.3]]), None, "kept")
+    assert app.worker.wait_idle(60) and app.paths.path_dropdown.value == name
     assert app.import_config_text(json.dumps(without), "without.json")
     assert app.worker.wait_idle(60)
     assert app.session.active_path is None and name in app.session.paths  # kept, not active
-    assert app.path_dropdown.value == "(none)"
+    assert app.paths.path_dropdown.value == "(none)"
     assert not any(k.startswith("demo:") for k in app.preview.gradients)
-    app.path_dropdown.value = name  # chosen again, then unchosen in the dropdown
+    app.paths.path_dropdown.value = name  # chosen again, then unchosen in the dropdown
     assert app.worker.wait_idle(60) and app.session.active_path == name
-    app.path_dropdown.value = "(none)"
+    app.paths.path_dropdown.value = "(none)"
     assert app.worker.wait_idle(60) and app.session.active_path is None
-    app.delete_path(name)
+    app.paths.delete_path(name)
     assert app.worker.wait_idle(60)
 
 
@@ -555,16 +555,16 @@ def test_recordings_are_offered_and_load_as_the_active_path(app):
     from studio.wrist_path import load
 
     shipped = sorted(p.stem for p in recordings_dir().glob("*.json"))
-    assert shipped and set(shipped) <= set(app.recording_dropdown.options)
-    app.recording_dropdown.value = shipped[0]
-    app.load_recording(app.recording_dropdown.value)  # what the Load button does
+    assert shipped and set(shipped) <= set(app.paths.recording_dropdown.options)
+    app.paths.recording_dropdown.value = shipped[0]
+    app.paths.load_recording(app.paths.recording_dropdown.value)  # what the Load button does
     assert app.worker.wait_idle(60)
     recorded = load(recordings_dir() / f"{shipped[0]}.json")
-    assert app.session.active_path == shipped[0] and app.path_dropdown.value == shipped[0]
+    assert app.session.active_path == shipped[0] and app.paths.path_dropdown.value == shipped[0]
     # tabletop has no anchor object, so the path stays where it was recorded
     assert np.allclose(app.session.paths[shipped[0]].positions, recorded.positions)
     assert f"demo:{shipped[0]}" in app.preview.gradients
-    app.delete_path(shipped[0])
+    app.paths.delete_path(shipped[0])
     assert app.worker.wait_idle(60)
 
 
@@ -607,21 +607,21 @@ def test_a_new_field_is_selected_so_the_size_slider_edits_it(app):
 
 
 def test_drawn_points_lie_at_the_height_slider(app):
-    app.draw_height.value = 0.3
-    app._toggle_draw()
+    app.paths.draw_height.value = 0.3
+    app.paths.toggle_draw()
     origin = np.array([1.4, -1.0, 0.9])
     for target in ([0.5, 0.0, 0.0], [0.6, 0.2, 0.0], [0.4, 0.1, 0.1]):
         direction = np.array(target) - origin
-        point = app.draw_point(origin, direction / np.linalg.norm(direction))
+        point = app.paths.draw_point(origin, direction / np.linalg.norm(direction))
         assert point is not None and point[2] == pytest.approx(0.3)
         off = np.cross(point - origin, direction) / np.linalg.norm(direction)
         assert np.linalg.norm(off) < 1e-9  # on the click ray: under the cursor
-    assert app.draw_point(origin, np.array([1.0, 0.0, 0.0])) is None  # parallel to the plane
-    app._toggle_draw()
+    assert app.paths.draw_point(origin, np.array([1.0, 0.0, 0.0])) is None  # parallel to the plane
+    app.paths.toggle_draw()
     assert app.worker.wait_idle(60)
     track = app.session.paths[app.session.active_path]
     assert len(track.positions) == 3 and all(p[2] == pytest.approx(0.3) for p in track.positions)
-    app.delete_path(app.session.active_path)
+    app.paths.delete_path(app.session.active_path)
     assert app.worker.wait_idle(60)
 
 
@@ -629,16 +629,18 @@ def test_save_errors_give_gui_advice(app, tmp_path, monkeypatch):
     from studio.paths import recordings_dir
 
     monkeypatch.setenv("OMNIGUIDE_HOME", str(tmp_path))  # saved paths go to the user's folder
-    name = app.add_path(np.array([[0.3, 0.0, 0.4], [0.5, 0.0, 0.3]]), None, "advice")
-    assert app.save_path("mine") == tmp_path / "recordings" / "mine.json"
-    assert "mine" in app.recording_dropdown.options
-    assert app.save_path("mine") is None
+    name = app.paths.add_path(np.array([[0.3, 0.0, 0.4], [0.5, 0.0, 0.3]]), None, "advice")
+    assert app.paths.save_path("mine") == tmp_path / "recordings" / "mine.json"
+    assert "mine" in app.paths.recording_dropdown.options
+    assert app.paths.save_path("mine") is None
     assert "choose another name" in app.report and "overwrite" not in app.report
     shipped = sorted(p.stem for p in recordings_dir().glob("*.json"))[0]
-    assert app.save_path(shipped) is None  # nor in front of a shipped recording
+    assert app.paths.save_path(shipped) is None  # nor in front of a shipped recording
     assert not (tmp_path / "recordings" / f"{shipped}.json").exists()
-    assert app.save_path("../escape") is None and not (tmp_path.parent / "escape.json").exists()
-    app.delete_path(name)
+    assert (
+        app.paths.save_path("../escape") is None and not (tmp_path.parent / "escape.json").exists()
+    )
+    app.paths.delete_path(name)
     assert app.worker.wait_idle(60)
 
 
