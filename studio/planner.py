@@ -32,6 +32,7 @@ from energies.config import (
 from energies.terms.demo_path import advance_progress
 from energies.zones import FreezeZone, box_distance, neutral_mask
 from studio.eval.perceive import Perception, perceive
+from studio.perception.cameras import DEFAULT_RENDERER, Renderer
 from studio.perception.cloud import Region
 from studio.policies.network import BasePolicy
 from studio.rollout import BasePlanner, Plan, robot_model
@@ -85,9 +86,14 @@ class GuidedPlanner:
     """A guidance config run closed loop (eval's init / denoise / full, the studio's rollout)."""
 
     def __init__(
-        self, policy: BasePolicy, config: GuidanceConfig, path: WristPath | None = None
+        self,
+        policy: BasePolicy,
+        config: GuidanceConfig,
+        path: WristPath | None = None,
+        renderer: Renderer = DEFAULT_RENDERER,
     ) -> None:
         self.policy, self.config, self.wrist = policy, config, path
+        self.renderer = renderer  # of the scene's cameras (studio.perception.cameras)
         self.kinds = {t.kind for t in config.terms}
         self.progress = 0
         demo = [t for t in config.terms if isinstance(t, DemoPathTerm)]
@@ -129,6 +135,7 @@ class GuidedPlanner:
             bounds,
             self.config.field.voxel_size,
             world.scene.task.instruction if named else None,
+            self.renderer,
         )
 
     def _obstacles(self, world: World, seen: Perception) -> np.ndarray:

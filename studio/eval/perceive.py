@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from studio.perception.cameras import RGBDFrame, render_all
+from studio.perception.cameras import DEFAULT_RENDERER, Renderer, RGBDFrame, render_all
 from studio.perception.cloud import Region, camera_points, scene_cloud
 from studio.world import World
 
@@ -57,25 +57,33 @@ def named_colour(instruction: str) -> str | None:
     return None
 
 
-def colour_mask(rgb: np.ndarray, colour: str, tolerance: float = CHROMA_TOLERANCE) -> np.ndarray:
-    """(H, W) bool: pixels whose chromaticity lies within `tolerance` of the named colour's."""
+def colour_close(
+    pixels: np.ndarray, colour: str, tolerance: float = CHROMA_TOLERANCE
+) -> np.ndarray:
+    """(N,) bool: rgb pixels (N, 3) whose chromaticity lies within `tolerance` of the colour's."""
     reference = np.asarray(PALETTE[colour])
     reference = reference / reference.sum()
-    pixels = rgb.astype(np.float64)
-    total = pixels.sum(-1, keepdims=True)
-    chroma = pixels / np.maximum(total, 1.0)
-    close = np.linalg.norm(chroma - reference, axis=-1) < tolerance
-    return close & (total[..., 0] > 60)  # too dark to tell
+    values = pixels.astype(np.float64)
+    total = values.sum(-1, keepdims=True)
+    gap = values / np.maximum(total, 1.0) - reference
+    close = np.einsum("ij,ij->i", gap, gap) < tolerance**2
+    return close & (total[:, 0] > 60)  # too dark to tell
+
+
+def colour_mask(rgb: np.ndarray, colour: str, tolerance: float = CHROMA_TOLERANCE) -> np.ndarray:
+    """(H, W) bool: pixels whose chromaticity lies within `tolerance` of the named colour's."""
+    return colour_close(rgb.reshape(-1, 3), colour, tolerance).reshape(rgb.shape[:2])
 
 
 def target_points(frames: list[RGBDFrame], colour: str) -> np.ndarray:
     """World points (N, 3) of every pixel of the named colour with a valid depth, all views."""
     parts = []
     for frame in frames:
-        mask = colour_mask(frame.rgb, colour) & frame.valid
+        mask = frame.valid
+        mask[mask] = colour_close(frame.rgb[mask], colour)  # only the pixels with a depth
         if mask.sum() < MIN_PIXELS:
             continue
-        parts.append(camera_points(frame.depth, frame.K, frame.T_world_camera)[mask])
+        parts.append(camera_points(frame.depth, frame.K, frame.T_world_camera, mask))
     return np.concatenate(parts) if parts else np.zeros((0, 3))
 
 
@@ -84,10 +92,12 @@ def perceive(
     bounds: Region,
     voxel_size: float,
     instruction: str | None = None,
+    renderer: Renderer = DEFAULT_RENDERER,
 ) -> Perception:
-    """The obstacle cloud inside `bounds` and, if `instruction` names a colour, the target."""
+    """The obstacle cloud inside `bounds` and, if `instruction` names a colour, the target;
+    the scene's cameras are rendered by `renderer` (studio.perception.cameras)."""
     start = time.perf_counter()
-    frames = render_all(world)
+    frames = render_all(world, renderer)
     colour = named_colour(instruction) if instruction else None
     target, target_box, count, regions = None, None, 0, []
     if colour is not None:

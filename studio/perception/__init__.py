@@ -1,6 +1,9 @@
 """Perception: RGB-D rendering of scene cameras, fused point clouds, lifting, scale, .ply files."""
 
 from studio.perception.cameras import (
+    DEFAULT_RENDERER,
+    RENDERERS,
+    Renderer,
     RGBDFrame,
     extrinsics,
     intrinsics,
@@ -9,6 +12,7 @@ from studio.perception.cameras import (
     projection_matrix,
     render,
     render_all,
+    render_tiny,
     view_matrix,
 )
 from studio.perception.capture import capture
@@ -28,10 +32,13 @@ from studio.perception.lifting import apply_scale, lift_depth, lift_pixel, metri
 from studio.perception.ply import PlyError, read_ply, write_ply
 
 __all__ = [
+    "DEFAULT_RENDERER",
+    "RENDERERS",
     "Cloud",
     "PlyError",
     "RGBDFrame",
     "Region",
+    "Renderer",
     "apply_scale",
     "camera_points",
     "capture",
@@ -51,6 +58,7 @@ __all__ = [
     "remove_regions",
     "render",
     "render_all",
+    "render_tiny",
     "scene_cloud",
     "view_matrix",
     "voxel_down_sample",

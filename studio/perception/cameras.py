@@ -1,5 +1,10 @@
 """Pinhole cameras for scene files: intrinsics, extrinsics, PyBullet matrices and RGB-D rendering.
 
+Two renderers make the same RGBDFrame from the same cameras: "raycast" (the default:
+studio.perception.raycast, open3d ray casting of the world's meshes, built once per world) and
+"tiny" (PyBullet's TinyRenderer, CPU rasterisation of everything on every call). `omniguide bench
+perception` compares them: speed, fused clouds and the colour grounding's target.
+
 Frames: the world has z up; a camera frame follows OpenCV (x right, y down, z forward along the
 optical axis). Pixel centres sit at integer (u, v), u along a row, v down the rows, (0, 0) the
 top-left pixel, so the principal point of a W x H image is ((W - 1) / 2, (H - 1) / 2).
@@ -10,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 import pybullet as pb
@@ -21,6 +27,12 @@ WORLD_UP = np.array([0.0, 0.0, 1.0])
 FALLBACK_UP = np.array([1.0, 0.0, 0.0])  # for a camera looking straight up or down
 BODY_BITS = 24  # PyBullet packs a mask value as body + ((link + 1) << 24)
 T_OPENGL_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # flips y and z; its own inverse
+
+Renderer = Literal["raycast", "tiny"]
+RENDERERS: tuple[str, ...] = get_args(Renderer)
+# Measured by `omniguide bench perception` (README): raycast images are several times faster for
+# the same fused cloud (within a voxel) and the same colour-grounded target.
+DEFAULT_RENDERER: Renderer = "raycast"
 
 
 @dataclass(frozen=True)
@@ -114,7 +126,22 @@ def metric_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
     return (far * near / (far - (far - near) * d)).astype(np.float32)
 
 
-def render(world: World, camera: Camera) -> RGBDFrame:
+def check_renderer(renderer: str) -> Renderer:
+    if renderer not in RENDERERS:
+        raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
+    return renderer  # type: ignore[return-value]
+
+
+def render(world: World, camera: Camera, renderer: Renderer = DEFAULT_RENDERER) -> RGBDFrame:
+    """Renders one camera with `renderer` (both CPU and deterministic)."""
+    if check_renderer(renderer) == "raycast":
+        from studio.perception.raycast import raycaster
+
+        return raycaster(world).render(camera)
+    return render_tiny(world, camera)
+
+
+def render_tiny(world: World, camera: Camera) -> RGBDFrame:
     """Renders one camera with PyBullet's TinyRenderer (CPU, deterministic)."""
     w, h = camera.width, camera.height
     _, _, rgba, buffer, mask = pb.getCameraImage(
@@ -145,9 +172,13 @@ def render(world: World, camera: Camera) -> RGBDFrame:
     )
 
 
-def render_all(world: World) -> list[RGBDFrame]:
+def render_all(world: World, renderer: Renderer = DEFAULT_RENDERER) -> list[RGBDFrame]:
     """Renders every camera of the world's scene, in the scene's order."""
-    return [render(world, camera) for camera in world.scene.cameras]
+    if check_renderer(renderer) == "raycast":
+        from studio.perception.raycast import raycaster
+
+        return raycaster(world).render_cameras(list(world.scene.cameras))
+    return [render_tiny(world, camera) for camera in world.scene.cameras]
 
 
 def project(K: np.ndarray, T_world_camera: np.ndarray, p_world: np.ndarray) -> np.ndarray:

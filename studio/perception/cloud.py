@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from studio.open3d_import import o3d
-from studio.perception.cameras import RGBDFrame, render_all
+from studio.perception.cameras import DEFAULT_RENDERER, Renderer, RGBDFrame, render_all
 from studio.world import World
 
 UNKNOWN_BODY = -1
@@ -75,14 +75,22 @@ class Cloud:
         )
 
 
-def camera_points(depth: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
-    """Back-projects every pixel of a depth image (H, W) to world points (H, W, 3) float64.
+def camera_points(
+    depth: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray, mask: np.ndarray | None = None
+) -> np.ndarray:
+    """Back-projects every pixel of a depth image (H, W) to world points (H, W, 3) float64, or
+    with `mask` (H, W) bool only its pixels, to (N, 3) in row-major order.
 
     `depth` is metric along the optical axis; pixel centres at integer (u, v) (OpenCV).
     """
     h, w = depth.shape
-    z = np.asarray(depth, dtype=np.float64)
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    if mask is None:
+        z = np.asarray(depth, dtype=np.float64)
+        v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    else:
+        rows, cols = np.nonzero(mask)
+        z = np.asarray(depth[rows, cols], dtype=np.float64)
+        v, u = rows.astype(np.float64), cols.astype(np.float64)
     x = (u - K[0, 2]) / K[0, 0] * z
     y = (v - K[1, 2]) / K[1, 1] * z
     p_camera = np.stack([x, y, z], axis=-1)
@@ -94,7 +102,7 @@ def frame_cloud(frame: RGBDFrame, max_depth: float | None = None) -> Cloud:
     keep = frame.valid
     if max_depth is not None:
         keep &= frame.depth <= max_depth
-    points = camera_points(frame.depth, frame.K, frame.T_world_camera)[keep]
+    points = camera_points(frame.depth, frame.K, frame.T_world_camera, keep)
     return Cloud(
         points.astype(np.float32),
         frame.rgb[keep],
@@ -180,10 +188,12 @@ def scene_cloud(
     keep_robot: bool = False,
     max_depth: float | None = None,
     frames: Sequence[RGBDFrame] | None = None,
+    renderer: Renderer = DEFAULT_RENDERER,
 ) -> Cloud:
     """Renders every scene camera, fuses, takes out the robot and `remove`, then down-samples.
 
-    `frames`: views already rendered from `world` (render_all), used instead of rendering again.
+    `frames`: views already rendered from `world` (render_all), used instead of rendering again;
+    else `renderer` renders them.
 
     `remove` names bodies (keys of `world.bodies`) or gives PyBullet body ids; `remove_inside`
     drops points inside boxes; `bounds` keeps only points inside one box (both hold for the
@@ -195,11 +205,16 @@ def scene_cloud(
         ids.append(world.robot)
     regions = list(remove_inside)
 
-    def cut(cloud: Cloud) -> Cloud:
-        cloud = remove_regions(remove_bodies(cloud, ids), regions)
-        return crop(cloud, bounds) if bounds is not None else cloud
+    def cut(cloud: Cloud) -> Cloud:  # remove_bodies, remove_regions and crop in one selection
+        assert cloud.body_ids is not None
+        keep = ~np.isin(cloud.body_ids, ids)
+        for region in regions:
+            keep &= ~region.contains(cloud.points)
+        if bounds is not None:
+            keep &= bounds.contains(cloud.points)
+        return cloud.select(keep)
 
-    views = render_all(world) if frames is None else frames
+    views = render_all(world, renderer) if frames is None else frames
     cloud = cut(fuse([frame_cloud(f, max_depth) for f in views]))
     if voxel_size == 0:
         return cloud

@@ -1,0 +1,564 @@
+"""RGB-D + segmentation by ray casting the world's geometry (open3d's RaycastingScene, Embree).
+
+A fast stand-in for PyBullet's TinyRenderer with the same cameras (one ray through each pixel
+centre of `intrinsics`, posed by `extrinsics`), the same RGBDFrame (metric depth along the optical
+axis, body id and link index per pixel) and TinyRenderer's colours: the visual's rgba times its
+texture, shaded with 0.6 ambient + 0.35 diffuse + 0.05 specular under PyBullet's default light
+from (-50, 30, 100), truncated to bytes; white where nothing is hit.
+
+Where the speed comes from: the meshes are built once per world. Every (body, link) with visual
+shapes is one part, a RaycastingScene in the link's own frame. A capture reads the link poses from
+PyBullet. Parts that have not moved since the last build form the still layer: one world-frame
+scene whose hits per camera (depth, ids, colour) are kept until one of its parts moves. Parts that
+move (the robot's links from the start; any object once it has moved) are cast every capture,
+each only over the pixels its bounding box projects to, with the rays moved into the part's frame
+(a rigid motion keeps the ray parameter t). Each pixel keeps its nearest hit, so the images are
+those of one cast against everything.
+
+Rays start on the near plane, as TinyRenderer clips there; a direction has unit z in the camera
+frame, so t + near is the depth along the optical axis. PyBullet's quaternions are xyzw.
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+import trimesh
+
+from studio.open3d_import import o3d
+from studio.perception.cameras import RGBDFrame, extrinsics, intrinsics
+from studio.scene import Camera
+from studio.world import World
+
+# TinyRenderer's lighting with PyBullet's defaults, z up (TinyRendererVisualShapeConverter).
+LIGHT_DIRECTION = np.array([-50.0, 30.0, 100.0]) / np.linalg.norm([-50.0, 30.0, 100.0])
+AMBIENT, DIFFUSE, SPECULAR = 0.6, 0.35, 0.05
+WORLD_Z = np.array([0.0, 0.0, 1.0])
+SPECULAR_POWER = 2.0  # TinyRenderer's Model::specular without a specular map
+BACKGROUND_RGB = 255  # TinyRenderer's clear colour, white
+CYLINDER_SECTIONS = 64  # facets of a cylinder or capsule: 0.05 mm inside a 3 cm radius
+SPHERE_SUBDIVISIONS = 3  # icosphere: under 1 mm inside a 3 cm sphere
+PLANE_HALF_EXTENT = 50.0  # metres: a PyBullet plane is infinite
+STILL = 1e-6  # metres (and rotation-matrix entries): a pose that changed less has not moved
+MISS = np.uint32(0xFFFFFFFF)  # open3d's INVALID_ID
+# One thread: as fast as two on these busy 2-core machines, and eval runs a process per core.
+CAST_THREADS = 1
+EDGE = 1e-3  # pixels of slack on a part's projected box
+SPACING = 100.0  # metres between the moving parts' places in their shared scene
+
+
+@dataclass(frozen=True)
+class Part:
+    """One link's visual geometry in its own frame, with a base colour per triangle."""
+
+    vertices: np.ndarray  # (V, 3) float32, link frame
+    faces: np.ndarray  # (F, 3) uint32
+    face_rgb: np.ndarray  # (F, 3) float32 0-255: the texel times the visual's rgba, as bytes
+    corners: np.ndarray  # (8, 3) of its bounding box, link frame
+    radius: float  # of a sphere about the link frame's origin holding every vertex
+
+
+@dataclass
+class _Rays:
+    """A camera's rays in the world frame, one per pixel, row-major."""
+
+    K: np.ndarray
+    T_world_camera: np.ndarray
+    T_camera_world: np.ndarray
+    origins: np.ndarray  # (N, 3) float32 on the near plane: eye + near * directions
+    directions: np.ndarray  # (N, 3) float32, unit z in the camera frame
+    near: float
+    reach: float  # metres: the farthest ray origin from the eye
+
+
+@dataclass
+class _Hits:
+    """What one camera's rays hit: per pixel, row-major."""
+
+    t: np.ndarray  # (N,) float32 from the near plane, inf for none
+    rgb: np.ndarray  # (N, 3) uint8
+    depth: np.ndarray  # (N,) float32 along the optical axis, `far` for none
+    body: np.ndarray  # (N,) int32, -1 for none
+    link: np.ndarray  # (N,) int32, -1 for the base and for none
+
+
+@dataclass
+class _CameraSet:
+    """Cameras rendered together: their rays concatenated, camera c's from starts[c]."""
+
+    rays: list[_Rays]
+    starts: np.ndarray  # (C + 1,) int64
+    origins: np.ndarray  # (N, 3) float32
+    directions: np.ndarray  # (N, 3) float32
+    limits: np.ndarray  # (N,) float32: each ray's range, far - near of its camera
+
+
+def _matrix(position, xyzw) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(pb.getMatrixFromQuaternion(xyzw)).reshape(3, 3)
+    T[:3, 3] = position
+    return T
+
+
+def _primitive(kind: int, dims) -> trimesh.Trimesh:
+    if kind == pb.GEOM_BOX:  # dims: edge lengths
+        return trimesh.creation.box(extents=dims[:3])
+    if kind == pb.GEOM_SPHERE:  # dims: radius
+        return trimesh.creation.icosphere(SPHERE_SUBDIVISIONS, radius=dims[0])
+    if kind == pb.GEOM_CYLINDER:  # dims: length, radius; the axis is local z
+        return trimesh.creation.cylinder(dims[1], dims[0], sections=CYLINDER_SECTIONS)
+    if kind == pb.GEOM_CAPSULE:
+        return trimesh.creation.capsule(dims[0], dims[1], count=[CYLINDER_SECTIONS] * 2)
+    if kind == pb.GEOM_PLANE:  # dims: the normal; a large square through the origin
+        square = PLANE_HALF_EXTENT * np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
+        plane = trimesh.Trimesh(square, [[0, 1, 2], [0, 2, 3]], process=False)
+        plane.apply_transform(trimesh.geometry.align_vectors([0.0, 0.0, 1.0], dims[:3]))
+        return plane
+    raise ValueError(f"no ray-cast mesh for PyBullet geometry type {kind}")
+
+
+_MESH_FILES: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _mesh_file(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertices (V, 3), faces (F, 3) and per-face texel (F, 3) 0-255 of a mesh file (cached)."""
+    if path not in _MESH_FILES:
+        mesh = trimesh.load(path, force="mesh")
+        texel = np.full((len(mesh.faces), 3), 255.0)
+        uv = getattr(mesh.visual, "uv", None)
+        image = getattr(getattr(mesh.visual, "material", None), "image", None)
+        if uv is not None and image is not None and len(uv) == len(mesh.vertices):
+            # TinyRenderer samples the texture per pixel; here once, at each face's centre.
+            texel = trimesh.visual.color.uv_to_color(uv[mesh.faces].mean(axis=1), image)[:, :3]
+        _MESH_FILES[path] = (np.asarray(mesh.vertices), np.asarray(mesh.faces), texel)
+    return _MESH_FILES[path]
+
+
+def _shape_mesh(shape: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One entry of pb.getVisualShapeData: vertices in its link's frame, faces, face colours."""
+    kind, dims, filename, position, xyzw, rgba = shape[2:8]
+    if kind == pb.GEOM_MESH:
+        vertices, faces, texel = _mesh_file(filename.decode())
+        vertices = vertices * np.asarray(dims[:3])
+    else:
+        mesh = _primitive(kind, dims)
+        vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        texel = np.full((len(faces), 3), 255.0)
+    T = _matrix(position, xyzw)
+    face_rgb = np.floor(texel * np.asarray(rgba[:3]))  # a byte texel times a float, kept a byte
+    return vertices @ T[:3, :3].T + T[:3, 3], faces, face_rgb
+
+
+_PARTS: dict[tuple, Part] = {}  # by the visual shapes they are built from, across worlds
+_MOVING_SCENES: dict[tuple, tuple[o3d.t.geometry.RaycastingScene, np.ndarray]] = {}
+CACHED_SCENES = 4  # moving-part scenes kept across worlds (the robot's is the same in each)
+
+
+def _shape_key(shape: tuple) -> tuple:
+    return tuple(shape[2:8])  # kind, dims, file, local position, orientation, rgba
+
+
+def _part(shapes: list[tuple]) -> Part:
+    key = tuple(_shape_key(s) for s in shapes)
+    if key in _PARTS:
+        return _PARTS[key]
+    meshes = [_shape_mesh(s) for s in shapes]
+    offsets = np.cumsum([0] + [len(v) for v, _, _ in meshes[:-1]])
+    vertices = np.concatenate([v for v, _, _ in meshes]).astype(np.float32)
+    faces = np.concatenate([f + o for (_, f, _), o in zip(meshes, offsets, strict=True)])
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    unit_cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    part = Part(
+        vertices=vertices,
+        faces=faces.astype(np.uint32),
+        face_rgb=np.concatenate([rgb for _, _, rgb in meshes]).astype(np.float32),
+        corners=low + unit_cube * (high - low),
+        radius=float(np.linalg.norm(vertices, axis=1).max()),
+    )
+    _PARTS[key] = part
+    return part
+
+
+def world_parts(world: World) -> tuple[list[tuple[int, int]], list[Part], list[tuple]]:
+    """Every (body, link) of the world with visible visual shapes: ids, parts and cache keys."""
+    c = world.client
+    grouped: dict[tuple[int, int], list[tuple]] = {}
+    for i in range(pb.getNumBodies(physicsClientId=c)):
+        body = pb.getBodyUniqueId(i, physicsClientId=c)
+        for shape in pb.getVisualShapeData(body, physicsClientId=c):
+            if shape[7][3] > 0.0:  # TinyRenderer skips visuals with alpha 0
+                grouped.setdefault((body, shape[1]), []).append(shape)
+    ids = list(grouped)
+    keys = [tuple(_shape_key(s) for s in grouped[i]) for i in ids]
+    return ids, [_part(grouped[i]) for i in ids], keys
+
+
+def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) row-wise dot products of (N, 3) with (N, 3) or with one (3,)."""
+    return np.einsum("ij,ij->i", a, b) if b.ndim == 2 else a @ b
+
+
+def _shade(
+    face_rgb: np.ndarray,
+    normals: np.ndarray,
+    directions: np.ndarray,
+    light: np.ndarray = LIGHT_DIRECTION,
+    up: np.ndarray = WORLD_Z,
+) -> np.ndarray:
+    """(N, 3) uint8: TinyRenderer's ambient + diffuse + specular on base colours (N, 3).
+
+    `normals` (N, 3) and ray `directions` (N, 3) in one frame, and in that frame the light
+    direction and world z, (3,) or one per ray (N, 3): a part's own frame saves rotating them.
+    """
+    n = normals  # unit already (Embree's geometric normals, normalised by open3d)
+    towards = np.where(_dots(n, directions) > 0.0, -1.0, 1.0)  # the side facing the eye
+    lambert = towards * _dots(n, light)
+    # TinyRenderer's specular: the world z of the light's reflection about the normal
+    n_up = towards * _dots(n, up)
+    reflected_z = 2.0 * lambert * n_up - LIGHT_DIRECTION[2]
+    shade = AMBIENT + DIFFUSE * np.maximum(lambert, 0.0)
+    shade += SPECULAR * np.maximum(reflected_z, 0.0) ** SPECULAR_POWER
+    return np.minimum(np.floor(face_rgb * shade[:, None]), 255.0).astype(np.uint8)
+
+
+def _scene(parts: list[Part], transforms: list[np.ndarray]) -> o3d.t.geometry.RaycastingScene:
+    """One scene with each part, moved by its transform, as one geometry (ids in order)."""
+    scene = o3d.t.geometry.RaycastingScene()
+    for part, T in zip(parts, transforms, strict=True):
+        vertices = (part.vertices @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+        scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(part.faces))
+    return scene
+
+
+def _apart(count: int) -> np.ndarray:
+    """(count, 3) origins SPACING apart on a grid about the world origin, one per moving part."""
+    side = max(int(np.ceil(count ** (1 / 3))), 1)
+    grid = np.array([(i % side, (i // side) % side, i // side**2) for i in range(count)], float)
+    return (grid - (side - 1) / 2.0) * SPACING
+
+
+class Raycaster:
+    """A world's visual geometry, built once; `render` poses it and casts one camera's rays.
+
+    The parts that move are cast together in one scene built once: each in its own link frame,
+    shifted to its own place SPACING metres from the others, so that a ray moved into one part's
+    frame (and shifted with it) cannot reach another part within the camera's range.
+    """
+
+    def __init__(self, world: World) -> None:
+        self.client = world.client  # not the world itself: the cache holds worlds weakly
+        ids, self.parts, self._keys = world_parts(world)
+        self.bodies = np.array([b for b, _ in ids], dtype=np.int32)
+        self.links = np.array([link for _, link in ids], dtype=np.int32)
+        self._ids = ids
+        counts = [len(p.faces) for p in self.parts]
+        self._face_offset = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self._face_rgb = np.concatenate([p.face_rgb for p in self.parts])
+        self.signature = _signature(world)
+        self._com_link: dict[int, np.ndarray] = {}  # each base's T_com_link
+        for body in set(self.bodies.tolist()):
+            info = pb.getDynamicsInfo(body, -1, physicsClientId=self.client)
+            self._com_link[body] = np.linalg.inv(_matrix(info[3], info[4]))
+        # The robot's links move from the start; anything else joins them once it moves.
+        self.moving = [i for i, (b, link) in enumerate(ids) if b == world.robot and link >= 0]
+        self._moving_scene: o3d.t.geometry.RaycastingScene | None = None
+        self._offsets = np.zeros((0, 3))
+        self._still_poses: dict[int, np.ndarray] | None = None
+        self._still_scene: o3d.t.geometry.RaycastingScene | None = None
+        self._still_parts = np.zeros(0, np.int32)  # geometry id -> part index
+        self._still_hits: dict[Camera, _Hits] = {}
+        self._rays: dict[Camera, _Rays] = {}
+        self._sets: dict[tuple[Camera, ...], _CameraSet] = {}
+        self._lock = threading.Lock()
+        self.still_builds = 0  # how often the still layer was built (for tests and benchmarks)
+        self._build_moving()
+
+    # --------------------------------------------------------------------------- building
+    def _build_moving(self) -> None:
+        key = tuple(self._keys[i] for i in self.moving)
+        if key not in _MOVING_SCENES:
+            offsets = _apart(len(self.moving))
+            shifts = []
+            for o in offsets:
+                T = np.eye(4)
+                T[:3, 3] = o
+                shifts.append(T)
+            scene = _scene([self.parts[i] for i in self.moving], shifts) if self.moving else None
+            while len(_MOVING_SCENES) >= CACHED_SCENES:
+                _MOVING_SCENES.pop(next(iter(_MOVING_SCENES)))
+            _MOVING_SCENES[key] = (scene, offsets)  # type: ignore[assignment]
+        self._moving_scene, self._offsets = _MOVING_SCENES[key]
+
+    def poses(self) -> list[np.ndarray]:
+        """T_world_link (4, 4) of every part, as PyBullet holds them now."""
+        c = self.client
+        frames: dict[tuple[int, int], np.ndarray] = {}
+        per_body: dict[int, list[int]] = {}
+        for body, link in self._ids:
+            if link >= 0:
+                per_body.setdefault(body, []).append(link)
+        for body, links in per_body.items():
+            states = pb.getLinkStates(body, links, computeForwardKinematics=True, physicsClientId=c)
+            for link, state in zip(links, states, strict=True):
+                frames[(body, link)] = _matrix(state[4], state[5])
+        for body in {b for b, link in self._ids if link < 0}:
+            position, xyzw = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+            frames[(body, -1)] = _matrix(position, xyzw) @ self._com_link[body]
+        return [frames[i] for i in self._ids]
+
+    def _update_still(self, poses: list[np.ndarray]) -> None:
+        """Moves parts whose pose changed out of the still layer, and rebuilds it if any did."""
+        if self._still_poses is not None:
+            moved = [i for i, T in self._still_poses.items() if np.abs(poses[i] - T).max() > STILL]
+            if not moved:
+                return
+            self.moving = sorted({*self.moving, *moved})
+            self._build_moving()
+        still = [i for i in range(len(self.parts)) if i not in set(self.moving)]
+        self._still_scene = _scene([self.parts[i] for i in still], [poses[i] for i in still])
+        self._still_poses = {i: poses[i].copy() for i in still}
+        self._still_parts = np.array(still, dtype=np.int32)
+        self._still_hits = {}
+        self.still_builds += 1
+
+    # --------------------------------------------------------------------------- casting
+    def _camera_rays(self, camera: Camera) -> _Rays:
+        if camera not in self._rays:
+            if len(self._rays) > 32:
+                self._rays.clear()
+            K, T = intrinsics(camera), extrinsics(camera)
+            v, u = np.mgrid[0 : camera.height, 0 : camera.width]
+            x, y = (u.ravel() - K[0, 2]) / K[0, 0], (v.ravel() - K[1, 2]) / K[1, 1]
+            d_world = np.column_stack([x, y, np.ones(len(x))]) @ T[:3, :3].T
+            reach = camera.near * float(np.linalg.norm(d_world, axis=1).max())
+            origins = T[:3, 3] + camera.near * d_world
+            self._rays[camera] = _Rays(
+                K,
+                T,
+                np.linalg.inv(T),
+                origins.astype(np.float32),
+                d_world.astype(np.float32),
+                camera.near,
+                reach,
+            )
+        return self._rays[camera]
+
+    def _colour(self, part, face, normals, directions, light=LIGHT_DIRECTION, up=WORLD_Z):
+        base = self._face_rgb[self._face_offset[part] + face]
+        return _shade(base, normals, directions, light, up)
+
+    def _hits(self, camera: Camera, t, part, rgb) -> _Hits:
+        seen = part >= 0
+        return _Hits(
+            t,
+            rgb,
+            np.where(seen, t + np.float32(camera.near), np.float32(camera.far)).astype(np.float32),
+            np.where(seen, self.bodies[part], -1).astype(np.int32),
+            np.where(seen, self.links[part], -1).astype(np.int32),
+        )
+
+    def _cast_still(self, camera: Camera, rays: _Rays) -> _Hits:
+        """The still layer's hits for a camera, cast once per build of the layer."""
+        if camera not in self._still_hits:
+            n = len(rays.origins)
+            t = np.full(n, np.inf, np.float32)
+            part = np.full(n, -1, np.int32)
+            rgb = np.full((n, 3), BACKGROUND_RGB, np.uint8)
+            if len(self._still_parts):
+                result = self._still_scene.cast_rays(  # type: ignore[union-attr]
+                    o3d.core.Tensor.from_numpy(np.hstack([rays.origins, rays.directions])),
+                    CAST_THREADS,
+                )
+                geometry, hit_t = result["geometry_ids"].numpy(), result["t_hit"].numpy()
+                seen = (geometry != MISS) & (hit_t < camera.far - camera.near)
+                t[seen] = hit_t[seen]
+                part[seen] = self._still_parts[geometry[seen].astype(np.int64)]
+                faces = result["primitive_ids"].numpy()[seen].astype(np.int64)
+                normals = result["primitive_normals"].numpy()[seen]
+                rgb[seen] = self._colour(part[seen], faces, normals, rays.directions[seen])
+            self._still_hits[camera] = self._hits(camera, t, part, rgb)
+        return self._still_hits[camera]
+
+    def _camera_set(self, cameras: tuple[Camera, ...]) -> _CameraSet:
+        """The cameras' rays, concatenated: pixel i of camera c is ray starts[c] + i."""
+        if cameras not in self._sets:
+            if len(self._sets) > 8:
+                self._sets.clear()
+            rays = [self._camera_rays(c) for c in cameras]
+            counts = [len(r.origins) for r in rays]
+            self._sets[cameras] = _CameraSet(
+                rays,
+                np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+                np.concatenate([r.origins for r in rays]),
+                np.concatenate([r.directions for r in rays]),
+                np.concatenate(
+                    [
+                        np.full(n, c.far - c.near, np.float32)
+                        for c, n in zip(cameras, counts, strict=True)
+                    ]
+                ),
+            )
+        return self._sets[cameras]
+
+    def _pixels(self, cameras: tuple[Camera, ...], rays: _CameraSet, poses) -> list[np.ndarray]:
+        """Per moving part, the rays (of all cameras) that may meet it: those through the
+        rectangle its bounding box projects to in each camera."""
+        T_world_link = np.stack([poses[i] for i in self.moving])  # (P, 4, 4)
+        corners = np.stack([self.parts[i].corners for i in self.moving])  # (P, 8, 3)
+        corners = (
+            corners @ T_world_link[:, :3, :3].transpose(0, 2, 1) + T_world_link[:, None, :3, 3]
+        )
+        found: list[list[np.ndarray]] = [[] for _ in self.moving]
+        for c, (camera, r) in enumerate(zip(cameras, rays.rays, strict=True)):
+            w, h = camera.width, camera.height
+            p = corners @ r.T_camera_world[:3, :3].T + r.T_camera_world[:3, 3]  # (P, 8, 3)
+            z = p[..., 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = p[..., :2] / z[..., None] * np.diag(r.K)[:2] + r.K[:2, 2]
+            # Pixel centres sit at integers; the box's image is the hull of its corners' images.
+            low = np.maximum(np.ceil(uv.min(axis=1) - EDGE), 0).astype(int)
+            high = np.minimum(np.floor(uv.max(axis=1) + EDGE) + 1, (w, h)).astype(int)
+            straddles = z.min(axis=1) <= camera.near  # any pixel may see the part
+            low[straddles], high[straddles] = (0, 0), (w, h)
+            seen = (z.max(axis=1) > camera.near) & np.all(low < high, axis=1)
+            for k in np.flatnonzero(seen):
+                (u0, v0), (u1, v1) = low[k], high[k]
+                rows = np.arange(v0, v1)[:, None] * w + rays.starts[c]
+                found[k].append((rows + np.arange(u0, u1)).ravel())
+        return [np.concatenate(f) if f else np.zeros(0, np.int64) for f in found]
+
+    def _check_spacing(self, cameras: tuple[Camera, ...], poses: list[np.ndarray]) -> None:
+        """A ray moved into one part's place meets another part no nearer than SPACING less its
+        origin's distance from the part, the largest part's radius: beyond the camera's range."""
+        radius = max(self.parts[i].radius for i in self.moving)
+        for camera in cameras:
+            r = self._camera_rays(camera)
+            eye = r.T_world_camera[:3, 3]
+            farthest = max(float(np.linalg.norm(eye - poses[i][:3, 3])) for i in self.moving)
+            if farthest + r.reach + radius + camera.far >= SPACING:
+                raise ValueError(
+                    f"camera {camera.name!r}: parts {farthest:.1f} m away and a {camera.far} m "
+                    f"range exceed the ray caster's {SPACING} m spacing"
+                )
+
+    def _cast_moving(
+        self, cameras: tuple[Camera, ...], rays: _CameraSet, poses, t: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The moving parts' hits nearer than `t` (all cameras' rays, concatenated): rays, t
+        and part index of each, and their colours. Every camera's rays go in one cast."""
+        nothing = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.int32), None)
+        if self._moving_scene is None:
+            return nothing  # type: ignore[return-value]
+        self._check_spacing(cameras, poses)
+        pixel_sets = self._pixels(cameras, rays, poses)
+        counts = [len(p) for p in pixel_sets]
+        if sum(counts) == 0:
+            return nothing  # type: ignore[return-value]
+        local = np.empty((sum(counts), 6), np.float32)
+        at = 0
+        for k, pixels in enumerate(pixel_sets):
+            if not len(pixels):
+                continue
+            T = poses[self.moving[k]]
+            R = T[:3, :3]
+            end = at + len(pixels)
+            local[at:end, 3:] = np.take(rays.directions, pixels, axis=0) @ R.astype(np.float32)
+            # A ray starts at eye + near d: in the part's shifted frame, the eye's image there
+            # plus near times the direction just rotated, camera by camera (pixels are sorted).
+            bounds = np.searchsorted(pixels, rays.starts)
+            for c, r in enumerate(rays.rays):
+                lo, hi = at + bounds[c], at + bounds[c + 1]
+                if lo < hi:
+                    eye = (r.T_world_camera[:3, 3] - T[:3, 3]) @ R + self._offsets[k]
+                    local[lo:hi, :3] = local[lo:hi, 3:] * np.float32(r.near)
+                    local[lo:hi, :3] += eye.astype(np.float32)
+            at = end
+        pixels = np.concatenate(pixel_sets)
+        owner = np.repeat(np.arange(len(self.moving)), counts)
+        result = self._moving_scene.cast_rays(o3d.core.Tensor.from_numpy(local), CAST_THREADS)
+        hit_t = result["t_hit"].numpy()
+        keep = (result["geometry_ids"].numpy() == owner) & (hit_t < rays.limits[pixels])
+        keep &= hit_t < t[pixels]
+        index = np.flatnonzero(keep)
+        if not len(index):
+            return nothing  # type: ignore[return-value]
+        # Where parts overlap on a pixel the nearest wins.
+        nearest = np.full(len(t), np.inf, np.float32)
+        np.minimum.at(nearest, pixels[index], hit_t[index])
+        index = index[hit_t[index] == nearest[pixels[index]]]
+        index = index[np.unique(pixels[index], return_index=True)[1]]  # a tie: the first part
+        owner = owner[index]
+        # Shaded in each part's frame: the light and world z moved there, not every normal out.
+        rotations = np.stack([poses[i][:3, :3] for i in self.moving]).astype(np.float32)
+        light, up = (LIGHT_DIRECTION.astype(np.float32) @ rotations)[owner], rotations[owner, 2]
+        part = np.asarray(self.moving, dtype=np.int32)[owner]
+        faces = result["primitive_ids"].numpy()[index].astype(np.int64)
+        normals = result["primitive_normals"].numpy()[index]
+        rgb = self._colour(part, faces, normals, local[index, 3:], light, up)
+        return pixels[index], hit_t[index], part, rgb
+
+    # --------------------------------------------------------------------------- render
+    def render_cameras(
+        self, cameras: list[Camera] | tuple[Camera, ...], poses: list[np.ndarray] | None = None
+    ) -> list[RGBDFrame]:
+        """The cameras' frames from one reading of the poses (or the `poses()` given)."""
+        cameras = tuple(cameras)
+        with self._lock:
+            poses = self.poses() if poses is None else poses
+            self._update_still(poses)
+            rays = self._camera_set(cameras)
+            still = [self._cast_still(c, r) for c, r in zip(cameras, rays.rays, strict=True)]
+            t = np.concatenate([s.t for s in still])
+            pixels, hit_t, part, rgb = self._cast_moving(cameras, rays, poses, t)
+            camera_of = np.searchsorted(rays.starts, pixels, side="right") - 1
+            frames = []
+            for c, (camera, r, s) in enumerate(zip(cameras, rays.rays, still, strict=True)):
+                mine = camera_of == c
+                at = pixels[mine] - rays.starts[c]
+                image = {k: getattr(s, k).copy() for k in ("rgb", "depth", "body", "link")}
+                if len(at):
+                    image["rgb"][at] = rgb[mine]
+                    image["depth"][at] = hit_t[mine] + np.float32(camera.near)
+                    image["body"][at] = self.bodies[part[mine]]
+                    image["link"][at] = self.links[part[mine]]
+                h, w = camera.height, camera.width
+                frames.append(
+                    RGBDFrame(
+                        name=camera.name,
+                        rgb=image["rgb"].reshape(h, w, 3),
+                        depth=image["depth"].reshape(h, w),
+                        body_id=image["body"].reshape(h, w),
+                        link_index=image["link"].reshape(h, w),
+                        K=r.K.copy(),
+                        T_world_camera=r.T_world_camera.copy(),
+                        near=camera.near,
+                        far=camera.far,
+                    )
+                )
+        return frames
+
+    def render(self, camera: Camera) -> RGBDFrame:
+        """One camera's frame."""
+        return self.render_cameras([camera])[0]
+
+
+def _signature(world: World) -> tuple[int, ...]:
+    c = world.client
+    count = pb.getNumBodies(physicsClientId=c)
+    return (c, *(pb.getBodyUniqueId(i, physicsClientId=c) for i in range(count)))
+
+
+_RAYCASTERS: weakref.WeakKeyDictionary[World, Raycaster] = weakref.WeakKeyDictionary()
+
+
+def raycaster(world: World) -> Raycaster:
+    """The world's Raycaster, built on first use, again when bodies were added or removed."""
+    cached = _RAYCASTERS.get(world)
+    if cached is None or cached.signature != _signature(world):
+        cached = Raycaster(world)
+        _RAYCASTERS[world] = cached
+    return cached
