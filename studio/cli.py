@@ -37,6 +37,10 @@ def _bench(args: argparse.Namespace) -> int:
         from studio.bench import studio
 
         return studio.main(args.json, args.repeats, args.overwrite)
+    if args.target == "perception":
+        from studio.bench import perception
+
+        return perception.main(args.json, args.repeats, args.overwrite, args.scenes)
     if args.target == "solvability":
         from studio.bench import solvability
 
@@ -105,10 +109,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "target",
-        choices=["guidance", "policy", "studio", "solvability"],
+        choices=["guidance", "policy", "studio", "solvability", "perception"],
         help="guidance: its cost per chunk; policy: the unguided base policy in closed loop; "
         "studio: slider change to scene update; solvability: the obstacle-aware scripted expert "
-        "in each clutter scene, solved with >= 3 cm sphere clearance",
+        "in each clutter scene, solved with >= 3 cm sphere clearance; perception: the ray-cast "
+        "cameras against TinyRenderer (speed, fused clouds, colour-grounded target, re-plan)",
     )
     bench.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     bench.add_argument(
@@ -120,6 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--policy", metavar="CHECKPOINT", help="policy: default the bundled one")
     bench.add_argument(
         "--seeds", default="0-99", help="solvability: scene seeds, FIRST-LAST or one seed"
+    )
+    bench.add_argument(
+        "--scenes",
+        metavar="A,B",
+        help="perception: comma-separated scene names (default: the eval's scenes)",
     )
     bench.set_defaults(run=_bench)
 
