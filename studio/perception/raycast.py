@@ -241,6 +241,32 @@ def _apart(count: int) -> np.ndarray:
     return (grid - (side - 1) / 2.0) * SPACING
 
 
+_RAYS: dict[Camera, _Rays] = {}  # a camera's rays depend on the camera alone: kept across worlds
+
+
+def camera_rays(camera: Camera) -> _Rays:
+    """The camera's rays in the world frame, one per pixel centre of `intrinsics`."""
+    if camera not in _RAYS:
+        if len(_RAYS) > 32:
+            _RAYS.clear()
+        K, T = intrinsics(camera), extrinsics(camera)
+        v, u = np.mgrid[0 : camera.height, 0 : camera.width]
+        x, y = (u.ravel() - K[0, 2]) / K[0, 0], (v.ravel() - K[1, 2]) / K[1, 1]
+        d_world = np.column_stack([x, y, np.ones(len(x))]) @ T[:3, :3].T
+        reach = camera.near * float(np.linalg.norm(d_world, axis=1).max())
+        origins = T[:3, 3] + camera.near * d_world
+        _RAYS[camera] = _Rays(
+            K,
+            T,
+            np.linalg.inv(T),
+            origins.astype(np.float32),
+            d_world.astype(np.float32),
+            camera.near,
+            reach,
+        )
+    return _RAYS[camera]
+
+
 class Raycaster:
     """A world's visual geometry, built once; `render` poses it and casts one camera's rays.
 
@@ -271,7 +297,6 @@ class Raycaster:
         self._still_scene: o3d.t.geometry.RaycastingScene | None = None
         self._still_parts = np.zeros(0, np.int32)  # geometry id -> part index
         self._still_hits: dict[Camera, _Hits] = {}
-        self._rays: dict[Camera, _Rays] = {}
         self._sets: dict[tuple[Camera, ...], _CameraSet] = {}
         self._lock = threading.Lock()
         self.still_builds = 0  # how often the still layer was built (for tests and benchmarks)
@@ -326,27 +351,6 @@ class Raycaster:
         self.still_builds += 1
 
     # --------------------------------------------------------------------------- casting
-    def _camera_rays(self, camera: Camera) -> _Rays:
-        if camera not in self._rays:
-            if len(self._rays) > 32:
-                self._rays.clear()
-            K, T = intrinsics(camera), extrinsics(camera)
-            v, u = np.mgrid[0 : camera.height, 0 : camera.width]
-            x, y = (u.ravel() - K[0, 2]) / K[0, 0], (v.ravel() - K[1, 2]) / K[1, 1]
-            d_world = np.column_stack([x, y, np.ones(len(x))]) @ T[:3, :3].T
-            reach = camera.near * float(np.linalg.norm(d_world, axis=1).max())
-            origins = T[:3, 3] + camera.near * d_world
-            self._rays[camera] = _Rays(
-                K,
-                T,
-                np.linalg.inv(T),
-                origins.astype(np.float32),
-                d_world.astype(np.float32),
-                camera.near,
-                reach,
-            )
-        return self._rays[camera]
-
     def _colour(self, part, face, normals, directions, light=LIGHT_DIRECTION, up=WORLD_Z):
         base = self._face_rgb[self._face_offset[part] + face]
         return _shade(base, normals, directions, light, up)
@@ -388,7 +392,7 @@ class Raycaster:
         if cameras not in self._sets:
             if len(self._sets) > 8:
                 self._sets.clear()
-            rays = [self._camera_rays(c) for c in cameras]
+            rays = [camera_rays(c) for c in cameras]
             counts = [len(r.origins) for r in rays]
             self._sets[cameras] = _CameraSet(
                 rays,
@@ -436,7 +440,7 @@ class Raycaster:
         origin's distance from the part, the largest part's radius: beyond the camera's range."""
         radius = max(self.parts[i].radius for i in self.moving)
         for camera in cameras:
-            r = self._camera_rays(camera)
+            r = camera_rays(camera)
             eye = r.T_world_camera[:3, 3]
             farthest = max(float(np.linalg.norm(eye - poses[i][:3, 3])) for i in self.moving)
             if farthest + r.reach + radius + camera.far >= SPACING:

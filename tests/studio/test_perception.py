@@ -17,9 +17,11 @@ import pytest
 from scipy.spatial import cKDTree
 
 from studio.perception import (
+    RENDERERS,
     Cloud,
     PlyError,
     Region,
+    Renderer,
     RGBDFrame,
     apply_scale,
     camera_points,
@@ -405,9 +407,10 @@ def test_capture_writes_the_scene_cloud(tmp_path: Path) -> None:
         capture("tabletop", 0, out)
 
 
-def test_render_of_a_straight_down_camera(world: World) -> None:
+@pytest.mark.parametrize("renderer", RENDERERS)
+def test_render_of_a_straight_down_camera(world: World, renderer: Renderer) -> None:
     camera = Camera("down", position=(0.5, 0.0, 1.0), target=(0.5, 0.0, 0.0), width=64, height=48)
-    frame = render(world, camera)
+    frame = render(world, camera, renderer)
     rows, cols = np.nonzero(frame.body_id == world.table)
     table = camera_points(frame.depth, frame.K, frame.T_world_camera)[rows, cols]
     assert len(table) > 100 and np.abs(table[:, 2]).max() < 1e-4
