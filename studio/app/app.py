@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import threading
 import time
 from collections import deque
 from dataclasses import replace
@@ -32,15 +31,25 @@ from viser.extras import ViserUrdf
 from energies.config import ConfigError, build_field, from_json
 from studio.app.cloud_world import cloud_obstacles, voxel_mesh
 from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
-from studio.app.drawing import DrawingMixin
+from studio.app.drawing import (
+    SPHERES_AT,
+    ViewOptions,
+    picked_sample,
+    preview_drawing,
+    sample_drawing,
+    step_drawing,
+)
 from studio.app.field_points import FieldPoints, draw_field_points, split_cloud
 from studio.app.fields_panel import FieldsPanel, ray_hit
+from studio.app.painter import PreviewPainter
 from studio.app.paths_panel import PathsPanel
 from studio.app.preview import Preview, compute_preview
 from studio.app.ranges import KNOB_RANGES, SAMPLES, Range
 from studio.app.state import Session, range_problems
 from studio.app.store import SessionStore
+from studio.app.views import SphereView, arm_sphere_view, energy_plot, field_slice
 from studio.app.views_panel import ViewsPanel
+from studio.app.watch_panel import WatchPanel
 from studio.app.worker import LatestWorker
 from studio.eval.perceive import field_floor
 from studio.paths import user_folder
@@ -110,7 +119,7 @@ def episode_report(result: EpisodeResult, clearance: float) -> str:
     return text
 
 
-class StudioApp(DrawingMixin):
+class StudioApp:
     def __init__(
         self,
         server: viser.ViserServer,
@@ -142,18 +151,14 @@ class StudioApp(DrawingMixin):
         self.last_sent = 0.0  # perf_counter when the last preview finished sending
         self.report = ""
         self.animation_delay = 0.02  # seconds between executed actions as the arm animates
-        self.play_delay = 0.25  # seconds per denoising step while Play walks the step slider
-        self._playing = threading.Event()
         # the last rollout's episode and its executed (q, finger) per step, (T, 8)
         self.last_rollout: tuple[EpisodeResult, np.ndarray] | None = None
         self.notices = deque(maxlen=50)
         self._failed = False  # the status line shows a worker error
-        self._draw_lock = threading.RLock()  # one drawing of the scene's preview nodes at a time
-        self._arrow_nodes: set[str] = set()  # the terms whose arrows are on screen
         self._field_cache: tuple[Any, Any] | None = None
-        self.arm_spheres = None  # the arm's collision spheres as it stands (views.SphereView)
+        self.arm_spheres: SphereView | None = None  # the arm's collision spheres as it stands
         self.urdf = ViserUrdf(server, _panda_urdf(), root_node_name="/robot")
-        self.ghost = ViserUrdf(
+        ghost = ViserUrdf(
             server,
             _panda_urdf(),
             root_node_name="/ghost",
@@ -161,7 +166,7 @@ class StudioApp(DrawingMixin):
         )
         server.initial_camera.position = (1.45, -1.05, 0.95)
         server.initial_camera.look_at = (0.45, 0.0, 0.15)
-        self._build_gui()
+        self._build_gui(ghost)
         self.fields.sync()
         self._run(self._load_scene_job)
 
@@ -170,8 +175,35 @@ class StudioApp(DrawingMixin):
         if (before.scene, before.scene_seed) == (after.scene, after.scene_seed):
             self.request_preview()
 
+    @property
+    def session(self) -> Session:
+        return self.store.session
+
+    @property
+    def session_path(self) -> Path | None:
+        return self.store.path
+
+    def set_knob(self, name: str, value: Any) -> None:
+        self.store.set_knob(name, value)
+
+    def _run(self, job: Any) -> None:
+        self.worker.submit(job)
+
+    def request_preview(self) -> None:
+        self.worker.submit(self._compute_and_draw, key="preview")
+
+    def notify(self, title: str, body: str, error: bool = False) -> None:
+        """A notification in every open tab; errors also become the report."""
+        self.notices.append((title, body, error))
+        for client in self.server.get_clients().values():
+            client.add_notification(
+                title, body, color="red" if error else None, auto_close_seconds=8.0
+            )
+        if error:
+            self.report = f"{title}: {body}"
+
     # ------------------------------------------------------------------------------ GUI
-    def _build_gui(self) -> None:
+    def _build_gui(self, ghost: ViserUrdf) -> None:
         gui = self.server.gui
         k = self.session.knobs
         _slider = self._slider
@@ -207,23 +239,11 @@ class StudioApp(DrawingMixin):
                 "through_policy": gui.add_checkbox("Gradient through the policy", k.through_policy),
             }
             self.samples_slider = _slider(SAMPLES, self.session.samples)
-        with gui.add_folder("Watch"):
-            self.step_slider = gui.add_slider(
-                "denoising step", 0, max(0, k.steps - 1), 1, max(0, k.steps - 1)
-            )
-            self.play_button = gui.add_button("Play")
-            self.ghost_slider = gui.add_slider("ghost at waypoint", 1, 16, 1, 16)
-            # A second Panda mesh costs a software-WebGL browser most of its frame rate.
-            self.ghost_toggle = gui.add_checkbox("Show ghost arm", True)
-            self.energy_text = gui.add_markdown("Energies: —")
-            self.energy_plot = gui.add_uplot(
-                (np.zeros(1), np.zeros(1)),
-                ({"label": "step"}, {"label": "energy", "stroke": "red"}),
-                title="chosen sample's unweighted energy L per step",
-                scales={"x": {"time": False}},  # type: ignore[dict-item]
-                aspect=1.6,
-            )
+        self.watch = WatchPanel(
+            gui, ghost, k.steps, lambda: self.preview, self._draw_step, self._draw_ghost
+        )
         self.views = ViewsPanel(gui, self.session.field.lower, self.session.field.upper)
+        self.painter = PreviewPainter(self.server.scene, self.watch, self.views)
         with gui.add_folder("Execute"):
             self.sample_dropdown = gui.add_dropdown(
                 "Sample", ("lowest energy", *(str(k) for k in range(1, 17)))
@@ -254,7 +274,9 @@ class StudioApp(DrawingMixin):
             )
         for name, handle in self.switches.items():
             handle.on_update(self._knob_handler(name, boolean=True))
-        self.samples_slider.on_update(lambda _: self.edit(samples=int(self.samples_slider.value)))
+        self.samples_slider.on_update(
+            lambda _: self.store.update(samples=int(self.samples_slider.value))
+        )
         self.scene_dropdown.on_update(
             lambda _: self.switch_scene(self.scene_dropdown.value, int(self.seed_number.value))
         )
@@ -267,11 +289,7 @@ class StudioApp(DrawingMixin):
         self.relevant_dropdown.on_update(
             lambda _: self.choose_relevant(self.relevant_dropdown.value)
         )
-        self.step_slider.on_update(lambda _: self._draw_step())
         self.sample_dropdown.on_update(lambda _: self._run(self._draw_preview))
-        self.ghost_slider.on_update(lambda _: self._draw_ghost())
-        self.ghost_toggle.on_update(lambda _: self.show_ghost(bool(self.ghost_toggle.value)))
-        self.play_button.on_click(lambda _: self.toggle_play())
         self.execute_button.on_click(lambda _: self.execute(int(self.execute_steps.value)))
         self.rollout_button.on_click(lambda _: self.rollout(int(self.rollout_chunks.value)))
         self.reset_button.on_click(lambda _: self._run(self._load_scene_job))
@@ -321,7 +339,7 @@ class StudioApp(DrawingMixin):
         if self.world is not None:
             self.world.close()
         self.world = None  # a failed load leaves no closed world behind
-        self._remove_arrows(set(self._arrow_nodes))  # the old scene's; the preview redraws
+        self.painter.remove_arrows()  # the old scene's; the preview redraws
         self.world = self._make_world(load_named(s.scene, s.scene_seed))
         self._field_cache = None
         self._capture()
@@ -399,7 +417,7 @@ class StudioApp(DrawingMixin):
         with self.lock:
             if relevant == self.session.task_relevant or name in self.session.task_relevant:
                 return  # (several marks from an older session stay until another is chosen)
-            self.edit(task_relevant=relevant)
+            self.store.update(task_relevant=relevant)
             self._run(self._reload_cloud_job)
 
     def mark_relevant(self, name: str) -> None:
@@ -480,7 +498,7 @@ class StudioApp(DrawingMixin):
             session = self.session
         config = session.guidance_config()
         robot = robot_model(self.world.scene)
-        self._set_arm_spheres(robot, *self.world.joint_state())
+        self.arm_spheres = arm_sphere_view(robot, *self.world.joint_state())
         context = self.policy.prepare(observe(self.world))
         self.field_cloud = self._field_points(session)
         key = (id(self.cloud), self.field_cloud.shape, config.field, config.repellers)
@@ -504,17 +522,106 @@ class StudioApp(DrawingMixin):
             self._failed = False
             self.status.content = "Ready."
 
+    # ------------------------------------------------------------------------------ drawing
+    def _view_options(self) -> ViewOptions:
+        """How the Watch, Views and Execute folders say a preview is shown."""
+        return ViewOptions(
+            step=int(self.watch.step_slider.value),
+            sample=self.sample_dropdown.value,
+            waypoint=int(self.watch.ghost_slider.value),
+            weighted=bool(self.views.plot_weighted.value),
+            spheres_at=self.views.spheres_at.value,
+        )
+
+    def picked(self, preview: Preview) -> int:
+        """The sample to show and execute: the one chosen in the GUI, else the lowest energy."""
+        return picked_sample(preview, self.sample_dropdown.value)
+
+    def _draw_preview(self) -> None:
+        preview = self.preview
+        if preview is None:
+            return
+        with self.painter.lock, self.server.atomic():
+            self.painter.paint(preview_drawing(preview, self._view_options(), self.arm_spheres))
+        self.previews += 1
+        self.last_sent = time.perf_counter()
+        self._draw_shell()
+        if self.views.show_slice.value:  # the field may have changed with the preview
+            self._draw_slice()
+
+    def _draw_step(self) -> None:
+        with self.painter.lock:  # the step slider and the worker both draw
+            preview = self.preview
+            if preview is not None:
+                options = self._view_options()
+                self.painter.paint_step(step_drawing(preview, options.step, options.weighted))
+
+    def _draw_ghost(self) -> None:
+        """The picked sample's arm at one waypoint of its path (the slider walks along it)."""
+        preview = self.preview
+        if preview is None:
+            return
+        options = self._view_options()
+        sample = sample_drawing(preview, options, self.arm_spheres)
+        with self.painter.lock:
+            self.painter.paint_ghost(sample)
+            if options.spheres_at == SPHERES_AT[0]:
+                self.painter.paint_spheres(sample.spheres)
+
+    def _draw_spheres(self) -> None:
+        """The collision spheres at the ghost's pose (the picked sample's waypoint) or the arm's."""
+        preview, options = self.preview, self._view_options()
+        if preview is not None:
+            spheres = sample_drawing(preview, options, self.arm_spheres).spheres
+        else:
+            spheres = self.arm_spheres if options.spheres_at == SPHERES_AT[1] else None
+        self.painter.paint_spheres(spheres)
+
+    def _draw_energy_plot(self) -> None:
+        """The energy plot, weighted or not, with its marker at the step slider's step."""
+        preview = self.preview
+        if preview is not None:
+            options = self._view_options()
+            self.painter.paint_plot(energy_plot(preview, options.step, options.weighted))
+
+    def _draw_candidates(self) -> None:
+        preview = self.preview
+        if preview is not None:
+            self.painter.paint_candidates(sample_drawing(preview, self._view_options()))
+
+    def request_slice(self) -> None:
+        """The slice queries the field (torch): on the worker, the newest request winning."""
+        self.worker.submit(self._draw_slice, key="slice")
+
+    def _draw_slice(self) -> None:
+        view = None
+        cache = self._field_cache
+        box = self.session.field
+        self.views.set_box(box.lower, box.upper)  # an import may have changed it; fits the slider
+        if self.views.show_slice.value and cache is not None:
+            top = 2.0 * self.session.knobs.barrier
+            position = float(self.views.slice_position.value)
+            view = field_slice(cache[1], box.lower, box.upper, self.views.axis, position, top)
+        with self.painter.lock:
+            self.views.draw_slice(self.server.scene, view)
+
+    def _wire_views(self) -> None:
+        v = self.views
+        v.show_spheres.on_update(lambda _: self._draw_spheres())
+        v.spheres_at.on_update(lambda _: self._draw_spheres())
+        v.show_total.on_update(lambda _: self._draw_step())
+        v.plot_weighted.on_update(lambda _: self._draw_energy_plot())
+        v.show_slice.on_update(lambda _: self.request_slice())
+        v.slice_axis.on_update(lambda _: self.request_slice())
+        v.slice_position.on_update(lambda _: self.request_slice())
+        v.show_candidates.on_update(lambda _: self._draw_candidates())
+
     def _worker_failed(self, error: Exception) -> None:
         """Every failed worker request: a notification in each tab and the status line."""
         message = f"{type(error).__name__}: {error}"
         self._failed = True
         self.status.content = f"**Failed**: {message}"
         self.notify("Studio error", message, error=True)
-
-    def show_ghost(self, visible: bool) -> None:
-        self.ghost.show_visual = visible
-        if self.ghost_toggle.value != visible:
-            self.ghost_toggle.value = visible
 
     # ------------------------------------------------------------------------------ execution
     def _set_busy(self, busy: bool) -> None:
@@ -671,6 +778,14 @@ class StudioApp(DrawingMixin):
     @property
     def click_mode(self) -> viser.GuiDropdownHandle:
         return self.fields.click_mode
+
+    @property
+    def ghost(self) -> ViserUrdf:
+        return self.watch.ghost
+
+    @property
+    def ghost_toggle(self) -> viser.GuiCheckboxHandle:
+        return self.watch.ghost_toggle
 
     def add_attractor(self, position: tuple[float, float, float], sigma: float = 0.2) -> str:
         return self.fields.add_attractor(position, sigma)

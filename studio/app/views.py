@@ -25,6 +25,7 @@ from studio.app.preview import Preview
 
 Axis = Literal["x", "y", "z"]
 AXES: tuple[Axis, ...] = ("z", "x", "y")  # the slice's normal, the horizontal plane first
+SPHERES_AT = ("ghost waypoint", "current arm")  # where the collision spheres are shown
 ARROW_SCALE = 0.02  # metres of arrow per unit of gradient, before the cap
 ARROW_MAX = 0.08  # the longest arrow (m)
 TERM_COLOURS = {"collision": (230, 60, 60), "attractor": (60, 200, 90), "demo": (70, 120, 240)}

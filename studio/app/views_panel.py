@@ -3,7 +3,7 @@
 Collision spheres, the total gradient, a distance-field slice and the best-of-N candidates are
 hidden until asked for (the studio runs in software WebGL in many browsers); the energy plot's
 weighted/unweighted switch sits here too. The panel owns its handles and draws into the scene;
-the studio decides when (drawing.py), and the slice's field query runs on its worker.
+the studio decides when (painter.py), and the slice's field query runs on its worker.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ import trimesh
 from studio.app.views import (
     AXES,
     GROUP_COLOURS,
+    SPHERES_AT,
     TOTAL_COLOUR,
     Axis,
     FieldSlice,
     SphereView,
-    arrow_points,
 )
 
-SPHERES_AT = ("ghost waypoint", "current arm")
+__all__ = ["CANDIDATES", "SLICE", "SPHERES", "SPHERES_AT", "TOTAL", "ViewsPanel"]
 SPHERES, TOTAL, SLICE, CANDIDATES = (
     "/views/spheres",
     "/views/total_gradient",
@@ -111,12 +111,11 @@ class ViewsPanel:
             receive_shadow=False,
         )
 
-    def draw_total(self, scene: Any, start: np.ndarray, total: np.ndarray) -> None:
-        """Arrows of the total gradient at the waypoints `start` (N, 3), scaled as the terms'."""
+    def draw_total(self, scene: Any, points: np.ndarray) -> None:
+        """The total gradient's arrows (N, 2, 3), scaled as the terms' (drawing.step_drawing)."""
         if not self.show_total.value:
             scene.remove_by_name(TOTAL)
             return
-        points = arrow_points(start, total)
         scene.add_arrows(
             TOTAL,
             points,

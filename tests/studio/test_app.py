@@ -672,23 +672,23 @@ def test_play_walks_the_steps_and_pauses_where_pressed_again(app):
     assert app.worker.wait_idle(60)
     last = len(app.preview.taus) - 1
     assert last >= 3
-    app.step_slider.value = 0
-    app.play_delay = 0.3
-    app.toggle_play()
+    app.watch.step_slider.value = 0
+    app.watch.play_delay = 0.3
+    app.watch.toggle_play()
     deadline = time.perf_counter() + 10
-    while app.step_slider.value < 1 and time.perf_counter() < deadline:
+    while app.watch.step_slider.value < 1 and time.perf_counter() < deadline:
         time.sleep(0.02)
-    assert app.play_button.label == "Pause"
-    app.toggle_play()  # pause
+    assert app.watch.play_button.label == "Pause"
+    app.watch.toggle_play()  # pause
     time.sleep(0.8)
-    paused_at = app.step_slider.value
+    paused_at = app.watch.step_slider.value
     assert 1 <= paused_at < last
     time.sleep(0.8)
-    assert app.step_slider.value == paused_at and app.play_button.label == "Play"
-    app.play_delay = 0.0
-    app.toggle_play()  # resumes from there to the end
+    assert app.watch.step_slider.value == paused_at and app.watch.play_button.label == "Play"
+    app.watch.play_delay = 0.0
+    app.watch.toggle_play()  # resumes from there to the end
     deadline = time.perf_counter() + 10
-    while app.play_button.label != "Play" or app.step_slider.value != last:
+    while app.watch.play_button.label != "Play" or app.watch.step_slider.value != last:
         assert time.perf_counter() < deadline, "Play did not reach the last step"
         time.sleep(0.02)
 
@@ -697,7 +697,7 @@ def test_energies_are_labelled_unweighted_with_their_weighted_value(app):
     name = app.fields.add_attractor((0.5, 0.1, 0.2))
     assert app.worker.wait_idle(60)
     preview = app.preview
-    text = app.energy_text.content
+    text = app.watch.energy_text.content
     assert text.startswith("Energies L, unweighted")
     value = preview.energies[name][-1]
     weight = app.session.knobs.attractor_weight

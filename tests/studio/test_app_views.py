@@ -61,7 +61,7 @@ def test_spheres_follow_the_ghost_and_the_arm(app):
     views.show_spheres.value = True
     _until(lambda: _node(app, SPHERES) is not None)
     preview = app.preview
-    app.ghost_slider.value = 5
+    app.watch.ghost_slider.value = 5
     expected = ghost_sphere_view(preview, app.picked(preview), 4).centres
     _until(lambda: np.allclose(_node(app, SPHERES).batched_positions, expected, atol=1e-6))
     handle = _node(app, SPHERES)
@@ -79,7 +79,7 @@ def test_total_gradient_arrows_are_the_sum_of_the_terms_at_the_step(app):
     app.views.show_total.value = True
     _until(lambda: _node(app, TOTAL) is not None)
     preview = app.preview
-    app.step_slider.value = 1
+    app.watch.step_slider.value = 1
     start = preview.guided_paths[1].reshape(-1, 3)
     expected = arrow_points(start, total_gradient(preview)[1])
     _until(lambda: np.allclose(_node(app, TOTAL).points, expected, atol=1e-6))
@@ -89,16 +89,16 @@ def test_total_gradient_arrows_are_the_sum_of_the_terms_at_the_step(app):
 
 
 def test_energy_plot_marker_follows_the_step_and_the_weighting(app):
-    app.step_slider.value = 2
-    _until(lambda: np.isfinite(app.energy_plot.data[-1]).sum() == 2)
-    marker = app.energy_plot.data[-1]
+    app.watch.step_slider.value = 2
+    _until(lambda: np.isfinite(app.watch.energy_plot.data[-1]).sum() == 2)
+    marker = app.watch.energy_plot.data[-1]
     assert list(np.flatnonzero(np.isfinite(marker))) == [2, 3]
-    assert "unweighted energy L" in app.energy_plot.title
+    assert "unweighted energy L" in app.watch.energy_plot.title
     app.views.plot_weighted.value = True
-    _until(lambda: "weighted energy λ·L" in app.energy_plot.title)
-    assert app.energy_plot.series[-2]["label"] == "total Σ λ·L"
+    _until(lambda: "weighted energy λ·L" in app.watch.energy_plot.title)
+    assert app.watch.energy_plot.series[-2]["label"] == "total Σ λ·L"
     app.views.plot_weighted.value = False
-    _until(lambda: "unweighted" in app.energy_plot.title)
+    _until(lambda: "unweighted" in app.watch.energy_plot.title)
 
 
 def test_slice_shows_the_fields_distance_at_the_chosen_plane(app):
