@@ -1,18 +1,21 @@
 """The guidance studio: a Viser app to place fields, watch the guidance work, execute, export.
 
-This file builds the GUI and wires it, loads scenes and clouds, computes previews, executes and
-handles configs; fields (fields.py), wrist paths (paths.py) and drawing (drawing.py) are mixins
-over the shared core (core.py).
+StudioApp composes the GUI's folders, each a panel owning its typed handles (scene_panel.py,
+fields_panel.py, paths_panel.py, guidance_panel.py, watch_panel.py, views_panel.py,
+execute_panel.py, config_panel.py), over a session store that knows nothing of viser (store.py).
+Drawing a preview is a pure function of the preview and the view's options (drawing.py), pushed
+to the scene by painter.py. This file loads scenes and clouds, computes previews, executes and
+rolls out, and gives the panels what they need as small callables and protocols.
 
-Threads: viser runs GUI callbacks on its own pool. They only edit the session (under a lock) and
-submit work to one LatestWorker, which owns the PyBullet world and the policy: sampling, execution
-and rollouts run there, the newest request replacing any still waiting. Scene and GUI handles are
-server-wide, so every tab sees one state; the session file is rewritten (atomically) on each change.
+Threads: viser runs GUI callbacks on its own pool. They only edit the session (through the store,
+under its lock) and submit work to one LatestWorker, which owns the PyBullet world and the policy:
+sampling, execution and rollouts run there, the newest request replacing any still waiting. Scene
+and GUI handles are server-wide, so every tab sees one state; the store rewrites the session file
+(atomically) on each change and its listener here queues the preview that goes with it.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -28,9 +31,10 @@ import viser
 import yourdfpy
 from viser.extras import ViserUrdf
 
-from energies.config import ConfigError, build_field, from_json
+from energies.config import build_field
 from studio.app.cloud_world import cloud_obstacles, voxel_mesh
-from studio.app.clouds import LoadedCloud, load_cloud_bytes, load_cloud_file
+from studio.app.clouds import LoadedCloud, load_cloud_file
+from studio.app.config_panel import ConfigPanel
 from studio.app.drawing import (
     SPHERES_AT,
     ViewOptions,
@@ -39,36 +43,32 @@ from studio.app.drawing import (
     sample_drawing,
     step_drawing,
 )
+from studio.app.execute_panel import ExecutePanel
 from studio.app.field_points import FieldPoints, draw_field_points, split_cloud
 from studio.app.fields_panel import FieldsPanel, ray_hit
+from studio.app.guidance_panel import GuidancePanel
 from studio.app.painter import PreviewPainter
 from studio.app.paths_panel import PathsPanel
 from studio.app.preview import Preview, compute_preview
-from studio.app.ranges import KNOB_RANGES, SAMPLES, Range
-from studio.app.state import Session, range_problems
+from studio.app.scene_panel import NONE, ScenePanel
+from studio.app.state import Session
 from studio.app.store import SessionStore
 from studio.app.views import SphereView, arm_sphere_view, energy_plot, field_slice
 from studio.app.views_panel import ViewsPanel
 from studio.app.watch_panel import WatchPanel
 from studio.app.worker import LatestWorker
 from studio.eval.perceive import field_floor
-from studio.paths import user_folder
 from studio.perception.cloud import scene_cloud
 from studio.planner import HOLD_OPENING, GuidedPlanner, table_top
 from studio.policies.observation import observe
 from studio.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult, robot_model, run_episode
-from studio.scene import GUIDANCE_SUFFIX, Scene, load_named, shipped_scenes
+from studio.scene import Scene, load_named, shipped_scenes
 from studio.world import CONTROL_HZ, StepReport, World
 
-NONE: str = "(none)"  # a dropdown's choice of nothing
 # Enough re-plans of EXECUTE actions for the longest episode eval runs.
 ROLLOUT_CHUNKS = math.ceil(max(EPISODE_SECONDS.values()) * CONTROL_HZ / EXECUTE)
 CLEARANCE_RANGE = 0.5  # metres: farther than this from every static body counts as this
 log = logging.getLogger(__name__)
-
-
-def _ignore(_: object) -> None:
-    """GUI callbacks return None; this drops a helper's return value."""
 
 
 def _panda_urdf() -> yourdfpy.URDF:
@@ -136,7 +136,6 @@ class StudioApp:
         self.policy = policy
         # an unreadable file is set aside and out-of-range values clamped: the studio always starts
         self.store = SessionStore.open(session_path, shipped_scenes(), scene, seed)
-        self.lock = self.store.lock
         self.store.subscribe(self._on_session_change)
         self.user_cloud: LoadedCloud | None = load_cloud_file(cloud_path) if cloud_path else None
         # after the checks above, so a refused start leaves no thread
@@ -153,7 +152,7 @@ class StudioApp:
         self.animation_delay = 0.02  # seconds between executed actions as the arm animates
         # the last rollout's episode and its executed (q, finger) per step, (T, 8)
         self.last_rollout: tuple[EpisodeResult, np.ndarray] | None = None
-        self.notices = deque(maxlen=50)
+        self.notices: deque[tuple[str, str, bool]] = deque(maxlen=50)  # (title, body, error)
         self._failed = False  # the status line shows a worker error
         self._field_cache: tuple[Any, Any] | None = None
         self.arm_spheres: SphereView | None = None  # the arm's collision spheres as it stands
@@ -204,118 +203,29 @@ class StudioApp:
 
     # ------------------------------------------------------------------------------ GUI
     def _build_gui(self, ghost: ViserUrdf) -> None:
-        gui = self.server.gui
-        k = self.session.knobs
-        _slider = self._slider
-        with gui.add_folder("Scene"):
-            self.scene_dropdown = gui.add_dropdown(
-                "Scene", tuple(shipped_scenes()), initial_value=self.session.scene
-            )
-            self.seed_number = gui.add_number("Scene seed", self.session.scene_seed, step=1)
-            self.cloud_upload = gui.add_upload_button("Load cloud (.ply/.pcd)", icon=None)
-            self.cloud_text = gui.add_markdown("Cloud: —")
-            self.show_shell = gui.add_checkbox("Show barrier shell", False)
-            self.show_field_points = gui.add_checkbox("Show repulsive/neutral points", False)
-            self.relevant_dropdown = gui.add_dropdown(
-                "Task-relevant object", (NONE,), hint="its points leave the collision field"
-            )
-        self.fields = FieldsPanel(gui, self.server.scene, self.store, self._refresh_gui)
+        """The folders, top to bottom, each a panel owning its handles."""
+        gui, scene, store = self.server.gui, self.server.scene, self.store
+        session = store.session
+        self.scene_panel = ScenePanel(gui, shipped_scenes(), session, self, self.notify)
+        self.fields = FieldsPanel(gui, scene, store, self._refresh_gui)
         self.paths = PathsPanel(
-            gui,
-            self.server.scene,
-            self.store,
-            self.notify,
-            self._run,
-            lambda: self.world,
-            self._refresh_gui,
+            gui, scene, store, self.notify, self._run, lambda: self.world, self._refresh_gui
         )
-        with gui.add_folder("Guidance"):
-            self.sliders = {
-                name: _slider(rng, getattr(k, name)) for name, rng in KNOB_RANGES.items()
-            }
-            self.switches = {
-                "init_selection": gui.add_checkbox("Initial-noise selection", k.init_selection),
-                "denoise_guidance": gui.add_checkbox("Denoising guidance", k.denoise_guidance),
-                "through_policy": gui.add_checkbox("Gradient through the policy", k.through_policy),
-            }
-            self.samples_slider = _slider(SAMPLES, self.session.samples)
+        self.guidance = GuidancePanel(gui, store)
         self.watch = WatchPanel(
-            gui, ghost, k.steps, lambda: self.preview, self._draw_step, self._draw_ghost
+            gui, ghost, session.knobs.steps, lambda: self.preview, self._draw_step, self._draw_ghost
         )
-        self.views = ViewsPanel(gui, self.session.field.lower, self.session.field.upper)
-        self.painter = PreviewPainter(self.server.scene, self.watch, self.views)
-        with gui.add_folder("Execute"):
-            self.sample_dropdown = gui.add_dropdown(
-                "Sample", ("lowest energy", *(str(k) for k in range(1, 17)))
-            )
-            self.execute_steps = gui.add_slider("actions to execute h", 1, 16, 1, 8)
-            self.execute_button = gui.add_button("Execute chosen sample")
-            self.rollout_chunks = gui.add_slider("rollout chunks", 1, ROLLOUT_CHUNKS, 1, 6)
-            self.rollout_button = gui.add_button(
-                "Closed-loop rollout",
-                hint="resets the world to the scene's start, then runs eval's planner",
-            )
-            self.reset_button = gui.add_button("Reset arm")
-            self.status = gui.add_markdown("Ready.")
-        with gui.add_folder("Config"):
-            self.export_button = gui.add_button("Export guidance config")
-            self.import_upload = gui.add_upload_button("Import guidance config")
-            self.save_beside_button = gui.add_button("Save config beside the scene")
-        self._wire()
-
-    def _slider(self, rng: Range, value: float) -> Any:
-        """A slider over `rng` (the one table of ranges), its value clamped into it."""
-        return self.server.gui.add_slider(rng.label, rng.low, rng.high, rng.step, rng.clamp(value))
-
-    def _wire(self) -> None:
-        for name, handle in self.sliders.items():
-            handle.on_update(
-                self._knob_handler(name, integer=name in ("steps", "candidates", "seed"))
-            )
-        for name, handle in self.switches.items():
-            handle.on_update(self._knob_handler(name, boolean=True))
-        self.samples_slider.on_update(
-            lambda _: self.store.update(samples=int(self.samples_slider.value))
-        )
-        self.scene_dropdown.on_update(
-            lambda _: self.switch_scene(self.scene_dropdown.value, int(self.seed_number.value))
-        )
-        self.seed_number.on_update(
-            lambda _: self.switch_scene(self.scene_dropdown.value, int(self.seed_number.value))
-        )
-        self.cloud_upload.on_upload(lambda _: self._upload_cloud())
-        self.show_shell.on_update(lambda _: self._run(self._draw_shell))
-        self.show_field_points.on_update(lambda _: self._draw_field_points())
-        self.relevant_dropdown.on_update(
-            lambda _: self.choose_relevant(self.relevant_dropdown.value)
-        )
-        self.sample_dropdown.on_update(lambda _: self._run(self._draw_preview))
-        self.execute_button.on_click(lambda _: self.execute(int(self.execute_steps.value)))
-        self.rollout_button.on_click(lambda _: self.rollout(int(self.rollout_chunks.value)))
-        self.reset_button.on_click(lambda _: self._run(self._load_scene_job))
-        self.export_button.on_click(self._export)
-        self.import_upload.on_upload(lambda _: self._import_upload())
-        self.save_beside_button.on_click(lambda _: _ignore(self.save_beside_scene()))
+        self.views = ViewsPanel(gui, session.field.lower, session.field.upper)
+        self.painter = PreviewPainter(scene, self.watch, self.views)
+        self.execution = ExecutePanel(gui, ROLLOUT_CHUNKS, self)
+        self.config = ConfigPanel(gui, store, self.notify, self._show_import)
         self._wire_views()
-        self.server.scene.on_click()(self._on_click)
-
-    def _knob_handler(self, name: str, integer: bool = False, boolean: bool = False) -> Any:
-        def handler(event: Any) -> None:
-            value = event.target.value
-            self.set_knob(name, bool(value) if boolean else int(value) if integer else float(value))
-
-        return handler
+        scene.on_click()(self._on_click)
 
     def _refresh_gui(self) -> None:
         """Puts the session's values into the widgets (after an import or a restart)."""
         s = self.session
-        for name, handle in self.sliders.items():
-            value = getattr(s.knobs, name)
-            if handle.value != value:
-                handle.value = value
-        for name, handle in self.switches.items():
-            if handle.value != getattr(s.knobs, name):
-                handle.value = getattr(s.knobs, name)
+        self.guidance.refresh(s)
         self.fields.refresh(s)
         self.paths.refresh(s)
 
@@ -326,8 +236,22 @@ class StudioApp:
             return
         self.store.update(scene=name, scene_seed=seed, task_relevant=())
         self.user_cloud = None
-        self.relevant_dropdown.value = NONE  # the marks are the old scene's
+        self.scene_panel.relevant_dropdown.value = NONE  # the marks are the old scene's
         self._run(self._load_scene_job)
+
+    def reset(self) -> None:
+        """The scene's start state again (the Reset button)."""
+        self._run(self._load_scene_job)
+
+    def redraw_preview(self) -> None:
+        """The latest preview drawn again (another sample picked), on the worker."""
+        self._run(self._draw_preview)
+
+    def redraw_shell(self) -> None:
+        self._run(self._draw_shell)
+
+    def redraw_field_points(self) -> None:
+        self._draw_field_points()
 
     def _load_scene_job(self) -> None:
         self._reset_world()
@@ -345,10 +269,7 @@ class StudioApp:
         self._capture()
         self._show_robot()
         objects = tuple(o.name for o in self.world.scene.objects)
-        self.relevant_dropdown.options = (NONE, *objects)
-        marked = next((n for n in s.task_relevant if n in objects), NONE)
-        if self.relevant_dropdown.value != marked:
-            self.relevant_dropdown.value = marked
+        self.scene_panel.list_objects(objects, s.task_relevant)
         self.server.scene.add_point_cloud(
             "/contacts", np.zeros((0, 3)), (255, 0, 0), point_size=0.02
         )
@@ -384,23 +305,12 @@ class StudioApp:
             self.cloud, self.cloud_ids = captured.points, captured.body_ids
             shown, colours, count = captured.points, captured.colours, len(captured)
         self.server.scene.add_point_cloud("/cloud", shown, colours, point_size=0.006)
-        self.cloud_text.content = (
-            f"Cloud: {count} points ({len(shown)} shown, {len(self.cloud)} for the field)"
-        )
+        self.scene_panel.show_cloud(count, len(shown), len(self.cloud))
 
     def _show_robot(self) -> None:
         assert self.world is not None
         q, finger = self.world.joint_state()
         self.urdf.update_cfg(np.concatenate([q, [finger]]))
-
-    def _upload_cloud(self) -> None:
-        file = self.cloud_upload.value
-        try:
-            loaded = load_cloud_bytes(file.name, file.content)
-        except ValueError as error:
-            self.notify("Cloud not loaded", str(error), error=True)
-            return
-        self.set_cloud(loaded)
 
     def set_cloud(self, loaded: LoadedCloud) -> None:
         self.user_cloud = loaded
@@ -414,7 +324,7 @@ class StudioApp:
     def choose_relevant(self, name: str) -> None:
         """The task-relevant object is `name`, or none ("(none)"): its points leave the field."""
         relevant = () if name == NONE else (name,)
-        with self.lock:
+        with self.store.lock:
             if relevant == self.session.task_relevant or name in self.session.task_relevant:
                 return  # (several marks from an older session stay until another is chosen)
             self.store.update(task_relevant=relevant)
@@ -422,9 +332,7 @@ class StudioApp:
 
     def mark_relevant(self, name: str) -> None:
         """A click on an object's points marks it; the dropdown shows it ("(none)" unmarks)."""
-        if self.relevant_dropdown.value != name:
-            self.relevant_dropdown.value = name  # its on_update calls choose_relevant
-        else:
+        if not self.scene_panel.mark(name):  # its on_update calls choose_relevant
             self.choose_relevant(name)
 
     def _on_click(self, event: Any) -> None:
@@ -463,7 +371,11 @@ class StudioApp:
         return grid[np.abs(distance - self.session.knobs.barrier) < 0.01]
 
     def _draw_shell(self) -> None:
-        shell = self.shell_points() if self.show_shell.value else np.zeros((0, 3), np.float32)
+        shell = (
+            self.shell_points()
+            if self.scene_panel.show_shell.value
+            else np.zeros((0, 3), np.float32)
+        )
         self.server.scene.add_point_cloud("/shell", shell, (255, 150, 0), point_size=0.01)
 
     # ------------------------------------------------------------------------------ preview
@@ -488,13 +400,13 @@ class StudioApp:
     def _draw_field_points(self) -> None:
         session = self.session
         targets = [np.asarray(a.position) for a in session.attractors]
-        visible = bool(self.show_field_points.value)
+        visible = bool(self.scene_panel.show_field_points.value)
         draw_field_points(self.server.scene, self.field_view, targets, session.freeze, visible)
 
     def _compute_and_draw(self) -> None:
         if self.world is None:
             return
-        with self.lock:
+        with self.store.lock:
             session = self.session
         config = session.guidance_config()
         robot = robot_model(self.world.scene)
@@ -520,14 +432,14 @@ class StudioApp:
         self._draw_preview()
         if self._failed:  # working again: the error's status line has served
             self._failed = False
-            self.status.content = "Ready."
+            self.execution.status.content = "Ready."
 
     # ------------------------------------------------------------------------------ drawing
     def _view_options(self) -> ViewOptions:
         """How the Watch, Views and Execute folders say a preview is shown."""
         return ViewOptions(
             step=int(self.watch.step_slider.value),
-            sample=self.sample_dropdown.value,
+            sample=self.execution.sample_dropdown.value,
             waypoint=int(self.watch.ghost_slider.value),
             weighted=bool(self.views.plot_weighted.value),
             spheres_at=self.views.spheres_at.value,
@@ -535,7 +447,7 @@ class StudioApp:
 
     def picked(self, preview: Preview) -> int:
         """The sample to show and execute: the one chosen in the GUI, else the lowest energy."""
-        return picked_sample(preview, self.sample_dropdown.value)
+        return picked_sample(preview, self.execution.sample_dropdown.value)
 
     def _draw_preview(self) -> None:
         preview = self.preview
@@ -620,29 +532,23 @@ class StudioApp:
         """Every failed worker request: a notification in each tab and the status line."""
         message = f"{type(error).__name__}: {error}"
         self._failed = True
-        self.status.content = f"**Failed**: {message}"
+        self.execution.status.content = f"**Failed**: {message}"
         self.notify("Studio error", message, error=True)
 
     # ------------------------------------------------------------------------------ execution
     def _set_busy(self, busy: bool) -> None:
-        for handle in (
-            self.execute_button,
-            self.rollout_button,
-            self.reset_button,
-            self.scene_dropdown,
-            self.seed_number,
-        ):
-            handle.disabled = busy
+        self.execution.set_busy(busy)
+        self.scene_panel.set_busy(busy)
 
     def execute(self, count: int) -> None:
         self._set_busy(True)
-        self.status.content = f"Executing {count} actions…"
+        self.execution.status.content = f"Executing {count} actions…"
         self._run(lambda: self._execute_job(count, chunks=1))
 
     def rollout(self, chunks: int) -> None:
         """Eval's closed-loop episode in the studio's world, reset to the scene's start first."""
         self._set_busy(True)
-        self.status.content = (
+        self.execution.status.content = (
             f"Rollout of up to {chunks} chunks: the world is reset to the scene's start…"
         )
         self._run(lambda: self._rollout_job(chunks))
@@ -656,7 +562,7 @@ class StudioApp:
         """studio.rollout.run_episode with studio.planner.GuidedPlanner, as eval runs it: each
         re-plan perceives the world again (moved objects, the dynamic obstacle, demo progress)."""
         try:
-            with self.lock:
+            with self.store.lock:
                 session = self.session
             self._reset_world()  # the scene's start state: the same episode as eval's
             world = self.world
@@ -686,7 +592,7 @@ class StudioApp:
             self.last_rollout = (result, np.array(executed).reshape(-1, 8))
             self.report = episode_report(result, clearance[0])
             self._failed = False  # the report replaces an earlier error's status line
-            self.status.content = self.report
+            self.execution.status.content = self.report
             self._capture()  # objects moved: the next preview sees where they are now
             self._compute_and_draw()
         finally:
@@ -717,61 +623,15 @@ class StudioApp:
             safety = "safe" if safe else "contact with " + ", ".join(bodies)
             self.report = f"success: {'yes' if success else 'no'}; safety: {safety}"
             self._failed = False  # the report replaces an earlier error's status line
-            self.status.content = self.report
+            self.execution.status.content = self.report
             self._compute_and_draw()
         finally:
             self._set_busy(False)
 
-    # ------------------------------------------------------------------------------ configs
-    def _export(self, event: Any) -> None:
-        text = json.dumps(self.session.guidance_config().to_json(), indent=2) + "\n"
-        if event.client is not None:
-            event.client.send_file_download("guidance.json", text.encode(), save_immediately=True)
-
-    def import_config_text(self, text: str, source: str) -> bool:
-        try:
-            config = from_json(json.loads(text), source)
-            with self.lock:
-                session = self.session.with_config(config, source)
-            problems = range_problems(session)  # what the sliders could not show
-            if problems:
-                raise ConfigError(
-                    f"{source}: " + "; ".join(problems) + ". Edit the file to import it."
-                )
-        except json.JSONDecodeError as error:
-            self.notify("Config not imported", f"{source}: not valid JSON ({error})", error=True)
-            return False
-        except ConfigError as error:
-            self.notify("Config not imported", str(error), error=True)
-            return False
-        self.store.put(session)
+    def _show_import(self) -> None:
+        """An imported session: its fields' gizmos, the widgets, its paths."""
         self.fields.sync()
         self.paths.draw()
-        return True
-
-    def _import_upload(self) -> None:
-        file = self.import_upload.value
-        self.import_config_text(file.content.decode("utf-8", errors="replace"), file.name)
-
-    def save_beside_scene(self) -> Path | None:
-        # beside the scene in the user's scenes folder (studio.paths), never into the package
-        target = user_folder("scenes") / f"{self.session.scene}{GUIDANCE_SUFFIX}"
-        from energies.config import save
-
-        if target.exists():  # never over a file: the user decides what to keep
-            self.notify(
-                "Config not saved",
-                f"{target} exists already; rename or delete that file, then save again",
-                error=True,
-            )
-            return None
-        try:
-            save(self.session.guidance_config(), target)
-        except FileExistsError:  # written by someone else in between
-            self.notify("Config not saved", f"{target} appeared meanwhile; try again", error=True)
-            return None
-        self.notify("Saved", str(target))
-        return target
 
     # ------------------------------------------------------------------------------ aliases
     # Names that callers outside the app's own tests use (the studio bench, the browser test).

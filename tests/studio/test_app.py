@@ -194,10 +194,12 @@ def test_slider_changes_resample_and_persist(app):
 
 def test_bad_config_import_leaves_the_session_as_it_was(app):
     before = app.session
-    assert not app.import_config_text('{"format": "omniguide.guidance", "version": 7}', "x.json")
+    assert not app.config.import_config_text(
+        '{"format": "omniguide.guidance", "version": 7}', "x.json"
+    )
     assert app.session == before
     assert app.report.startswith("Config not imported: x.json") and "version" in app.report
-    assert not app.import_config_text("{not json", "y.json")
+    assert not app.config.import_config_text("{not json", "y.json")
     assert app.session == before
     assert app.report.startswith("Config not imported: y.json: not valid JSON")
 
@@ -208,7 +210,7 @@ def test_import_of_an_export_restores_it(app):
     assert app.worker.wait_idle(60)
     import json
 
-    assert app.import_config_text(json.dumps(exported), "exported.json")
+    assert app.config.import_config_text(json.dumps(exported), "exported.json")
     assert app.session.guidance_config().to_json() == exported
 
 
@@ -230,9 +232,9 @@ def test_recorded_wrist_path_has_timestamps(app):
 def test_execute_moves_the_arm_and_reports(app):
     q = app.world.joint_state()[0].copy()
     app.execute(8)
-    assert app.execute_button.disabled  # a rollout disables what would disturb it
+    assert app.execution.execute_button.disabled  # a rollout disables what would disturb it
     assert app.worker.wait_idle(120)
-    assert not app.execute_button.disabled
+    assert not app.execution.execute_button.disabled
     assert np.abs(app.world.joint_state()[0] - q).max() > 0.01
     assert app.report.startswith("success:")
 
@@ -260,10 +262,10 @@ def test_config_saved_beside_the_scene_is_no_scene(app, tmp_path, monkeypatch):
 
     monkeypatch.setenv("OMNIGUIDE_HOME", str(tmp_path))  # the user data directory, not the package
     before = scenes.shipped_scenes()
-    target = app.save_beside_scene()
+    target = app.config.save_beside_scene()
     assert target == tmp_path / "scenes" / "tabletop.guidance.json"
     assert load(target) == app.session.guidance_config()
-    assert app.save_beside_scene() is None  # never over an existing file
+    assert app.config.save_beside_scene() is None  # never over an existing file
     assert "rename or delete that file" in app.report and "overwrite" not in app.report
     assert scenes.shipped_scenes() == before
 
@@ -301,7 +303,7 @@ def test_uploaded_cloud_builds_a_static_world_that_detects_contact(app):
 
 def test_a_picked_sample_is_the_one_executed(app):
     assert app.worker.wait_idle(60)
-    app.sample_dropdown.value = "2"
+    app.execution.sample_dropdown.value = "2"
     preview = app.preview
     assert app.picked(preview) == 1
     start = app.world.joint_state()[0].copy()
@@ -310,7 +312,7 @@ def test_a_picked_sample_is_the_one_executed(app):
     # one action of sample 2 was commanded: the arm moved towards it, not to sample 1's
     first = preview.chunks[1][0, :7]
     assert np.abs(app.world.joint_state()[0] - first).max() < np.abs(start - first).max()
-    app.sample_dropdown.value = "lowest energy"
+    app.execution.sample_dropdown.value = "lowest energy"
     assert app.picked(app.preview) == app.preview.chosen
 
 
@@ -394,24 +396,27 @@ def test_every_shipped_config_fits_the_sliders_and_survives_a_restart(app, tmp_p
     session_path = tmp_path / "session.json"
     with _studio(app.policy, session_path) as first:
         for path in CONFIGS:
-            assert first.import_config_text(path.read_text(), path.name), first.report
+            assert first.config.import_config_text(path.read_text(), path.name), first.report
         collision = CONFIGS[[p.name for p in CONFIGS].index("collision.json")]
-        assert first.import_config_text(collision.read_text(), collision.name)
+        assert first.config.import_config_text(collision.read_text(), collision.name)
         shipped = load(collision)
         assert first.session.guidance_config() == shipped  # support, groups, zones kept too
     with _studio(app.policy, session_path) as again:  # it used to refuse to start (α = 60)
         assert again.session.guidance_config() == shipped
-        assert again.sliders["clip"].value == shipped.sampler.clip
-        assert again.sliders["clip"].max >= 60.0
+        assert again.guidance.sliders["clip"].value == shipped.sampler.clip
+        assert again.guidance.sliders["clip"].max >= 60.0
 
 
 def test_sliders_and_session_reader_share_one_table_of_ranges(app):
     from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, SAMPLES
 
     for name, rng in KNOB_RANGES.items():
-        handle = app.sliders[name]
+        handle = app.guidance.sliders[name]
         assert (handle.min, handle.max, handle.step) == (rng.low, rng.high, rng.step), name
-    assert (app.samples_slider.min, app.samples_slider.max) == (SAMPLES.low, SAMPLES.high)
+    assert (app.guidance.samples_slider.min, app.guidance.samples_slider.max) == (
+        SAMPLES.low,
+        SAMPLES.high,
+    )
     assert (app.fields.field_size.min, app.fields.field_size.max) == (
         FIELD_SIZE.low,
         FIELD_SIZE.high,
@@ -421,7 +426,7 @@ def test_sliders_and_session_reader_share_one_table_of_ranges(app):
 def test_an_import_out_of_the_sliders_range_is_refused_with_the_range(app):
     config = replace(app.session, knobs=replace(app.session.knobs, clip=500.0)).guidance_config()
     before = app.session
-    assert not app.import_config_text(json.dumps(config.to_json()), "wide.json")
+    assert not app.config.import_config_text(json.dumps(config.to_json()), "wide.json")
     assert app.session == before
     assert "wide.json: clip α = 500 is outside the studio's range [0.1, 100]" in app.report
 
@@ -436,9 +441,9 @@ def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(app, tmp_pat
     path = tmp_path / "session.json"
     path.write_text(json.dumps(session.to_json()))
     with caplog.at_level(logging.WARNING), _studio(app.policy, path) as studio:
-        assert studio.session.knobs.clip == 100.0 and studio.sliders["clip"].value == 100.0
-        assert studio.session.knobs.steps == 30 and studio.sliders["steps"].value == 30
-        assert studio.session.samples == 16 and studio.samples_slider.value == 16
+        assert studio.session.knobs.clip == 100.0 and studio.guidance.sliders["clip"].value == 100.0
+        assert studio.session.knobs.steps == 30 and studio.guidance.sliders["steps"].value == 30
+        assert studio.session.samples == 16 and studio.guidance.samples_slider.value == 16
         assert studio.session.attractors[0].sigma == 0.5
         assert studio.session.knobs.barrier == 0.15  # what was in range is kept
         assert studio.session.scene == "tabletop" and studio.world.scene.name == "tabletop"
@@ -492,15 +497,20 @@ def test_a_worker_error_becomes_a_notification_and_the_status_line(app):
             "RuntimeError: the policy server went away",
             True,
         )
-        assert "RuntimeError: the policy server went away" in app.status.content
+        assert "RuntimeError: the policy server went away" in app.execution.status.content
         app.rollout(2)  # its first re-plan fails
         assert app.worker.wait_idle(120)
-        assert "Rollout" not in app.status.content and "the policy server" in app.status.content
-        assert not app.execute_button.disabled and not app.rollout_button.disabled
-        assert not app.scene_dropdown.disabled
+        assert (
+            "Rollout" not in app.execution.status.content
+            and "the policy server" in app.execution.status.content
+        )
+        assert (
+            not app.execution.execute_button.disabled and not app.execution.rollout_button.disabled
+        )
+        assert not app.scene_panel.scene_dropdown.disabled
         broken.broken = False
         app.set_knob("barrier", 0.14)  # working again: the error's status line goes
-        assert app.worker.wait_idle(60) and app.status.content == "Ready."
+        assert app.worker.wait_idle(60) and app.execution.status.content == "Ready."
     finally:
         app.policy = broken.inner
     assert app.worker.wait_idle(60)
@@ -518,7 +528,7 @@ def test_arrows_of_removed_terms_leave_the_scene(app):
     assert scene.get_handle_by_name("/arrows/collision") is not None  # the others stay
     name = app.fields.add_attractor((0.5, 0.1, 0.15))
     assert app.worker.wait_idle(60)
-    assert app.import_config_text(json.dumps(without), "without.json")
+    assert app.config.import_config_text(json.dumps(without), "without.json")
     assert app.worker.wait_idle(60)
     assert scene.get_handle_by_name(f"/arrows/{name}") is None
     path = app.paths.add_path(np.array([[0.3, 0.0, 0.4], [0.5, 0.0, 0.3]]), None, "gone")
@@ -537,7 +547,7 @@ def test_active_path_shows_none_after_an_import_without_one(app):
     without = replace(app.session, paths={}, active_path=None).guidance_config().to_json()
     name = app.paths.add_path(np.array([[0.3, 0.1, 0.4], [0.5, 0.1, 0.3]]), None, "kept")
     assert app.worker.wait_idle(60) and app.paths.path_dropdown.value == name
-    assert app.import_config_text(json.dumps(without), "without.json")
+    assert app.config.import_config_text(json.dumps(without), "without.json")
     assert app.worker.wait_idle(60)
     assert app.session.active_path is None and name in app.session.paths  # kept, not active
     assert app.paths.path_dropdown.value == "(none)"
@@ -572,18 +582,18 @@ def test_task_relevant_object_can_be_unmarked_and_resets_on_a_scene_switch(app):
     app.switch_scene("tabletop", 0)
     assert app.worker.wait_idle(120)
     cube = app.world.bodies["red_cube"]
-    assert cube in app.cloud_ids and "(none)" in app.relevant_dropdown.options
-    app.relevant_dropdown.value = "red_cube"
+    assert cube in app.cloud_ids and "(none)" in app.scene_panel.relevant_dropdown.options
+    app.scene_panel.relevant_dropdown.value = "red_cube"
     assert app.worker.wait_idle(60)
     assert app.session.task_relevant == ("red_cube",) and cube not in app.cloud_ids
-    app.relevant_dropdown.value = "(none)"  # unmarked: its points are obstacles again
+    app.scene_panel.relevant_dropdown.value = "(none)"  # unmarked: its points are obstacles again
     assert app.worker.wait_idle(60)
     assert app.session.task_relevant == () and cube in app.cloud_ids
-    app.relevant_dropdown.value = "red_cube"
+    app.scene_panel.relevant_dropdown.value = "red_cube"
     assert app.worker.wait_idle(60)
     app.switch_scene("single_pick", 0)  # also has a red_cube: the old mark must not stay
     assert app.worker.wait_idle(120)
-    assert app.session.task_relevant == () and app.relevant_dropdown.value == "(none)"
+    assert app.session.task_relevant == () and app.scene_panel.relevant_dropdown.value == "(none)"
     assert app.world.bodies["red_cube"] in app.cloud_ids
     app.switch_scene("tabletop", 0)
     assert app.worker.wait_idle(120)
@@ -718,7 +728,7 @@ def test_repulsive_neutral_and_attractive_points_and_the_zones_on_demand(app):
     name = app.fields.add_attractor(tuple(cube))
     assert app.worker.wait_idle(60)
     assert scene.get_handle_by_name("/field/repulsive") is None  # off by default
-    app.show_field_points.value = True
+    app.scene_panel.show_field_points.value = True
     deadline = time.perf_counter() + 10
     while scene.get_handle_by_name("/field/repulsive") is None:
         assert time.perf_counter() < deadline
@@ -741,7 +751,7 @@ def test_repulsive_neutral_and_attractive_points_and_the_zones_on_demand(app):
         assert tuple(np.asarray(handle.colors).reshape(-1, 3)[0]) == colour
     sphere = scene.get_handle_by_name("/field/clearance")
     assert sphere is not None and sphere.radius == pytest.approx(view.hand_radius)
-    app.show_field_points.value = False
+    app.scene_panel.show_field_points.value = False
     deadline = time.perf_counter() + 10
     while scene.get_handle_by_name("/field/repulsive") is not None:
         assert time.perf_counter() < deadline

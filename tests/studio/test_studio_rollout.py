@@ -31,7 +31,7 @@ def app(tmp_path_factory):
     studio = StudioApp(server, load_policy(), scene="single_pick", session_path=folder / "s.json")
     studio.animation_delay = 0.0
     assert studio.worker.wait_idle(120)
-    assert studio.import_config_text(CONFIG.read_text(), CONFIG.name), studio.report
+    assert studio.config.import_config_text(CONFIG.read_text(), CONFIG.name), studio.report
     assert studio.worker.wait_idle(60)
     yield studio
     studio.close()
@@ -101,9 +101,9 @@ def test_a_v2_config_with_a_support_plane_previews_and_survives_the_session(app,
         freeze=FreezeConfig(enter=0.1, exit=0.15),
     )
     previews = app.previews
-    assert app.import_config_text(json.dumps(config.to_json()), "v2.json"), app.report
+    assert app.config.import_config_text(json.dumps(config.to_json()), "v2.json"), app.report
     assert app.worker.wait_idle(60)
-    assert app.previews > previews and not app._failed, app.status.content
+    assert app.previews > previews and not app._failed, app.execution.status.content
     assert "table" in app.preview.energies  # built with the table top as its height
     assert app.session.guidance_config() == config  # what the rollout's planner is given
     back = session_from_json(app.session.to_json(), "<test>")
