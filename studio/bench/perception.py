@@ -7,7 +7,9 @@ Per scene (seed 0, the eval's guidance config for it):
   built) is reported apart. Ratios: median over median, and the median of the paired ratios.
 - clouds: `perceive` at the start state with each renderer (the re-plan's fused cloud, voxel size
   the field's); nearest-neighbour distances from every ray-cast point to the TinyRenderer cloud
-  and back, as max, p99 and mean, and the symmetric max (Hausdorff) against one voxel.
+  and back, as max, p99 and mean, and the symmetric max (Hausdorff) against one voxel; the same
+  for the raw fused points (every pixel's, before down-sampling), whose max is set by the odd
+  pixel on a depth edge that one renderer gives to the front surface and the other to the back.
 - colour grounding: each renderer's target centre and pixel count, the object nearest each
   centre, and the distance between the centres.
 - re-plan: a guided re-plan (condition `full`, perception included, each renderer) against an
@@ -34,7 +36,7 @@ from studio.eval.conditions import condition_config
 from studio.eval.experiments import default_config
 from studio.eval.perceive import perceive
 from studio.perception.cameras import RENDERERS, render_all
-from studio.perception.cloud import Region
+from studio.perception.cloud import Region, scene_cloud
 from studio.perception.raycast import raycaster
 from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
@@ -136,6 +138,10 @@ def _clouds(world: World, scene_name: str) -> dict[str, Any]:
     ray, tiny = seen["raycast"], seen["tiny"]
     forward, backward = _distances(ray.points, tiny.points), _distances(tiny.points, ray.points)
     hausdorff = max(forward["max"], backward["max"])
+    # The same before down-sampling: every pixel's point, the robot taken out, no crop.
+    raw = {r: scene_cloud(world, voxel_size=0.0, renderer=r).points for r in RENDERERS}
+    raw_forward = _distances(raw["raycast"], raw["tiny"])
+    raw_backward = _distances(raw["tiny"], raw["raycast"])
     targets = {
         r: {
             "centre": None if s.target is None else s.target.round(4).tolist(),
@@ -156,6 +162,9 @@ def _clouds(world: World, scene_name: str) -> dict[str, Any]:
         "symmetric_max_m": hausdorff,
         "symmetric_p99_m": max(forward["p99"], backward["p99"]),
         "within_one_voxel": hausdorff <= voxel,
+        "raw_points": {r: len(p) for r, p in raw.items()},
+        "raw_symmetric_max_m": max(raw_forward["max"], raw_backward["max"]),
+        "raw_symmetric_p99_m": max(raw_forward["p99"], raw_backward["p99"]),
         "instruction": world.scene.task.instruction,
         "task_target": world.scene.task.target,
         "target": targets,
@@ -233,7 +242,8 @@ def print_report(report: dict[str, Any]) -> None:
     )
     header = (
         f"{'scene':21s} {'tiny ms':>8s} {'ray ms':>7s} {'speedup':>8s} {'(cpu)':>6s} {'first':>6s} "
-        f"{'cloud max':>9s} {'p99':>6s} {'voxel':>6s} {'target':>22s} {'gap mm':>7s} "
+        f"{'cloud max':>9s} {'p99':>6s} {'voxel':>6s} {'raw p99':>7s} {'target':>22s} "
+        f"{'gap mm':>7s} "
         f"{'replan x':>9s} {'(tiny)':>7s}  re-plan ms: unguided / guided raycast (perception)"
         f" / guided tiny (perception)"
     )
@@ -248,7 +258,8 @@ def print_report(report: dict[str, Any]) -> None:
             f"{speed['speedup_of_medians']:7.1f}x {speed['speedup_cpu_medians']:5.1f}x "
             f"{speed['raycast_first_capture_ms']:6.0f} "
             f"{clouds['symmetric_max_m'] * 1e3:7.1f}mm {clouds['symmetric_p99_m'] * 1e3:4.1f}mm "
-            f"{clouds['voxel_size'] * 1e3:4.0f}mm {target:>22s} "
+            f"{clouds['voxel_size'] * 1e3:4.0f}mm {clouds['raw_symmetric_p99_m'] * 1e3:5.2f}mm "
+            f"{target:>22s} "
             f"{'-' if gap is None else f'{gap * 1e3:.1f}':>7s} "
             f"{replan['guided_raycast_over_unguided']:8.1f}x "
             f"{replan['guided_tiny_over_unguided']:6.1f}x  "

@@ -190,8 +190,13 @@ def world_parts(world: World) -> tuple[list[tuple[int, int]], list[Part], list[t
     for i in range(pb.getNumBodies(physicsClientId=c)):
         body = pb.getBodyUniqueId(i, physicsClientId=c)
         for shape in pb.getVisualShapeData(body, physicsClientId=c):
-            if shape[7][3] > 0.0:  # TinyRenderer skips visuals with alpha 0
-                grouped.setdefault((body, shape[1]), []).append(shape)
+            if shape[7][3] == 0.0:
+                continue  # TinyRenderer skips visuals with alpha 0
+            if shape[2] == pb.GEOM_MESH and not shape[4]:
+                # A body with no visual shape (add_static_mesh) reports its collision mesh here,
+                # without a file; TinyRenderer draws nothing for it (measured), nor do we.
+                continue
+            grouped.setdefault((body, shape[1]), []).append(shape)
     ids = list(grouped)
     keys = [tuple(_shape_key(s) for s in grouped[i]) for i in ids]
     return ids, [_part(grouped[i]) for i in ids], keys

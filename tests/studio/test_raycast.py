@@ -203,3 +203,13 @@ def test_bench_perception_prints_and_writes_its_figures(tmp_path, capsys) -> Non
         replan["guided_raycast"]["median_ms"] / unguided
     )
     assert main([*args, "--json", str(path)]) == 1  # an existing report is kept
+
+
+def test_a_body_without_visual_shapes_is_not_drawn_by_either_renderer() -> None:
+    """add_static_mesh makes a collision-only body; TinyRenderer shows none of it."""
+    with World(load_named("tabletop", seed=0)) as world:
+        vertices = np.array([[x, y, z] for x in (0.4, 0.5) for y in (0.2, 0.3) for z in (0, 0.3)])
+        faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1]])
+        body = world.add_static_mesh("cloud", vertices, faces)
+        for renderer in RENDERERS:
+            assert all(not np.any(f.body_id == body) for f in render_all(world, renderer))
