@@ -51,7 +51,7 @@ def segments(paths: np.ndarray) -> np.ndarray:
 class ViewOptions:
     """What the Watch, Views and Execute folders say about how to show a preview."""
 
-    step: int = 0  # the denoising step shown (clamped to the preview's)
+    step: int = 0  # the denoising step shown (clamped to the preview's steps)
     sample: str = LOWEST  # "lowest energy", or a sample's number from 1
     waypoint: int = 16  # the ghost's waypoint, from 1 (clamped to the horizon)
     weighted: bool = False  # the energy plot shows λ·L and their sum, else L
@@ -95,8 +95,8 @@ def picked_sample(preview: Preview, choice: str) -> int:
 
 
 def step_drawing(preview: Preview, step: int, weighted: bool) -> StepDrawing:
-    """Denoising step `step` (clamped to the preview's last) of every sample."""
-    k = int(min(step, len(preview.taus) - 1))
+    """Denoising step `step` (clamped to the preview's steps) of every sample."""
+    k = int(np.clip(step, 0, len(preview.taus) - 1))
     guided = preview.guided_paths[k]  # (B, H, 3)
     per = guided.shape[1] - 1
     colours = np.repeat(SAMPLE_COLOURS[np.arange(len(guided)) % len(SAMPLE_COLOURS)], per, axis=0)
