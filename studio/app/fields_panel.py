@@ -19,7 +19,7 @@ from studio.app.ranges import FIELD_SIZE
 from studio.app.state import Attractor, Session
 from studio.app.store import SessionStore
 
-NONE = "(none)"  # a dropdown's choice of nothing
+NONE: str = "(none)"  # a dropdown's choice of nothing
 CLICK_MODES = ("does nothing", "drops attractor", "drops repeller", "marks relevant")
 ATTRACTOR_COLOUR = (60, 200, 90)
 REPELLER_COLOUR = (230, 60, 60)

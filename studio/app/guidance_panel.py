@@ -45,9 +45,10 @@ class GuidancePanel:
             handle.on_update(self._knob_handler(name, integer=name in INTEGER_KNOBS))
         for name, handle in self.switches.items():
             handle.on_update(self._knob_handler(name, boolean=True))
-        self.samples_slider.on_update(
-            lambda _: self.store.update(samples=int(self.samples_slider.value))
-        )
+        self.samples_slider.on_update(lambda _: self._set_samples())
+
+    def _set_samples(self) -> None:
+        self.store.update(samples=int(self.samples_slider.value))
 
     def _knob_handler(
         self, name: str, integer: bool = False, boolean: bool = False

@@ -33,7 +33,7 @@ from studio.wrist_path import save as save_wrist_path
 
 RECORD_HZ = 20.0  # wrist gizmo sampling rate while recording
 NAME = re.compile(r"[A-Za-z0-9_.-]+")  # a recording's file name, without .json
-NONE = "(none)"  # a dropdown's choice of nothing
+NONE: str = "(none)"  # a dropdown's choice of nothing
 LIVE = "/paths/_live"  # the path being recorded or drawn
 RECORD_LABEL, DRAW_LABEL = "Record (drag the wrist gizmo)", "Draw (click points)"
 

@@ -16,7 +16,7 @@ from studio.app.clouds import LoadedCloud, load_cloud_bytes
 from studio.app.hooks import Notify
 from studio.app.state import Session
 
-NONE = "(none)"  # a dropdown's choice of nothing
+NONE: str = "(none)"  # a dropdown's choice of nothing
 
 
 class SceneActions(Protocol):

@@ -112,7 +112,7 @@ def test_the_sample_drawing_puts_the_ghost_and_its_spheres_at_the_waypoint():
     np.testing.assert_array_equal(sample.ghost, preview.chunks[1, 2])  # waypoint 3 is index 2
     np.testing.assert_array_equal(sample.chosen[:, 0], preview.final_paths[1, :-1])
     np.testing.assert_array_equal(sample.chosen[:, 1], preview.final_paths[1, 1:])
-    assert sample.spheres is not None
+    assert sample.spheres is not None and preview.final_spheres is not None
     np.testing.assert_array_equal(sample.spheres.centres, preview.final_spheres[1, 2])
     np.testing.assert_array_equal(sample.spheres.radii, [0.05, 0.02])
     assert sample.spheres.groups == ("arm", "hand")
@@ -121,6 +121,7 @@ def test_the_sample_drawing_puts_the_ghost_and_its_spheres_at_the_waypoint():
         GROUP_COLOURS["hand"],
     ]
     # the selection kept candidate 1 (energy 0.5): it is the chosen one, the other two grey
+    assert sample.candidates is not None and preview.candidate_paths is not None
     others, chosen = sample.candidates
     np.testing.assert_array_equal(chosen[:, 0], preview.candidate_paths[1, 1, :-1])
     assert others.shape == ((N - 1) * (H - 1), 2, 3)
