@@ -93,7 +93,7 @@ class GuidedPlanner:
         renderer: Renderer = DEFAULT_RENDERER,
     ) -> None:
         self.policy, self.config, self.wrist = policy, config, path
-        self.renderer = renderer  # of the scene's cameras (studio.perception.cameras)
+        self.renderer: Renderer = renderer  # of the scene's cameras (studio.perception.cameras)
         self.kinds = {t.kind for t in config.terms}
         self.progress = 0
         demo = [t for t in config.terms if isinstance(t, DemoPathTerm)]

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from energies import JointPositionDecoder, SamplerSettings
 from studio.bench import run_and_report
@@ -116,7 +116,7 @@ def _distances(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
         return {"max": 0.0, "p99": 0.0, "mean": 0.0}
     if len(b) == 0:
         return {"max": float("inf"), "p99": float("inf"), "mean": float("inf")}
-    d, _ = cKDTree(b).query(a)
+    d, _ = KDTree(b).query(a)
     return {"max": float(d.max()), "p99": float(np.percentile(d, 99)), "mean": float(d.mean())}
 
 

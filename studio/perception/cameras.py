@@ -29,7 +29,7 @@ BODY_BITS = 24  # PyBullet packs a mask value as body + ((link + 1) << 24)
 T_OPENGL_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # flips y and z; its own inverse
 
 Renderer = Literal["raycast", "tiny"]
-RENDERERS: tuple[str, ...] = get_args(Renderer)
+RENDERERS: tuple[Renderer, ...] = get_args(Renderer)
 # Measured by `omniguide bench perception` (README): raycast images are several times faster for
 # the same fused cloud (within a voxel) and the same colour-grounded target.
 DEFAULT_RENDERER: Renderer = "raycast"

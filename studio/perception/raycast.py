@@ -7,13 +7,14 @@ texture, shaded with 0.6 ambient + 0.35 diffuse + 0.05 specular under PyBullet's
 from (-50, 30, 100), truncated to bytes; white where nothing is hit.
 
 Where the speed comes from: the meshes are built once per world. Every (body, link) with visual
-shapes is one part, a RaycastingScene in the link's own frame. A capture reads the link poses from
-PyBullet. Parts that have not moved since the last build form the still layer: one world-frame
-scene whose hits per camera (depth, ids, colour) are kept until one of its parts moves. Parts that
-move (the robot's links from the start; any object once it has moved) are cast every capture,
-each only over the pixels its bounding box projects to, with the rays moved into the part's frame
-(a rigid motion keeps the ray parameter t). Each pixel keeps its nearest hit, so the images are
-those of one cast against everything.
+shapes is one part (its meshes in the link's frame). A capture reads the link poses from PyBullet.
+Parts that have not moved since the last build form the still layer: one world-frame scene whose
+hits per camera (depth, ids, colour) are kept until one of its parts moves. Parts that move (the
+robot's links from the start; any other once it has moved) share one scene built once, each in its
+own frame shifted SPACING metres from the others; every capture moves the rays of the pixels a
+part's bounding box projects to into that part's shifted frame (a rigid motion keeps the ray
+parameter t) and casts all cameras' rays in one call. Each pixel keeps its nearest hit, so the
+images are those of one cast against everything at its current pose.
 
 Rays start on the near plane, as TinyRenderer clips there; a direction has unit z in the camera
 frame, so t + near is the depth along the optical axis. PyBullet's quaternions are xyzw.
@@ -24,13 +25,14 @@ from __future__ import annotations
 import threading
 import weakref
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pybullet as pb
-import trimesh
 
 from studio.open3d_import import o3d
 from studio.perception.cameras import RGBDFrame, extrinsics, intrinsics
+from studio.perception.meshes import Part, pose_matrix, world_parts
 from studio.scene import Camera
 from studio.world import World
 
@@ -40,26 +42,12 @@ AMBIENT, DIFFUSE, SPECULAR = 0.6, 0.35, 0.05
 WORLD_Z = np.array([0.0, 0.0, 1.0])
 SPECULAR_POWER = 2.0  # TinyRenderer's Model::specular without a specular map
 BACKGROUND_RGB = 255  # TinyRenderer's clear colour, white
-CYLINDER_SECTIONS = 64  # facets of a cylinder or capsule: 0.05 mm inside a 3 cm radius
-SPHERE_SUBDIVISIONS = 3  # icosphere: under 1 mm inside a 3 cm sphere
-PLANE_HALF_EXTENT = 50.0  # metres: a PyBullet plane is infinite
 STILL = 1e-6  # metres (and rotation-matrix entries): a pose that changed less has not moved
 MISS = np.uint32(0xFFFFFFFF)  # open3d's INVALID_ID
 # One thread: as fast as two on these busy 2-core machines, and eval runs a process per core.
 CAST_THREADS = 1
 EDGE = 1e-3  # pixels of slack on a part's projected box
 SPACING = 100.0  # metres between the moving parts' places in their shared scene
-
-
-@dataclass(frozen=True)
-class Part:
-    """One link's visual geometry in its own frame, with a base colour per triangle."""
-
-    vertices: np.ndarray  # (V, 3) float32, link frame
-    faces: np.ndarray  # (F, 3) uint32
-    face_rgb: np.ndarray  # (F, 3) float32 0-255: the texel times the visual's rgba, as bytes
-    corners: np.ndarray  # (8, 3) of its bounding box, link frame
-    radius: float  # of a sphere about the link frame's origin holding every vertex
 
 
 @dataclass
@@ -97,109 +85,8 @@ class _CameraSet:
     limits: np.ndarray  # (N,) float32: each ray's range, far - near of its camera
 
 
-def _matrix(position, xyzw) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = np.asarray(pb.getMatrixFromQuaternion(xyzw)).reshape(3, 3)
-    T[:3, 3] = position
-    return T
-
-
-def _primitive(kind: int, dims) -> trimesh.Trimesh:
-    if kind == pb.GEOM_BOX:  # dims: edge lengths
-        return trimesh.creation.box(extents=dims[:3])
-    if kind == pb.GEOM_SPHERE:  # dims: radius
-        return trimesh.creation.icosphere(SPHERE_SUBDIVISIONS, radius=dims[0])
-    if kind == pb.GEOM_CYLINDER:  # dims: length, radius; the axis is local z
-        return trimesh.creation.cylinder(dims[1], dims[0], sections=CYLINDER_SECTIONS)
-    if kind == pb.GEOM_CAPSULE:
-        return trimesh.creation.capsule(dims[0], dims[1], count=[CYLINDER_SECTIONS] * 2)
-    if kind == pb.GEOM_PLANE:  # dims: the normal; a large square through the origin
-        square = PLANE_HALF_EXTENT * np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
-        plane = trimesh.Trimesh(square, [[0, 1, 2], [0, 2, 3]], process=False)
-        plane.apply_transform(trimesh.geometry.align_vectors([0.0, 0.0, 1.0], dims[:3]))
-        return plane
-    raise ValueError(f"no ray-cast mesh for PyBullet geometry type {kind}")
-
-
-_MESH_FILES: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-
-
-def _mesh_file(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vertices (V, 3), faces (F, 3) and per-face texel (F, 3) 0-255 of a mesh file (cached)."""
-    if path not in _MESH_FILES:
-        mesh = trimesh.load(path, force="mesh")
-        texel = np.full((len(mesh.faces), 3), 255.0)
-        uv = getattr(mesh.visual, "uv", None)
-        image = getattr(getattr(mesh.visual, "material", None), "image", None)
-        if uv is not None and image is not None and len(uv) == len(mesh.vertices):
-            # TinyRenderer samples the texture per pixel; here once, at each face's centre.
-            texel = trimesh.visual.color.uv_to_color(uv[mesh.faces].mean(axis=1), image)[:, :3]
-        _MESH_FILES[path] = (np.asarray(mesh.vertices), np.asarray(mesh.faces), texel)
-    return _MESH_FILES[path]
-
-
-def _shape_mesh(shape: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One entry of pb.getVisualShapeData: vertices in its link's frame, faces, face colours."""
-    kind, dims, filename, position, xyzw, rgba = shape[2:8]
-    if kind == pb.GEOM_MESH:
-        vertices, faces, texel = _mesh_file(filename.decode())
-        vertices = vertices * np.asarray(dims[:3])
-    else:
-        mesh = _primitive(kind, dims)
-        vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-        texel = np.full((len(faces), 3), 255.0)
-    T = _matrix(position, xyzw)
-    face_rgb = np.floor(texel * np.asarray(rgba[:3]))  # a byte texel times a float, kept a byte
-    return vertices @ T[:3, :3].T + T[:3, 3], faces, face_rgb
-
-
-_PARTS: dict[tuple, Part] = {}  # by the visual shapes they are built from, across worlds
-_MOVING_SCENES: dict[tuple, tuple[o3d.t.geometry.RaycastingScene, np.ndarray]] = {}
+_MOVING_SCENES: dict[tuple, tuple[Any, np.ndarray]] = {}
 CACHED_SCENES = 4  # moving-part scenes kept across worlds (the robot's is the same in each)
-
-
-def _shape_key(shape: tuple) -> tuple:
-    return tuple(shape[2:8])  # kind, dims, file, local position, orientation, rgba
-
-
-def _part(shapes: list[tuple]) -> Part:
-    key = tuple(_shape_key(s) for s in shapes)
-    if key in _PARTS:
-        return _PARTS[key]
-    meshes = [_shape_mesh(s) for s in shapes]
-    offsets = np.cumsum([0] + [len(v) for v, _, _ in meshes[:-1]])
-    vertices = np.concatenate([v for v, _, _ in meshes]).astype(np.float32)
-    faces = np.concatenate([f + o for (_, f, _), o in zip(meshes, offsets, strict=True)])
-    low, high = vertices.min(axis=0), vertices.max(axis=0)
-    unit_cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
-    part = Part(
-        vertices=vertices,
-        faces=faces.astype(np.uint32),
-        face_rgb=np.concatenate([rgb for _, _, rgb in meshes]).astype(np.float32),
-        corners=low + unit_cube * (high - low),
-        radius=float(np.linalg.norm(vertices, axis=1).max()),
-    )
-    _PARTS[key] = part
-    return part
-
-
-def world_parts(world: World) -> tuple[list[tuple[int, int]], list[Part], list[tuple]]:
-    """Every (body, link) of the world with visible visual shapes: ids, parts and cache keys."""
-    c = world.client
-    grouped: dict[tuple[int, int], list[tuple]] = {}
-    for i in range(pb.getNumBodies(physicsClientId=c)):
-        body = pb.getBodyUniqueId(i, physicsClientId=c)
-        for shape in pb.getVisualShapeData(body, physicsClientId=c):
-            if shape[7][3] == 0.0:
-                continue  # TinyRenderer skips visuals with alpha 0
-            if shape[2] == pb.GEOM_MESH and not shape[4]:
-                # A body with no visual shape (add_static_mesh) reports its collision mesh here,
-                # without a file; TinyRenderer draws nothing for it (measured), nor do we.
-                continue
-            grouped.setdefault((body, shape[1]), []).append(shape)
-    ids = list(grouped)
-    keys = [tuple(_shape_key(s) for s in grouped[i]) for i in ids]
-    return ids, [_part(grouped[i]) for i in ids], keys
 
 
 def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -230,7 +117,7 @@ def _shade(
     return np.minimum(np.floor(face_rgb * shade[:, None]), 255.0).astype(np.uint8)
 
 
-def _scene(parts: list[Part], transforms: list[np.ndarray]) -> o3d.t.geometry.RaycastingScene:
+def _scene(parts: list[Part], transforms: list[np.ndarray]) -> Any:
     """One scene with each part, moved by its transform, as one geometry (ids in order)."""
     scene = o3d.t.geometry.RaycastingScene()
     for part, T in zip(parts, transforms, strict=True):
@@ -293,13 +180,13 @@ class Raycaster:
         self._com_link: dict[int, np.ndarray] = {}  # each base's T_com_link
         for body in set(self.bodies.tolist()):
             info = pb.getDynamicsInfo(body, -1, physicsClientId=self.client)
-            self._com_link[body] = np.linalg.inv(_matrix(info[3], info[4]))
+            self._com_link[body] = np.linalg.inv(pose_matrix(info[3], info[4]))
         # The robot's links move from the start; anything else joins them once it moves.
         self.moving = [i for i, (b, link) in enumerate(ids) if b == world.robot and link >= 0]
-        self._moving_scene: o3d.t.geometry.RaycastingScene | None = None
+        self._moving_scene: Any = None
         self._offsets = np.zeros((0, 3))
         self._still_poses: dict[int, np.ndarray] | None = None
-        self._still_scene: o3d.t.geometry.RaycastingScene | None = None
+        self._still_scene: Any = None
         self._still_parts = np.zeros(0, np.int32)  # geometry id -> part index
         self._still_hits: dict[Camera, _Hits] = {}
         self._sets: dict[tuple[Camera, ...], _CameraSet] = {}
@@ -334,10 +221,10 @@ class Raycaster:
         for body, links in per_body.items():
             states = pb.getLinkStates(body, links, computeForwardKinematics=True, physicsClientId=c)
             for link, state in zip(links, states, strict=True):
-                frames[(body, link)] = _matrix(state[4], state[5])
+                frames[(body, link)] = pose_matrix(state[4], state[5])
         for body in {b for b, link in self._ids if link < 0}:
             position, xyzw = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-            frames[(body, -1)] = _matrix(position, xyzw) @ self._com_link[body]
+            frames[(body, -1)] = pose_matrix(position, xyzw) @ self._com_link[body]
         return [frames[i] for i in self._ids]
 
     def _update_still(self, poses: list[np.ndarray]) -> None:
@@ -356,7 +243,16 @@ class Raycaster:
         self.still_builds += 1
 
     # --------------------------------------------------------------------------- casting
-    def _colour(self, part, face, normals, directions, light=LIGHT_DIRECTION, up=WORLD_Z):
+    def _colour(
+        self,
+        part: np.ndarray,
+        face: np.ndarray,
+        normals: np.ndarray,
+        directions: np.ndarray,
+        light: np.ndarray = LIGHT_DIRECTION,
+        up: np.ndarray = WORLD_Z,
+    ) -> np.ndarray:
+        """Shaded colours (N, 3) uint8 of triangle `face` of part `part`, per hit."""
         base = self._face_rgb[self._face_offset[part] + face]
         return _shade(base, normals, directions, light, up)
 
