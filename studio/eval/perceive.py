@@ -63,11 +63,19 @@ def colour_close(
     """(N,) bool: rgb pixels (N, 3) whose chromaticity lies within `tolerance` of the colour's."""
     reference = np.asarray(PALETTE[colour])
     reference = reference / reference.sum()
-    values = pixels.astype(np.float64)
+    # A cheap necessary condition first (one channel within the tolerance, with slack for
+    # float32), the exact test in float64 on what passes: most pixels are far from the colour.
+    values32 = pixels.astype(np.float32)
+    total32 = values32.sum(-1)
+    k = int(np.argmax(reference))
+    gap_k = np.abs(values32[:, k] - np.float32(reference[k]) * total32)
+    maybe = np.flatnonzero((total32 > 59.5) & (gap_k <= np.float32(tolerance + 1e-3) * total32))
+    values = pixels[maybe].astype(np.float64)
     total = values.sum(-1, keepdims=True)
     gap = values / np.maximum(total, 1.0) - reference
-    close = np.einsum("ij,ij->i", gap, gap) < tolerance**2
-    return close & (total[:, 0] > 60)  # too dark to tell
+    close = np.zeros(len(pixels), dtype=bool)
+    close[maybe] = (np.einsum("ij,ij->i", gap, gap) < tolerance**2) & (total[:, 0] > 60)
+    return close  # (a total of 60 or less is too dark to tell)
 
 
 def colour_mask(rgb: np.ndarray, colour: str, tolerance: float = CHROMA_TOLERANCE) -> np.ndarray:

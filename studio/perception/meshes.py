@@ -121,7 +121,8 @@ def _part(shapes: list[tuple]) -> Part:
 
 
 def world_parts(world: World) -> tuple[list[tuple[int, int]], list[Part], list[tuple]]:
-    """Every (body, link) of the world with visible visual shapes: ids, parts and cache keys."""
+    """Every (body, link) of the world with visible visual shapes: ids, parts, and a key per part
+    of its geometry alone (not its colours), under which a scene of it may be kept."""
     c = world.client
     grouped: dict[tuple[int, int], list[tuple]] = {}
     for i in range(pb.getNumBodies(physicsClientId=c)):
@@ -135,5 +136,5 @@ def world_parts(world: World) -> tuple[list[tuple[int, int]], list[Part], list[t
                 continue
             grouped.setdefault((body, shape[1]), []).append(shape)
     ids = list(grouped)
-    keys = [tuple(_shape_key(s) for s in grouped[i]) for i in ids]
+    keys = [tuple(_shape_key(s)[:5] for s in grouped[i]) for i in ids]  # less the rgba
     return ids, [_part(grouped[i]) for i in ids], keys
