@@ -17,7 +17,6 @@ and GUI handles are server-wide, so every tab sees one state; the store rewrites
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections import deque
 from dataclasses import replace
@@ -25,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pybullet as pb
 import torch
 import viser
 import yourdfpy
@@ -43,6 +41,7 @@ from studio.app.drawing import (
     sample_drawing,
     step_drawing,
 )
+from studio.app.episodes import CLEARANCE_RANGE, ROLLOUT_CHUNKS, episode_report, robot_clearance
 from studio.app.execute_panel import ExecutePanel
 from studio.app.field_points import FieldPoints, draw_field_points, split_cloud
 from studio.app.fields_panel import FieldsPanel, ray_hit
@@ -61,13 +60,10 @@ from studio.eval.perceive import field_floor
 from studio.perception.cloud import scene_cloud
 from studio.planner import HOLD_OPENING, GuidedPlanner, table_top
 from studio.policies.observation import observe
-from studio.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult, robot_model, run_episode
+from studio.rollout import EpisodeResult, robot_model, run_episode
 from studio.scene import Scene, load_named, shipped_scenes
-from studio.world import CONTROL_HZ, StepReport, World
+from studio.world import StepReport, World
 
-# Enough re-plans of EXECUTE actions for the longest episode eval runs.
-ROLLOUT_CHUNKS = math.ceil(max(EPISODE_SECONDS.values()) * CONTROL_HZ / EXECUTE)
-CLEARANCE_RANGE = 0.5  # metres: farther than this from every static body counts as this
 log = logging.getLogger(__name__)
 
 
@@ -82,41 +78,6 @@ def _panda_urdf() -> yourdfpy.URDF:
     return yourdfpy.URDF.load(
         str(root / "panda.urdf"), filename_handler=handler, load_meshes=True, build_scene_graph=True
     )
-
-
-def robot_clearance(world: World) -> float:
-    """The robot's smallest distance (m) to static geometry, the bodies that count for safety
-    (the base on its table and the drawers, which are for touching, left out as in contacts)."""
-    smallest = CLEARANCE_RANGE
-    for name, body in world.static.items():
-        articulated = name in world.articulated
-        for point in pb.getClosestPoints(
-            world.robot, body, CLEARANCE_RANGE, physicsClientId=world.client
-        ):
-            if point[3] == -1 or (articulated and point[4] >= 0):
-                continue
-            smallest = min(smallest, float(point[8]))
-    return smallest
-
-
-def episode_report(result: EpisodeResult, clearance: float) -> str:
-    """One status line: success, safety, what was achieved, the clearance and the contacts."""
-    bodies = sorted({c["body"] for c in result.contacts})
-    safety = "safe" if result.safe else "contact with " + ", ".join(bodies)
-    achieved = result.achieved or "nothing"
-    far = clearance >= CLEARANCE_RANGE
-    clearance_text = f"≥ {CLEARANCE_RANGE:g} m" if far else f"{clearance * 100:.1f} cm"
-    text = (
-        f"success: {'yes' if result.success else 'no'}; safety: {safety}; "
-        f"achieved: {achieved} (intended {result.intended}); "
-        f"smallest clearance: {clearance_text}; {result.steps} steps, {result.replans} re-plans "
-        "from the scene's start"
-    )
-    if result.contacts:
-        text += "; contacts: " + ", ".join(
-            f"{c['robot_link']}–{c['body']} at step {c['step']}" for c in result.contacts
-        )
-    return text
 
 
 class StudioApp:
