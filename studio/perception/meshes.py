@@ -33,6 +33,10 @@ class Part:
     face_rgb: np.ndarray  # (F, 3) float32 0-255: the texel times the visual's rgba, as bytes
     corners: np.ndarray  # (8, 3) of its bounding box, link frame
     radius: float  # of a sphere about the link frame's origin holding every vertex
+    # Where TinyRenderer's normal is the direction from the shape's centre (its cylinders and
+    # spheres, built as convex hulls with normalised vertex positions as normals): that centre
+    # per triangle, link frame, NaN for the triangles with their own (flat) normal.
+    face_centre: np.ndarray  # (F, 3) float32
 
 
 def pose_matrix(position: tuple[float, ...], xyzw: tuple[float, ...]) -> np.ndarray:
@@ -77,8 +81,9 @@ def _mesh_file(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return _MESH_FILES[path]
 
 
-def _shape_mesh(shape: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One entry of pb.getVisualShapeData: vertices in its link's frame, faces, face colours."""
+def _shape_mesh(shape: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One entry of pb.getVisualShapeData: vertices in its link's frame, faces, face colours and
+    face centres (Part.face_centre)."""
     kind, dims, filename, position, xyzw, rgba = shape[2:8]
     if kind == pb.GEOM_MESH:
         vertices, faces, texel = _mesh_file(filename.decode())
@@ -89,7 +94,9 @@ def _shape_mesh(shape: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         texel = np.full((len(faces), 3), 255.0)
     T = pose_matrix(position, xyzw)
     face_rgb = np.floor(texel * np.asarray(rgba[:3]))  # a byte texel times a float, kept a byte
-    return vertices @ T[:3, :3].T + T[:3, 3], faces, face_rgb
+    round_ = kind in (pb.GEOM_CYLINDER, pb.GEOM_SPHERE)
+    centre = np.broadcast_to(T[:3, 3] if round_ else np.full(3, np.nan), (len(faces), 3))
+    return vertices @ T[:3, :3].T + T[:3, 3], faces, face_rgb, centre
 
 
 _PARTS: dict[tuple, Part] = {}  # by the visual shapes they are built from, across worlds
@@ -104,17 +111,18 @@ def _part(shapes: list[tuple]) -> Part:
     if key in _PARTS:
         return _PARTS[key]
     meshes = [_shape_mesh(s) for s in shapes]
-    offsets = np.cumsum([0] + [len(v) for v, _, _ in meshes[:-1]])
-    vertices = np.concatenate([v for v, _, _ in meshes]).astype(np.float32)
-    faces = np.concatenate([f + o for (_, f, _), o in zip(meshes, offsets, strict=True)])
+    offsets = np.cumsum([0] + [len(m[0]) for m in meshes[:-1]])
+    vertices = np.concatenate([m[0] for m in meshes]).astype(np.float32)
+    faces = np.concatenate([m[1] + o for m, o in zip(meshes, offsets, strict=True)])
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     unit_cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
     part = Part(
         vertices=vertices,
         faces=faces.astype(np.uint32),
-        face_rgb=np.concatenate([rgb for _, _, rgb in meshes]).astype(np.float32),
+        face_rgb=np.concatenate([m[2] for m in meshes]).astype(np.float32),
         corners=low + unit_cube * (high - low),
         radius=float(np.linalg.norm(vertices, axis=1).max()),
+        face_centre=np.concatenate([m[3] for m in meshes]).astype(np.float32),
     )
     _PARTS[key] = part
     return part

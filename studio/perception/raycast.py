@@ -94,24 +94,26 @@ def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", a, b) if b.ndim == 2 else a @ b
 
 
+def _facing(normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Triangle normals (N, 3), unit already (open3d normalises Embree's), turned to face the
+    eye whatever a mesh's winding (rays `directions` (N, 3) in the same frame)."""
+    return normals * np.where(_dots(normals, directions) > 0.0, -1.0, 1.0)[:, None]
+
+
 def _shade(
     face_rgb: np.ndarray,
     normals: np.ndarray,
-    directions: np.ndarray,
     light: np.ndarray = LIGHT_DIRECTION,
     up: np.ndarray = WORLD_Z,
 ) -> np.ndarray:
     """(N, 3) uint8: TinyRenderer's ambient + diffuse + specular on base colours (N, 3).
 
-    `normals` (N, 3) and ray `directions` (N, 3) in one frame, and in that frame the light
-    direction and world z, (3,) or one per ray (N, 3): a part's own frame saves rotating them.
+    `normals` (N, 3) unit, and in their frame the light direction and world z, (3,) or one per
+    ray (N, 3): a part's own frame saves rotating every normal out of it.
     """
-    n = normals  # unit already (Embree's geometric normals, normalised by open3d)
-    towards = np.where(_dots(n, directions) > 0.0, -1.0, 1.0)  # the side facing the eye
-    lambert = towards * _dots(n, light)
+    lambert = _dots(normals, light)
     # TinyRenderer's specular: the world z of the light's reflection about the normal
-    n_up = towards * _dots(n, up)
-    reflected_z = 2.0 * lambert * n_up - LIGHT_DIRECTION[2]
+    reflected_z = 2.0 * lambert * _dots(normals, up) - LIGHT_DIRECTION[2]
     shade = AMBIENT + DIFFUSE * np.maximum(lambert, 0.0)
     shade += SPECULAR * np.maximum(reflected_z, 0.0) ** SPECULAR_POWER
     return np.minimum(np.floor(face_rgb * shade[:, None]), 255.0).astype(np.uint8)
@@ -176,6 +178,7 @@ class Raycaster:
         counts = [len(p.faces) for p in self.parts]
         self._face_offset = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
         self._face_rgb = np.concatenate([p.face_rgb for p in self.parts])
+        self._face_centre = np.concatenate([p.face_centre for p in self.parts])
         self.signature = _signature(world)
         self._com_link: dict[int, np.ndarray] = {}  # each base's T_com_link
         for body in set(self.bodies.tolist()):
@@ -248,13 +251,33 @@ class Raycaster:
         part: np.ndarray,
         face: np.ndarray,
         normals: np.ndarray,
-        directions: np.ndarray,
         light: np.ndarray = LIGHT_DIRECTION,
         up: np.ndarray = WORLD_Z,
     ) -> np.ndarray:
         """Shaded colours (N, 3) uint8 of triangle `face` of part `part`, per hit."""
-        base = self._face_rgb[self._face_offset[part] + face]
-        return _shade(base, normals, directions, light, up)
+        return _shade(self._face_rgb[self._face_offset[part] + face], normals, light, up)
+
+    def _round_normals(
+        self, part: np.ndarray, face: np.ndarray, normals: np.ndarray, points: np.ndarray, poses
+    ) -> np.ndarray:
+        """`normals` (N, 3) with those of round shapes' triangles replaced, as TinyRenderer
+        has them, by the direction from the shape's centre to the hit `points` (N, 3). Normals
+        and points are in the world if `poses` (of the parts) are given, else in each part's
+        own frame."""
+        centre = self._face_centre[self._face_offset[part] + face]
+        round_ = np.flatnonzero(~np.isnan(centre[:, 0]))
+        if not len(round_):
+            return normals
+        normals = np.array(normals)
+        centre = centre[round_].astype(np.float64)
+        if poses is not None:
+            for index in np.unique(part[round_]):
+                mine = part[round_] == index
+                T = poses[index]
+                centre[mine] = centre[mine] @ T[:3, :3].T + T[:3, 3]
+        out = points[round_] - centre
+        normals[round_] = out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+        return normals
 
     def _hits(self, camera: Camera, t, part, rgb) -> _Hits:
         seen = part >= 0
@@ -283,8 +306,12 @@ class Raycaster:
                 t[seen] = hit_t[seen]
                 part[seen] = self._still_parts[geometry[seen].astype(np.int64)]
                 faces = result["primitive_ids"].numpy()[seen].astype(np.int64)
-                normals = result["primitive_normals"].numpy()[seen]
-                rgb[seen] = self._colour(part[seen], faces, normals, rays.directions[seen])
+                directions = rays.directions[seen]
+                normals = _facing(result["primitive_normals"].numpy()[seen], directions)
+                points = rays.origins[seen] + hit_t[seen, None] * directions
+                poses = self._still_poses
+                normals = self._round_normals(part[seen], faces, normals, points, poses)
+                rgb[seen] = self._colour(part[seen], faces, normals)
             self._still_hits[camera] = self._hits(camera, t, part, rgb)
         return self._still_hits[camera]
 
@@ -402,8 +429,10 @@ class Raycaster:
         light, up = (LIGHT_DIRECTION.astype(np.float32) @ rotations)[owner], rotations[owner, 2]
         part = np.asarray(self.moving, dtype=np.int32)[owner]
         faces = result["primitive_ids"].numpy()[index].astype(np.int64)
-        normals = result["primitive_normals"].numpy()[index]
-        rgb = self._colour(part, faces, normals, local[index, 3:], light, up)
+        normals = _facing(result["primitive_normals"].numpy()[index], local[index, 3:])
+        points = local[index, :3] + hit_t[index, None] * local[index, 3:] - self._offsets[owner]
+        normals = self._round_normals(part, faces, normals, points, None)
+        rgb = self._colour(part, faces, normals, light, up)
         return pixels[index], hit_t[index], part, rgb
 
     # --------------------------------------------------------------------------- render

@@ -107,6 +107,10 @@ def test_segmentation_gives_body_and_link_ids_as_tinyrenderer(tabletop: World) -
         for obj in tabletop.scene.objects:
             u, v = project(frame.K, frame.T_world_camera, np.asarray(obj.position))
             assert frame.body_id[round(v), round(u)] == tabletop.bodies[obj.name]
+            # TinyRenderer's shading: flat for boxes, from the centre for the cylinder post
+            both = (frame.body_id == tabletop.bodies[obj.name]) & (other.body_id == frame.body_id)
+            gap = np.abs(frame.rgb[both].astype(int) - other.rgb[both]).mean(axis=0)
+            assert np.all(gap < 1.0), (frame.name, obj.name, gap)
 
 
 def _nearest(a: np.ndarray, b: np.ndarray) -> np.ndarray:
