@@ -258,12 +258,18 @@ class Raycaster:
         return _shade(self._face_rgb[self._face_offset[part] + face], normals, light, up)
 
     def _round_normals(
-        self, part: np.ndarray, face: np.ndarray, normals: np.ndarray, points: np.ndarray, poses
+        self,
+        part: np.ndarray,
+        face: np.ndarray,
+        normals: np.ndarray,
+        rays: np.ndarray,
+        t: np.ndarray,
+        poses: dict[int, np.ndarray] | None,
     ) -> np.ndarray:
         """`normals` (N, 3) with those of round shapes' triangles replaced, as TinyRenderer
-        has them, by the direction from the shape's centre to the hit `points` (N, 3). Normals
-        and points are in the world if `poses` (of the parts) are given, else in each part's
-        own frame."""
+        has them, by the direction from the shape's centre to the hit, origin + t direction of
+        `rays` (N, 6). Rays and normals are in the world if `poses` (of the parts) are given,
+        else in each part's own frame."""
         centre = self._face_centre[self._face_offset[part] + face]
         round_ = np.flatnonzero(~np.isnan(centre[:, 0]))
         if not len(round_):
@@ -275,7 +281,7 @@ class Raycaster:
                 mine = part[round_] == index
                 T = poses[index]
                 centre[mine] = centre[mine] @ T[:3, :3].T + T[:3, 3]
-        out = points[round_] - centre
+        out = rays[round_, :3] + t[round_, None] * rays[round_, 3:] - centre
         normals[round_] = out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
         return normals
 
@@ -306,11 +312,10 @@ class Raycaster:
                 t[seen] = hit_t[seen]
                 part[seen] = self._still_parts[geometry[seen].astype(np.int64)]
                 faces = result["primitive_ids"].numpy()[seen].astype(np.int64)
-                directions = rays.directions[seen]
-                normals = _facing(result["primitive_normals"].numpy()[seen], directions)
-                points = rays.origins[seen] + hit_t[seen, None] * directions
+                cast = np.hstack([rays.origins, rays.directions])[seen]
+                normals = _facing(result["primitive_normals"].numpy()[seen], cast[:, 3:])
                 poses = self._still_poses
-                normals = self._round_normals(part[seen], faces, normals, points, poses)
+                normals = self._round_normals(part[seen], faces, normals, cast, t[seen], poses)
                 rgb[seen] = self._colour(part[seen], faces, normals)
             self._still_hits[camera] = self._hits(camera, t, part, rgb)
         return self._still_hits[camera]
@@ -429,9 +434,10 @@ class Raycaster:
         light, up = (LIGHT_DIRECTION.astype(np.float32) @ rotations)[owner], rotations[owner, 2]
         part = np.asarray(self.moving, dtype=np.int32)[owner]
         faces = result["primitive_ids"].numpy()[index].astype(np.int64)
-        normals = _facing(result["primitive_normals"].numpy()[index], local[index, 3:])
-        points = local[index, :3] + hit_t[index, None] * local[index, 3:] - self._offsets[owner]
-        normals = self._round_normals(part, faces, normals, points, None)
+        cast = local[index]
+        cast[:, :3] -= self._offsets[owner]  # from the part's shifted place to its own frame
+        normals = _facing(result["primitive_normals"].numpy()[index], cast[:, 3:])
+        normals = self._round_normals(part, faces, normals, cast, hit_t[index], None)
         rgb = self._colour(part, faces, normals, light, up)
         return pixels[index], hit_t[index], part, rgb
 
