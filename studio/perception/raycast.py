@@ -162,7 +162,7 @@ def camera_rays(camera: Camera) -> _Rays:
 
 
 class Raycaster:
-    """A world's visual geometry, built once; `render` poses it and casts one camera's rays.
+    """A world's visual geometry, built once; `render_cameras` poses it and casts the rays.
 
     The parts that move are cast together in one scene built once: each in its own link frame,
     shifted to its own place SPACING metres from the others, so that a ray moved into one part's
@@ -238,7 +238,8 @@ class Raycaster:
                 return
             self.moving = sorted({*self.moving, *moved})
             self._build_moving()
-        still = [i for i in range(len(self.parts)) if i not in set(self.moving)]
+        moving = set(self.moving)
+        still = [i for i in range(len(self.parts)) if i not in moving]
         self._still_scene = _scene([self.parts[i] for i in still], [poses[i] for i in still])
         self._still_poses = {i: poses[i].copy() for i in still}
         self._still_parts = np.array(still, dtype=np.int32)
