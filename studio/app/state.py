@@ -102,7 +102,9 @@ class Session:
     support: tuple[SupportTerm, ...] = DEFAULT_SUPPORT
     neutral: NeutralConfig = DEFAULT_NEUTRAL
     freeze: FreezeConfig | None = None
-    sampler: SamplerSettings = SamplerSettings()  # init_steps, clip scope and placement
+    # init_steps, clip scope and placement (the knobs own steps, candidates and the clip: the
+    # default copies the knob's clip so that a saved and reloaded default session is unchanged)
+    sampler: SamplerSettings = SamplerSettings(clip=Knobs().clip)
 
     def guidance_config(self) -> GuidanceConfig:
         k = self.knobs

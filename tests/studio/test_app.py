@@ -336,6 +336,9 @@ def test_barrier_shell_lies_at_distance_d_from_the_cloud(app):
 def test_command_line_scene_overrides_the_saved_one(app):
     from studio.app.app import StudioApp
 
+    if not app.session.repellers:  # a saved field the restart must keep, whatever ran before
+        app.fields.add_repeller((0.4, -0.2, 0.35), 0.04)
+    assert app.worker.wait_idle(120)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         with pytest.raises(ValueError, match="no scene"):
@@ -345,7 +348,7 @@ def test_command_line_scene_overrides_the_saved_one(app):
             assert again.worker.wait_idle(120)
             assert again.session.scene == "single_pick"
             assert again.world.scene.name == "single_pick"
-            assert app.session.repellers  # (added above) so that keeping them says something
+            assert app.session.repellers  # so that keeping them says something
             assert replace(again.session, scene=app.session.scene) == app.session  # the rest kept
         finally:
             again.close()
