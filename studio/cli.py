@@ -158,9 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--styles",
         action=argparse.BooleanOptionalAction,
-        default=True,
+        default=False,
         help="draw an approach style per demonstration (studio.expert.draw_style: transit "
-        "height, via point, speed, hover, grasp face, drawer); --no-styles: one approach per task",
+        "height, via point, speed, hover, grasp face, drawer); off, the bundled checkpoint's "
+        "data: one approach per task",
     )
     train.set_defaults(run=_train)
 

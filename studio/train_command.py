@@ -22,7 +22,7 @@ def main(
     workers: int,
     overwrite: bool,
     architecture: Architecture = "mlp",
-    styles: bool = True,
+    styles: bool = False,
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name

@@ -201,3 +201,34 @@ def test_capture_writes_a_cloud_and_refuses_to_overwrite(tmp_path: Path) -> None
     assert out.read_bytes() == before
     bad = omniguide("capture", "--scene", "no_such_scene", "--out", str(tmp_path / "x.ply"))
     assert bad.returncode != 0 and "no_such_scene" in bad.stderr
+
+
+def test_train_defaults_to_the_bundled_checkpoints_data() -> None:
+    from studio.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["train"]).styles is False  # the bundled checkpoint was not trained on styles
+    assert parse(["train", "--styles"]).styles is True
+    assert parse(["train", "--iterations", "7"]).iterations == 7
+
+
+def test_train_writes_a_loadable_checkpoint_that_records_its_data(tmp_path: Path) -> None:
+    """A tiny real run (one demonstration per scene, 100 iterations): the checkpoint loads, samples
+    finite chunks and names the demonstrations it came from."""
+    import torch
+
+    from studio.policies.checkpoint import checkpoint_meta, load_policy
+
+    out = tmp_path / "policy.pt"
+    args = ["train", "--out", str(out), "--scale", "0.001", "--iterations", "100"]
+    command = [sys.executable, "-m", "studio.cli", *args, "--workers", "1", "--styles"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    meta = checkpoint_meta(out)
+    assert meta["styles"] is True
+    assert meta["mix"] == {"single_pick": 1, "multi_choice": 1, "drawer": 1}
+    assert meta["iterations"] == 100 and meta["chunks"] > 0
+    policy = load_policy(out)
+    observation = torch.zeros(1, policy.observation_mean.shape[0])
+    chunk = policy.network(torch.zeros(1, 16, 8), torch.zeros(1), observation)
+    assert torch.isfinite(chunk).all()
