@@ -105,6 +105,9 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
         page = browser.new_page(viewport={"width": 1400, "height": 900}, accept_downloads=True)
+        # Software WebGL on 2 busy cores can take a while per frame: wait longer than Playwright's
+        # 30 s for each element (the checks themselves are unchanged).
+        page.set_default_timeout(120_000)
         page.goto(url)
         _wait(lambda: len(app.server.get_clients()) > 0, what="the page to connect")
         page.get_by_text("Connected").wait_for(timeout=60_000)
@@ -163,6 +166,7 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         )
 
         other = browser.new_page(viewport={"width": 1400, "height": 900})
+        other.set_default_timeout(120_000)
         other.goto(url)
         other.get_by_text("Connected").wait_for(timeout=120_000)
         assert shown_weight(other) == pytest.approx(app.session.knobs.collision_weight)
