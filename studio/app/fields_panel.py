@@ -97,9 +97,7 @@ class FieldsPanel:
             name = self._unique(session, "attractor")
             attractors = (*session.attractors, Attractor(name, _vec3(position), sigma))
         self.store.update(attractors=attractors)
-        self.sync()
-        self.field_dropdown.value = name  # the σ slider edits the new field
-        self.select_field()
+        self._select_new(name)
         return name
 
     def add_repeller(self, centre: tuple[float, float, float], radius: float) -> str:
@@ -108,10 +106,14 @@ class FieldsPanel:
             name = self._unique(session, "repeller")
             repellers = (*session.repellers, RepellerConfig(name, _vec3(centre), radius))
         self.store.update(repellers=repellers)
-        self.sync()
-        self.field_dropdown.value = name  # the radius slider edits the new field
-        self.select_field()
+        self._select_new(name)
         return name
+
+    def _select_new(self, name: str) -> None:
+        """Shows a field just added, selected, so the size slider (σ or radius) edits it."""
+        self.sync()
+        self.field_dropdown.value = name
+        self.select_field()
 
     def move_field(self, name: str, position: tuple[float, float, float]) -> None:
         p = _vec3(position)

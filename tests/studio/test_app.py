@@ -6,13 +6,13 @@ import json
 import logging
 import threading
 import time
-from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import viser
+from studio_fixtures import running_studio
 
 from energies.config import ConfigError, load
 from studio.app.clouds import MAX_POINTS, load_cloud_bytes, prepare_cloud
@@ -152,16 +152,11 @@ def test_policy_from_a_factory_and_bad_specs():
 # ----------------------------------------------------------------------------- the app
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    from studio.app.app import StudioApp
     from studio.policies.checkpoint import load_policy
 
     folder = tmp_path_factory.mktemp("studio")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    studio = StudioApp(server, load_policy(), session_path=folder / "session.json")
-    assert studio.worker.wait_idle(120)
-    yield studio
-    studio.close()
-    server.stop()
+    with running_studio(load_policy(), folder / "session.json") as studio:
+        yield studio
 
 
 def test_attractor_arrows_point_at_the_attractor(app):
@@ -362,23 +357,6 @@ CONFIGS = sorted(
 )
 
 
-@contextmanager
-def _studio(policy, session_path, **options):
-    """A second studio on its own server, closed afterwards."""
-    from studio.app.app import StudioApp
-
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        studio = StudioApp(server, policy, session_path=session_path, **options)
-        try:
-            assert studio.worker.wait_idle(120)
-            yield studio
-        finally:
-            studio.close()
-    finally:
-        server.stop()
-
-
 class _BreakingPolicy:
     """The bundled policy until `broken` is set; then it raises, as a remote VLA can."""
 
@@ -397,14 +375,14 @@ class _BreakingPolicy:
 def test_every_shipped_config_fits_the_sliders_and_survives_a_restart(app, tmp_path):
     assert len(CONFIGS) >= 4
     session_path = tmp_path / "session.json"
-    with _studio(app.policy, session_path) as first:
+    with running_studio(app.policy, session_path) as first:
         for path in CONFIGS:
             assert first.config.import_config_text(path.read_text(), path.name), first.report
         collision = CONFIGS[[p.name for p in CONFIGS].index("collision.json")]
         assert first.config.import_config_text(collision.read_text(), collision.name)
         shipped = load(collision)
         assert first.session.guidance_config() == shipped  # support, groups, zones kept too
-    with _studio(app.policy, session_path) as again:  # it used to refuse to start (α = 60)
+    with running_studio(app.policy, session_path) as again:  # it used to refuse to start (α = 60)
         assert again.session.guidance_config() == shipped
         assert again.guidance.sliders["clip"].value == shipped.sampler.clip
         assert again.guidance.sliders["clip"].max >= 60.0
@@ -443,7 +421,7 @@ def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(app, tmp_pat
     )
     path = tmp_path / "session.json"
     path.write_text(json.dumps(session.to_json()))
-    with caplog.at_level(logging.WARNING), _studio(app.policy, path) as studio:
+    with caplog.at_level(logging.WARNING), running_studio(app.policy, path) as studio:
         assert studio.session.knobs.clip == 100.0 and studio.guidance.sliders["clip"].value == 100.0
         assert studio.session.knobs.steps == 30 and studio.guidance.sliders["steps"].value == 30
         assert studio.session.samples == 16 and studio.guidance.samples_slider.value == 16
@@ -460,13 +438,13 @@ def test_a_corrupt_session_file_is_set_aside_and_the_studio_starts_fresh(app, tm
     path = tmp_path / "session.json"
     corrupt = b'\xff\xfe{"format": "omniguide.studio_session", trunc'
     path.write_bytes(corrupt)
-    with caplog.at_level(logging.WARNING), _studio(app.policy, path) as studio:
+    with caplog.at_level(logging.WARNING), running_studio(app.policy, path) as studio:
         assert studio.session == Session()
         kept = list(tmp_path.glob("session.json.bad-*"))
         assert len(kept) == 1 and kept[0].read_bytes() == corrupt  # never deleted
     assert any("set aside" in r.getMessage() for r in caplog.records)
     path.write_text('{"format": "omniguide.studio_session", "version": 1}')  # valid JSON, bad
-    with _studio(app.policy, path) as studio:
+    with running_studio(app.policy, path) as studio:
         assert studio.session == Session()
     assert len(list(tmp_path.glob("session.json.bad-*"))) == 2
 

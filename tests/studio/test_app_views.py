@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 import torch
-import viser
+from studio_fixtures import running_studio
 
 from studio.app.views import (
     arrow_points,
@@ -23,16 +23,11 @@ from studio.app.views_panel import CANDIDATES, SLICE, SPHERES, SPHERES_AT, TOTAL
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    from studio.app.app import StudioApp
     from studio.policies.checkpoint import load_policy
 
     folder = tmp_path_factory.mktemp("studio-views")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    studio = StudioApp(server, load_policy(), session_path=folder / "session.json")
-    assert studio.worker.wait_idle(120)
-    yield studio
-    studio.close()
-    server.stop()
+    with running_studio(load_policy(), folder / "session.json") as studio:
+        yield studio
 
 
 def _until(condition: Callable[[], object], timeout: float = 10.0) -> None:

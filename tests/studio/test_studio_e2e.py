@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import viser
+from studio_fixtures import running_studio
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's; never `playwright install`
 FLAGS = [
@@ -87,15 +87,10 @@ def _wait(predicate, timeout: float = 60.0, what: str = "") -> None:
 
 @pytest.fixture()
 def studio(tmp_path):
-    from studio.app.app import StudioApp
     from studio.policies.checkpoint import load_policy
 
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    app = StudioApp(server, load_policy(), session_path=tmp_path / "session.json")
-    assert app.worker.wait_idle(120)
-    yield app, f"http://127.0.0.1:{server.get_port()}"
-    app.close()
-    server.stop()
+    with running_studio(load_policy(), tmp_path / "session.json") as app:
+        yield app, f"http://127.0.0.1:{app.server.get_port()}"
 
 
 def test_studio_in_a_real_browser(chromium, studio, tmp_path):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import viser
+from studio_fixtures import running_studio
 
 import studio as studio_package
 from energies.config import FreezeConfig, NeutralConfig, SupportTerm, load
@@ -23,19 +23,14 @@ CONFIG = Path(studio_package.__file__).parent / "eval" / "configs" / "collision.
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    from studio.app.app import StudioApp
     from studio.policies.checkpoint import load_policy
 
     folder = tmp_path_factory.mktemp("rollout")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    studio = StudioApp(server, load_policy(), scene="single_pick", session_path=folder / "s.json")
-    studio.animation_delay = 0.0
-    assert studio.worker.wait_idle(120)
-    assert studio.config.import_config_text(CONFIG.read_text(), CONFIG.name), studio.report
-    assert studio.worker.wait_idle(60)
-    yield studio
-    studio.close()
-    server.stop()
+    with running_studio(load_policy(), folder / "s.json", scene="single_pick") as studio:
+        studio.animation_delay = 0.0
+        assert studio.config.import_config_text(CONFIG.read_text(), CONFIG.name), studio.report
+        assert studio.worker.wait_idle(60)
+        yield studio
 
 
 def _eval_episode(policy, scene: str, scene_seed: int, seed: int):

@@ -1,0 +1,28 @@
+"""A studio on its own viser server, for the studio's tests (imported by name, as flow_fixtures)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import viser
+
+
+@contextmanager
+def running_studio(policy: Any, session_path: Path, **options: Any) -> Iterator[Any]:
+    """A StudioApp on a fresh local server, its first preview done; closed, then the server
+    stopped, afterwards."""
+    from studio.app.app import StudioApp
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        studio = StudioApp(server, policy, session_path=session_path, **options)
+        try:
+            assert studio.worker.wait_idle(120)
+            yield studio
+        finally:
+            studio.close()
+    finally:
+        server.stop()
