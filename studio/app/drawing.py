@@ -158,21 +158,13 @@ def preview_drawing(
     )
 
 
-@dataclass(frozen=True)
-class PathLines:
-    paths: dict[str, tuple[np.ndarray, Colour]]  # name -> ((M, 2, 3) segments, colour)
-    live: np.ndarray | None  # the segments of the path being recorded or drawn, if any
-
-
-def path_lines(session: Session, live: np.ndarray | None = None) -> PathLines:
-    """The session's wrist paths as segments, the active one in its own colour, and `live`
-    (N, 3), the path being made, when it has two points or more."""
-    paths = {
+def path_lines(session: Session) -> dict[str, tuple[np.ndarray, Colour]]:
+    """The session's wrist paths: name -> ((M, 2, 3) segments, colour), the active one in its
+    own colour. (The path being recorded or drawn is studio.app.live_line's.)"""
+    return {
         name: (
             segments(np.array(track.positions)[None]),
             ACTIVE_PATH_COLOUR if name == session.active_path else PATH_COLOUR,
         )
         for name, track in session.paths.items()
     }
-    shown = segments(live[None]) if live is not None and len(live) > 1 else None
-    return PathLines(paths, shown)

@@ -22,6 +22,7 @@ from energies.config import ConfigError
 from studio import paths as data_paths
 from studio.app.drawing import path_lines
 from studio.app.hooks import Notify, Submit
+from studio.app.live_line import LiveLine
 from studio.app.ranges import DRAW_HEIGHT
 from studio.app.state import Session, WristTrack
 from studio.app.store import SessionStore
@@ -57,6 +58,7 @@ class PathsPanel:
         self.drawing: list[np.ndarray] | None = None  # the clicked points
         self.wrist_gizmo: viser.TransformControlsHandle | None = None  # while recording
         self._drawn: set[str] = set()  # the paths on screen
+        self.live = LiveLine(scene, LIVE)  # the path being recorded or drawn, sent in pieces
         with gui.add_folder("Wrist path"):
             self.record_button = gui.add_button(RECORD_LABEL)
             self.draw_button = gui.add_button(DRAW_LABEL)
@@ -105,10 +107,10 @@ class PathsPanel:
             start = time.perf_counter()
 
             def sample_gizmo() -> None:
-                while self.recording is not None:
-                    self.recording.append((time.perf_counter() - start, np.array(gizmo.position)))
-                    if len(self.recording) > 1:
-                        self.draw(live=np.array([p for _, p in self.recording]))
+                while (recording := self.recording) is not None:
+                    position = np.array(gizmo.position)
+                    recording.append((time.perf_counter() - start, position))
+                    self.live.add(position)
                     time.sleep(1.0 / RECORD_HZ)
 
             threading.Thread(target=sample_gizmo, daemon=True).start()
@@ -116,6 +118,7 @@ class PathsPanel:
         samples, self.recording = self.recording, None
         self.record_button.label = RECORD_LABEL
         self.scene.remove_by_name("/wrist")
+        self.live.clear()
         self._finish_recording(samples)
 
     def _finish_recording(self, samples: list[tuple[float, np.ndarray]]) -> None:
@@ -141,6 +144,7 @@ class PathsPanel:
             return
         points, self.drawing = self.drawing, None
         self.draw_button.label = DRAW_LABEL
+        self.live.clear()
         if len(points) < 2:
             self.notify("Path not kept", "click at least 2 points to draw a path", error=True)
             self.draw()
@@ -160,7 +164,7 @@ class PathsPanel:
             return None  # the plane lies behind the camera
         point = origin + along * direction
         self.drawing.append(point)
-        self.draw(live=np.array(self.drawing))
+        self.live.add(point)
         return point
 
     # ------------------------------------------------------------------------- edits
@@ -291,15 +295,11 @@ class PathsPanel:
             self.path_dropdown.value = active
         self.recording_dropdown.options = (NONE, *self.recording_names())
 
-    def draw(self, live: np.ndarray | None = None) -> None:
-        """The session's paths (the active one blue), and `live` (N, 3): the one being made."""
-        lines = path_lines(self.store.session, live)
-        for name, (segments, colour) in lines.paths.items():
+    def draw(self) -> None:
+        """The session's paths, the active one blue (the one being made is self.live's)."""
+        lines = path_lines(self.store.session)
+        for name, (segments, colour) in lines.items():
             self.scene.add_line_segments(f"/paths/{name}", segments, colour, thickness=0.004)
-        for name in self._drawn - set(lines.paths):
+        for name in self._drawn - set(lines):
             self.scene.remove_by_name(f"/paths/{name}")
-        self._drawn = set(lines.paths)
-        if lines.live is not None:
-            self.scene.add_line_segments(LIVE, lines.live, (250, 120, 200), thickness=0.005)
-        else:
-            self.scene.remove_by_name(LIVE)
+        self._drawn = set(lines)

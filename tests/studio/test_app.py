@@ -214,7 +214,9 @@ def test_recorded_wrist_path_has_timestamps(app):
     for k in range(8):  # drag the wrist gizmo, as a person would in the browser
         app.paths.wrist_gizmo.position = (0.4 + 0.02 * k, 0.0, 0.4 - 0.01 * k)
         time.sleep(0.12)
+    assert app.server.scene.get_handle_by_name("/paths/_live/0") is not None  # drawn as it grows
     app.paths.toggle_record()
+    assert app.server.scene.get_handle_by_name("/paths/_live/0") is None
     assert app.worker.wait_idle(60)
     track = app.session.paths[app.session.active_path]
     assert 6 <= len(track.positions) <= 9  # standing still between moves is dropped

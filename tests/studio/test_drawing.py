@@ -153,7 +153,7 @@ def test_the_whole_drawing_and_its_energy_line():
     assert energy_text(empty).endswith(": none")
 
 
-def test_path_lines_colour_the_active_path_and_draw_the_live_one_from_two_points():
+def test_path_lines_colour_the_active_path():
     session = Session(
         paths={
             "p": WristTrack(((0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.2, 0.1, 0.0))),
@@ -162,17 +162,12 @@ def test_path_lines_colour_the_active_path_and_draw_the_live_one_from_two_points
         active_path="q",
     )
     lines = path_lines(session)
-    segments, colour = lines.paths["p"]
-    assert colour == PATH_COLOUR and lines.paths["q"][1] == ACTIVE_PATH_COLOUR
+    segments, colour = lines["p"]
+    assert colour == PATH_COLOUR and lines["q"][1] == ACTIVE_PATH_COLOUR
     np.testing.assert_array_equal(
         segments, [[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]], [[0.1, 0.0, 0.0], [0.2, 0.1, 0.0]]]
     )
-    assert lines.live is None
-    assert path_lines(session, np.zeros((1, 3))).live is None  # one point is no line yet
-    live = path_lines(session, np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]])).live
-    assert live is not None
-    np.testing.assert_array_equal(live, [[[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]]])
-    assert path_lines(Session()).paths == {}
+    assert path_lines(Session()) == {}
 
 
 def test_a_step_before_the_first_is_the_first():
