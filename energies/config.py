@@ -39,19 +39,19 @@ refuses to replace an existing file unless told to; load(save(c)) == c exactly.
 from __future__ import annotations
 
 import json
-import math
 import os
-from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import torch
+from annotated_types import MinLen
 
 from energies.field import DistanceField, SphereRepeller, UnionField, VoxelDistanceField
 from energies.files import write_atomically
 from energies.guidance import Guidance, Term
 from energies.robot import read_collision_spheres
-from energies.sampler import CLIP_PLACEMENTS, CLIP_SCOPES, SamplerSettings
+from energies.sampler import SamplerSettings
 from energies.terms import (
     GROUP_NAMES,
     ApproachOrientationEnergy,
@@ -62,104 +62,175 @@ from energies.terms import (
     PlaneField,
     per_sphere,
 )
-from energies.terms.attractor import Waypoints
-from energies.terms.demo_path import ALIGNMENTS, Alignment
+from energies.terms.demo_path import Alignment
+from energies.validation import (
+    AtLeastOne,
+    Count,
+    FieldError,
+    Form,
+    Keyed,
+    NonNegative,
+    Number,
+    OneOf,
+    Positive,
+    ReadAs,
+    Tagged,
+    Text,
+    Vec3,
+    dump,
+    envelope,
+    fields_of,
+    read,
+    read_envelope,
+    read_json_file,
+    strict_copy,
+)
 from energies.validation import ConfigError as ConfigError  # re-exported: what load raises
-from energies.validation import JsonReader, Vec3, read_json_file
 
 FORMAT = "omniguide.guidance"
 VERSION = 2
 READABLE_VERSIONS = (1, 2)
 
+# The file's schema is the dataclasses below: their annotations are what `load` checks, their
+# check() methods what a type cannot say; `to_json` writes through the same annotations.
+
+# SamplerSettings (energies.sampler) knows nothing of files: it reads with its own fields and
+# defaults, strictly typed, and these ranges (those its __post_init__ enforces).
+SamplerFile = strict_copy(
+    SamplerSettings,
+    "SamplerFile",
+    steps=AtLeastOne,
+    init_candidates=AtLeastOne,
+    init_steps=AtLeastOne,
+    clip=Positive,
+)
+WaypointsField = Annotated[
+    Literal["all", "last"] | AtLeastOne,
+    Form('"all", "last" or an integer k >= 1 (the first k)'),
+]
+
 
 @dataclass(frozen=True)
 class FieldConfig:
-    voxel_size: float = 0.02
+    voxel_size: Positive = 0.02
     lower: Vec3 = (-0.6, -0.6, 0.0)
     upper: Vec3 = (0.6, 0.6, 1.0)
     gradient: Literal["smooth", "exact"] = "smooth"
+
+    def check(self) -> None:
+        if not all(u > lo for lo, u in zip(self.lower, self.upper, strict=True)):
+            where = f"must exceed field.lower {list(self.lower)} on every axis"
+            raise FieldError("upper", where, list(self.upper))
 
 
 @dataclass(frozen=True)
 class NeutralConfig:
     """Cloud points that never repel (metres); 0 turns a zone off."""
 
-    gripper_open: float = 0.0  # around the end effector while the gripper is open
-    gripper_closed: float = 0.0  # ... and while it is closed (holding)
-    target_border: float = 0.0  # around the perceived target's box
+    gripper_open: NonNegative = 0.0  # around the end effector while the gripper is open
+    gripper_closed: NonNegative = 0.0  # ... and while it is closed (holding)
+    target_border: NonNegative = 0.0  # around the perceived target's box
 
 
 @dataclass(frozen=True)
 class FreezeConfig:
     """Guidance off within `enter` metres of the target, on again beyond `exit` (hysteresis)."""
 
-    enter: float = 0.10
-    exit: float = 0.15
+    enter: Positive = 0.10
+    exit: Positive = 0.15
+
+    def check(self) -> None:
+        if self.exit < self.enter:
+            raise FieldError("exit", f"must be >= freeze.enter ({self.enter})", self.exit)
 
 
 @dataclass(frozen=True)
 class GroupConfig:
-    name: str  # one of energies.terms.GROUP_NAMES
-    barrier: float
-    weight: float = 1.0
+    name: Annotated[
+        str,
+        OneOf(GROUP_NAMES),
+        Form(f"a sphere group, one of {{{', '.join(GROUP_NAMES)}}}"),
+    ]
+    barrier: Positive
+    weight: NonNegative = 1.0
+
+
+# In the file, groups are an object keyed by group name: {"fingers": {"barrier": 0.05}, ...}
+Groups = Annotated[
+    tuple[GroupConfig, ...],
+    Keyed("name"),
+    Form(f"an object keyed by sphere group ({', '.join(GROUP_NAMES)})"),
+]
 
 
 @dataclass(frozen=True)
 class RepellerConfig:
-    name: str
+    name: Text
     centre: Vec3
-    radius: float
+    radius: NonNegative
 
 
 @dataclass(frozen=True)
 class CollisionTerm:
-    name: str = "collision"
-    weight: float = 0.02
-    barrier: float = 0.15
-    groups: tuple[GroupConfig, ...] = ()
+    name: Text = "collision"
+    weight: NonNegative = 0.02
+    barrier: Positive = 0.15
+    groups: Groups = ()
     kind: Literal["collision"] = "collision"
 
 
 @dataclass(frozen=True)
 class SupportTerm:
-    name: str = "support"
-    weight: float = 1.0
-    height: float | None = None  # the support plane's z; None: the scene's table top
-    barrier: float = 0.05
-    groups: tuple[GroupConfig, ...] = ()
+    name: Text = "support"
+    weight: NonNegative = 1.0
+    height: Number | None = None  # the support plane's z; None: the scene's table top
+    barrier: Positive = 0.05
+    groups: Groups = ()
     kind: Literal["support"] = "support"
 
 
 @dataclass(frozen=True)
 class AttractorTerm:
     target: Vec3
-    name: str = "attractor"
-    weight: float = 5.0
-    sigma: float = 0.1
-    waypoints: Waypoints = "all"
+    name: Text = "attractor"
+    weight: NonNegative = 5.0
+    sigma: Positive = 0.1
+    waypoints: WaypointsField = "all"
     kind: Literal["attractor"] = "attractor"
 
 
 @dataclass(frozen=True)
 class OrientationTerm:
     target: Vec3
-    name: str = "orientation"
-    weight: float = 0.1
-    waypoints: Waypoints = "last"
+    name: Text = "orientation"
+    weight: NonNegative = 0.1
+    waypoints: WaypointsField = "last"
     kind: Literal["orientation"] = "orientation"
 
 
 @dataclass(frozen=True)
 class DemoPathTerm:
-    path: tuple[Vec3, ...]
-    name: str = "demo"
-    weight: float = 1.0
-    sigma: float = 0.05
-    progress: int = 0
-    timestamps: tuple[float, ...] | None = None
-    window: float | None = None  # metres; see DemoPathEnergy
+    path: Annotated[tuple[Vec3, ...], MinLen(1), Form("a non-empty list of [x, y, z] points")]
+    name: Text = "demo"
+    weight: NonNegative = 1.0
+    sigma: Positive = 0.05
+    progress: Count = 0
+    timestamps: tuple[Number, ...] | None = None
+    window: Positive | None = None  # metres; see DemoPathEnergy
     alignment: Alignment = "paper"
     kind: Literal["demo_path"] = "demo_path"
+
+    def check(self) -> None:
+        stamps = self.timestamps
+        if stamps is not None and (
+            len(stamps) != len(self.path)
+            or any(b < a for a, b in zip(stamps, stamps[1:], strict=False))
+        ):
+            form = f"must be null or {len(self.path)} non-decreasing seconds"
+            raise FieldError("timestamps", form, list(stamps))
+        if self.progress > len(self.path):
+            form = f"must be at most the path length {len(self.path)}"
+            raise FieldError("progress", form, self.progress)
 
 
 TermConfig = CollisionTerm | SupportTerm | AttractorTerm | OrientationTerm | DemoPathTerm
@@ -168,245 +239,64 @@ TERM_KINDS = ("collision", "support", "attractor", "orientation", "demo_path")
 
 @dataclass(frozen=True)
 class GuidanceConfig:
-    terms: tuple[TermConfig, ...] = ()
-    sampler: SamplerSettings = field(default_factory=SamplerSettings)
+    terms: tuple[Annotated[TermConfig, Tagged], ...] = ()
+    sampler: Annotated[SamplerSettings, ReadAs(SamplerFile)] = field(
+        default_factory=SamplerSettings
+    )
     field: FieldConfig = field(default_factory=FieldConfig)
     repellers: tuple[RepellerConfig, ...] = ()
-    seed: int = 0
+    seed: Count = 0
     neutral: NeutralConfig = NeutralConfig()
     freeze: FreezeConfig | None = None
 
+    def check(self) -> None:
+        for what, items in (("terms", self.terms), ("repellers", self.repellers)):
+            names = [item.name for item in items]
+            for i, name in enumerate(names):
+                if name in names[:i]:
+                    raise FieldError(f"{what}[{i}].name", f"must be unique among the {what}", name)
+
     def to_json(self) -> dict[str, Any]:
-        def term_dict(t: TermConfig) -> dict[str, Any]:
-            d = asdict(t)
-            if isinstance(t, (CollisionTerm, SupportTerm)):
-                d["groups"] = {g.name: {"barrier": g.barrier, "weight": g.weight} for g in t.groups}
-            if isinstance(t, DemoPathTerm):
-                d["path"] = [list(p) for p in t.path]
-                d["timestamps"] = None if t.timestamps is None else list(t.timestamps)
-            return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
-
-        return {
-            "format": FORMAT,
-            "version": VERSION,
-            "seed": self.seed,
-            "sampler": asdict(self.sampler),
-            "field": {
-                k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.field).items()
-            },
-            "neutral": asdict(self.neutral),
-            "freeze": None if self.freeze is None else asdict(self.freeze),
-            "repellers": [
-                {"name": r.name, "centre": list(r.centre), "radius": r.radius}
-                for r in self.repellers
-            ],
-            "terms": [term_dict(t) for t in self.terms],
-        }
+        return envelope(FORMAT, VERSION, dump(GuidanceConfig, self))
 
 
-def _read_groups(r: JsonReader) -> tuple[GroupConfig, ...]:
-    raw = r.raw("groups", {})
-    where = f"{r.where}.groups"
-    if not isinstance(raw, dict):
-        r.fail(where, f"must be an object keyed by sphere group ({', '.join(GROUP_NAMES)})", raw)
-    groups = []
-    for name, value in raw.items():
-        if name not in GROUP_NAMES:
-            r.fail(
-                f"{where}.{name}",
-                f"must be a sphere group, one of {{{', '.join(GROUP_NAMES)}}}",
-                name,
-            )
-        g = JsonReader(value, f"{where}.{name}", r.source)
-        g.unknown({"barrier", "weight"})
-        groups.append(
-            GroupConfig(
-                name, g.number("barrier", positive=True), g.number("weight", 1.0, minimum=0.0)
-            )
+_V2_ONLY = {"": ("neutral", "freeze"), "sampler": ("clip_scope", "clip_placement")}
+
+
+def _upgrade_version_1(body: dict[str, Any], source: str) -> dict[str, Any]:
+    """A version 1 document as version 2: clip_mode norm | value is clip_scope chunk | entry
+    with placement sum; v1 has no neutral or freeze zone (nor their keys)."""
+    sampler = body.get("sampler", {})
+    for where, node, schema in (("", body, GuidanceConfig), ("sampler", sampler, SamplerFile)):
+        if not isinstance(node, dict):
+            continue  # the version 2 schema names what is wrong
+        known = set(fields_of(schema)) - set(_V2_ONLY[where])
+        known |= {"clip_mode"} if where else {"format", "version"}
+        for key in node:
+            if key not in known:
+                at = f"{where}.{key}" if where else key
+                listed = ", ".join(sorted(known))
+                raise ConfigError(
+                    f"{source}: {at}: is not a known field (known: {listed}), got {node[key]!r}"
+                )
+    if not isinstance(sampler, dict):
+        return body
+    sampler = dict(sampler)
+    mode = sampler.pop("clip_mode", "norm")
+    if mode not in ("norm", "value"):
+        raise ConfigError(
+            f"{source}: sampler.clip_mode: must be one of {{norm, value}}, got {mode!r}"
         )
-    return tuple(groups)
-
-
-def _read_waypoints(r: JsonReader, default: str) -> Waypoints:
-    value = r.raw("waypoints", default)
-    if value in ("all", "last"):
-        return value
-    if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
-        return value
-    r.fail(
-        f"{r.where}.waypoints", 'must be "all", "last" or an integer k >= 1 (the first k)', value
-    )
-    raise AssertionError  # fail raises
-
-
-def _read_term(r: JsonReader) -> TermConfig:
-    kind = r.choice("kind", TERM_KINDS)
-    common = {"name": r.text("name", kind), "weight": r.number("weight", minimum=0.0)}
-    if kind == "collision":
-        r.unknown({"kind", "name", "weight", "barrier", "groups"})
-        return CollisionTerm(
-            barrier=r.number("barrier", 0.15, positive=True), groups=_read_groups(r), **common
-        )
-    if kind == "support":
-        r.unknown({"kind", "name", "weight", "height", "barrier", "groups"})
-        height = r.raw("height", None)
-        return SupportTerm(
-            height=None if height is None else r.number("height"),
-            barrier=r.number("barrier", 0.05, positive=True),
-            groups=_read_groups(r),
-            **common,
-        )
-    if kind in ("attractor", "orientation"):
-        waypoints = _read_waypoints(r, "all" if kind == "attractor" else "last")
-        if kind == "attractor":
-            r.unknown({"kind", "name", "weight", "target", "sigma", "waypoints"})
-            return AttractorTerm(
-                target=r.vec3("target"),
-                sigma=r.number("sigma", 0.1, positive=True),
-                waypoints=waypoints,
-                **common,
-            )
-        r.unknown({"kind", "name", "weight", "target", "waypoints"})
-        return OrientationTerm(target=r.vec3("target"), waypoints=waypoints, **common)
-    r.unknown(
-        {"kind", "name", "weight", "path", "sigma", "progress", "timestamps", "window", "alignment"}
-    )
-    raw_path = r.raw("path")
-    if not isinstance(raw_path, list) or len(raw_path) == 0:
-        r.fail(f"{r.where}.path", "must be a non-empty list of [x, y, z] points", raw_path)
-    path = tuple(r.vec3("", value=p, where=f"{r.where}.path[{i}]") for i, p in enumerate(raw_path))
-    stamps = r.raw("timestamps", None)
-    if stamps is not None:
-        ok = (
-            isinstance(stamps, list)
-            and len(stamps) == len(path)
-            and all(
-                isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
-                for t in stamps
-            )
-        )
-        if ok and any(b < a for a, b in zip(stamps, stamps[1:], strict=False)):
-            ok = False
-        if not ok:
-            r.fail(
-                f"{r.where}.timestamps",
-                f"must be null or {len(path)} non-decreasing seconds",
-                stamps,
-            )
-        stamps = tuple(float(t) for t in stamps)
-    progress = r.integer("progress", 0)
-    if progress > len(path):
-        r.fail(f"{r.where}.progress", f"must be at most the path length {len(path)}", progress)
-    window = r.raw("window", None)
-    if window is not None:
-        window = r.number("window", positive=True)
-    return DemoPathTerm(
-        path=path,
-        sigma=r.number("sigma", 0.05, positive=True),
-        progress=progress,
-        timestamps=stamps,
-        window=window,
-        alignment=r.choice("alignment", ALIGNMENTS, "paper"),
-        **common,
-    )
+    sampler |= {"clip_scope": "chunk" if mode == "norm" else "entry", "clip_placement": "sum"}
+    return {**body, "sampler": sampler}
 
 
 def from_json(data: Any, source: str = "<guidance config>") -> GuidanceConfig:
     """Validates a parsed JSON document; `source` (a file name) prefixes every error."""
-    top = JsonReader(data, "", source)
-    if top.raw("format", None) != FORMAT:
-        top.fail("format", f"must be {FORMAT!r}", top.raw("format", None))
-    version = top.raw("version", None)
-    if (
-        not isinstance(version, int)
-        or isinstance(version, bool)
-        or version not in READABLE_VERSIONS
-    ):
-        top.fail("version", f"this build reads versions {list(READABLE_VERSIONS)}", version)
-    known = {"format", "version", "seed", "sampler", "field", "repellers", "terms"}
-    top.unknown(known if version == 1 else known | {"neutral", "freeze"})
-    s = JsonReader(top.raw("sampler", {}), "sampler", source)
-    defaults = SamplerSettings()
-    if version == 1:  # clip_mode norm | value became clip_scope chunk | entry, placement sum
-        s.unknown(
-            {f for f in SamplerSettings.__dataclass_fields__} - {"clip_scope", "clip_placement"}
-            | {"clip_mode"}
-        )
-        mode = s.choice("clip_mode", ("norm", "value"), "norm")
-        scope, placement = ("chunk" if mode == "norm" else "entry"), "sum"
-    else:
-        s.unknown({f for f in SamplerSettings.__dataclass_fields__})
-        scope = s.choice("clip_scope", CLIP_SCOPES, defaults.clip_scope)
-        placement = s.choice("clip_placement", CLIP_PLACEMENTS, defaults.clip_placement)
-    sampler = SamplerSettings(
-        steps=s.integer("steps", defaults.steps, minimum=1),
-        init_selection=s.boolean("init_selection", defaults.init_selection),
-        init_candidates=s.integer("init_candidates", defaults.init_candidates, minimum=1),
-        init_steps=s.integer("init_steps", defaults.init_steps, minimum=1),
-        denoise_guidance=s.boolean("denoise_guidance", defaults.denoise_guidance),
-        clip=s.number("clip", defaults.clip, positive=True),
-        clip_scope=scope,
-        clip_placement=placement,
-        jacobian=s.choice("jacobian", ("identity", "policy"), defaults.jacobian),
-    )
-    f = JsonReader(top.raw("field", {}), "field", source)
-    f.unknown({"voxel_size", "lower", "upper", "gradient"})
-    fd = FieldConfig()
-    field_config = FieldConfig(
-        voxel_size=f.number("voxel_size", fd.voxel_size, positive=True),
-        lower=f.vec3("lower", list(fd.lower)),
-        upper=f.vec3("upper", list(fd.upper)),
-        gradient=f.choice("gradient", ("smooth", "exact"), fd.gradient),
-    )
-    if not all(u > lo for lo, u in zip(field_config.lower, field_config.upper, strict=True)):
-        f.fail(
-            "field.upper",
-            f"must exceed field.lower {list(field_config.lower)} on every axis",
-            list(field_config.upper),
-        )
-    repellers: list[RepellerConfig] = []
-    for r in top.objects("repellers"):
-        r.unknown({"name", "centre", "radius"})
-        if r.text("name") in [known.name for known in repellers]:
-            r.fail(f"{r.where}.name", "must be unique among the repellers", r.text("name"))
-        repellers.append(
-            RepellerConfig(r.text("name"), r.vec3("centre"), r.number("radius", minimum=0.0))
-        )
-    terms = tuple(_read_term(t) for t in top.objects("terms"))
-    names = [t.name for t in terms]
-    for i, name in enumerate(names):
-        if name in names[:i]:
-            top.fail(f"terms[{i}].name", "must be unique among the terms", name)
-    return GuidanceConfig(
-        terms=terms,
-        sampler=sampler,
-        field=field_config,
-        repellers=tuple(repellers),
-        seed=top.integer("seed", 0),
-        neutral=_read_neutral(top),
-        freeze=_read_freeze(top),
-    )
-
-
-def _read_neutral(top: JsonReader) -> NeutralConfig:
-    n = JsonReader(top.raw("neutral", {}), "neutral", top.source)
-    n.unknown(set(NeutralConfig.__dataclass_fields__))
-    return NeutralConfig(
-        **{k: n.number(k, 0.0, minimum=0.0) for k in NeutralConfig.__dataclass_fields__}
-    )
-
-
-def _read_freeze(top: JsonReader) -> FreezeConfig | None:
-    raw = top.raw("freeze", None)
-    if raw is None:
-        return None
-    f = JsonReader(raw, "freeze", top.source)
-    f.unknown({"enter", "exit"})
-    enter = f.number("enter", positive=True)
-    leave = f.number("exit", positive=True)
-    if leave < enter:
-        f.fail("freeze.exit", f"must be >= freeze.enter ({enter})", leave)
-    return FreezeConfig(enter, leave)
+    version, body = read_envelope(data, source, FORMAT, READABLE_VERSIONS)
+    if version == 1:
+        body = _upgrade_version_1(body, source)
+    return read(GuidanceConfig, body, source, also_known=("format", "version"))
 
 
 def load(path: str | os.PathLike[str]) -> GuidanceConfig:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -541,3 +542,71 @@ def test_groups_and_the_support_plane_reach_the_energies():
     assert float(support.field(torch.tensor([0.0, 0.0, 0.25]))) == pytest.approx(0.24)
     with pytest.raises(ValueError, match="height null"):
         build_guidance(config, SphereRepeller((0.0, 0.0, -5.0), 0.1))
+
+
+# ----------------------------------------------------------------------------- one schema
+
+
+def test_the_schema_names_the_element_inside_a_list(tmp_path):
+    """A bad entry inside a list is named by its index, with the form of the entry."""
+    document = valid_document()
+    document["terms"][3]["timestamps"][1] = "soon"
+    assert_load_error(
+        write(tmp_path, document), "terms[3].timestamps[1]: must be a finite number, got 'soon'"
+    )
+    document = valid_document()
+    document["terms"][3]["path"][1][2] = "high"
+    assert_load_error(write(tmp_path, document), "terms[3].path[1]: must be [x, y, z]", "'high'")
+    document = valid_document()
+    document["terms"][0] = "collision"
+    assert_load_error(
+        write(tmp_path, document),
+        "terms[0]: must be an object with kind one of {collision, support, attractor, "
+        "orientation, demo_path}, got 'collision'",
+    )
+
+
+@pytest.mark.parametrize(
+    ("place", "value", "where", "expected"),
+    [
+        ("steps", "10", "sampler.steps", "must be an integer >= 1, got '10'"),
+        ("steps", 2.0, "sampler.steps", "must be an integer >= 1, got 2.0"),
+        ("init_selection", 1, "sampler.init_selection", "must be true or false, got 1"),
+        ("clip", 0, "sampler.clip", "must be a finite number > 0, got 0"),
+        ("clip_scope", "row", "sampler.clip_scope", "must be one of {chunk, waypoint, entry}"),
+    ],
+)
+def test_the_sampler_reads_strictly_with_sampler_settings_fields(
+    tmp_path, place, value, where, expected
+):
+    """The sampler section is SamplerSettings' fields, read as JSON types (no "10" for 10)."""
+    document = valid_document()
+    document["sampler"][place] = value
+    assert_load_error(write(tmp_path, document), f"{where}: {expected}")
+
+
+def test_written_keys_are_the_dataclass_fields_and_nothing_else_is_read():
+    """What to_json writes for each part is its dataclass's fields (one definition for both
+    directions), and each part refuses a key that is not one of them."""
+    from dataclasses import fields
+
+    document = valid_document()
+    parts = {
+        "": (document, GuidanceConfig, {"format", "version"}),
+        "sampler": (document["sampler"], SamplerSettings, set()),
+        "field": (document["field"], FieldConfig, set()),
+        "neutral": (document["neutral"], NeutralConfig, set()),
+        "freeze": (document["freeze"], FreezeConfig, set()),
+        "repellers[0]": (document["repellers"][0], RepellerConfig, set()),
+    }
+    for i, term in enumerate(full_config().terms):
+        parts[f"terms[{i}]"] = (document["terms"][i], type(term), set())
+    for where, (node, schema, envelope) in parts.items():
+        assert set(node) == {f.name for f in fields(schema)} | envelope, where
+        bad = copy.deepcopy(document)
+        target = bad
+        for step in where.replace("[", ".").replace("]", "").split(".") if where else []:
+            target = target[int(step)] if step.isdigit() else target[step]
+        target["surplus"] = 1
+        with pytest.raises(ConfigError, match=rf"{re.escape(where)}\.?surplus: is not a known"):
+            from_json(bad, "c.json")
