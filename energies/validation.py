@@ -240,7 +240,7 @@ def form_of(annotation: Any) -> str:
         if args[1:] == _ANY_LENGTH:
             least = max((m.min_length for m in metadata if isinstance(m, MinLen)), default=0)
             each = f", each {form_of(args[0])}"
-            return f"a list of at least {least}{each}" if least else f"a list{each}"
+            return f"a list of at least {least} entries{each}" if least else f"a list{each}"
         return f"a list of {len(args)}: [{', '.join(form_of(a) for a in args)}]"
     if get_origin(base) is dict:
         return "a JSON object"
@@ -409,9 +409,11 @@ def read(schema: type[T], data: Any, source: str, also_known: tuple[str, ...] = 
     return value
 
 
-def dump(schema: type[T], value: T) -> Any:
-    """`value` as JSON data (lists, dicts, numbers, strings) through `schema`."""
-    return _adapter(schema).dump_python((value,), mode="json", warnings=False)[0]
+def dump(schema: type[T], value: T, omit_null: bool = False) -> Any:
+    """`value` as JSON data (lists, dicts, numbers, strings) through `schema`; `omit_null`
+    leaves out the fields that are None (their default) rather than writing null."""
+    adapter = _adapter(schema)
+    return adapter.dump_python((value,), mode="json", warnings=False, exclude_none=omit_null)[0]
 
 
 def read_envelope(

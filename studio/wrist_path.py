@@ -15,14 +15,63 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+from annotated_types import MinLen
+from pydantic import Strict
 
 from energies.files import write_atomically
-from energies.validation import ConfigError, JsonReader, read_json_file
+from energies.validation import (
+    ConfigError,
+    FieldError,
+    Form,
+    Number,
+    Text,
+    Vec3,
+    dump,
+    envelope,
+    read,
+    read_envelope,
+    read_json_file,
+)
 
 FORMAT = "omniguide.wrist_path"
 VERSION = 1
+
+Quaternion = Annotated[
+    tuple[Number, Number, Number, Number], Form("[w, x, y, z], four finite numbers")
+]
+
+
+@dataclass(frozen=True)
+class Anchor:
+    object: Text
+    position: Vec3
+
+
+@dataclass(frozen=True)
+class WristPathFile:
+    """The file's schema (what follows "format" and "version"); WristPath is its value."""
+
+    positions: Annotated[tuple[Vec3, ...], MinLen(2)]
+    scene: Annotated[str, Strict()] | None = None
+    anchor: Anchor | None = None
+    timestamps: tuple[Number, ...] | None = None
+    orientations: Annotated[tuple[Quaternion, ...], MinLen(2)] | None = None
+
+    def check(self) -> None:
+        n = len(self.positions)
+        if self.timestamps is not None:
+            if len(self.timestamps) != n:
+                raise FieldError(
+                    "timestamps", f"must be a list of {n} finite numbers", list(self.timestamps)
+                )
+            if any(b <= a for a, b in zip(self.timestamps[:-1], self.timestamps[1:], strict=True)):
+                raise FieldError("timestamps", "must increase strictly", list(self.timestamps))
+        if self.orientations is not None and len(self.orientations) != n:
+            expected = f"must have one row per position ({n})"
+            raise FieldError("orientations", expected, len(self.orientations))
 
 
 @dataclass(frozen=True)
@@ -57,57 +106,39 @@ class WristPath:
         return self.positions + (np.asarray(anchor_now) - np.asarray(self.anchor_position))
 
     def to_json(self) -> dict:
-        out: dict = {"format": FORMAT, "version": VERSION, "scene": self.scene}
-        if self.anchor is not None:
-            out["anchor"] = {"object": self.anchor, "position": list(self.anchor_position or ())}
-        out["positions"] = self.positions.tolist()
-        if self.timestamps is not None:
-            out["timestamps"] = self.timestamps.tolist()
-        if self.orientations is not None:
-            out["orientations"] = self.orientations.tolist()
-        return out
-
-
-def _rows(r: JsonReader, key: str, width: int) -> np.ndarray:
-    value = r.raw(key)
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        array = None
-    if array is None or array.ndim != 2 or array.shape[1] != width or len(array) < 2:
-        r.fail(key, f"must be a list of at least 2 rows of {width} numbers", value)
-    if not np.all(np.isfinite(array)):  # type: ignore[arg-type]
-        r.fail(key, "must hold finite numbers only", "NaN or infinity")
-    return array  # type: ignore[return-value]
+        anchor = None
+        if self.anchor is not None and self.anchor_position is not None:
+            anchor = Anchor(self.anchor, self.anchor_position)
+        value = WristPathFile(
+            positions=tuple(map(tuple, self.positions.tolist())),
+            scene=self.scene,
+            anchor=anchor,
+            timestamps=None if self.timestamps is None else tuple(self.timestamps.tolist()),
+            orientations=None
+            if self.orientations is None
+            else tuple(map(tuple, self.orientations.tolist())),
+        )
+        body = dump(WristPathFile, value, omit_null=True)
+        return envelope(FORMAT, VERSION, {"scene": self.scene, **body})
 
 
 def from_json(data: object, source: str = "<wrist path>") -> WristPath:
-    r = JsonReader(data, "", source)
-    r.unknown({"format", "version", "scene", "anchor", "positions", "timestamps", "orientations"})
-    if r.raw("format") != FORMAT:
-        r.fail("format", f"must be {FORMAT!r}", r.raw("format"))
-    if r.raw("version") != VERSION:
-        r.fail("version", f"must be {VERSION}", r.raw("version"))
-    positions = _rows(r, "positions", 3)
-    timestamps = None
-    if r.has("timestamps"):
-        timestamps = np.asarray(r.vector("timestamps", len(positions)), dtype=np.float64)
-        if not np.all(np.diff(timestamps) > 0):
-            r.fail("timestamps", "must increase strictly", r.raw("timestamps"))
-    orientations = _rows(r, "orientations", 4) if r.has("orientations") else None
-    if orientations is not None and len(orientations) != len(positions):
-        r.fail(
-            "orientations", f"must have one row per position ({len(positions)})", len(orientations)
-        )
-    anchor = anchor_position = None
-    if r.has("anchor"):
-        a = JsonReader(r.raw("anchor"), "anchor", source)
-        a.unknown({"object", "position"})
-        anchor, anchor_position = a.text("object"), a.vec3("position")
-    scene = r.raw("scene", None)
-    if scene is not None and not isinstance(scene, str):
-        r.fail("scene", "must be a scene name or null", scene)
-    return WristPath(positions, timestamps, orientations, scene, anchor, anchor_position)
+    _, body = read_envelope(data, source, FORMAT, (VERSION,))
+    file = read(WristPathFile, body, source, also_known=("format", "version"))
+
+    def array(rows: tuple | None) -> np.ndarray | None:
+        return None if rows is None else np.asarray(rows, dtype=np.float64)
+
+    positions = np.asarray(file.positions, dtype=np.float64)
+    anchor = file.anchor
+    return WristPath(
+        positions,
+        array(file.timestamps),
+        array(file.orientations),
+        file.scene,
+        None if anchor is None else anchor.object,
+        None if anchor is None else anchor.position,
+    )
 
 
 def load(path: str | os.PathLike[str]) -> WristPath:

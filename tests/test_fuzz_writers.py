@@ -320,7 +320,7 @@ def test_refused_values_name_the_file_and_the_field(tmp_path):
     reader's, naming the file, the field and the expected form."""
     with pytest.raises(ConfigError, match=r"guidance.json: terms\[0\].weight: must be a finite"):
         WRITERS["guidance config"].bad(tmp_path, 0, False)
-    with pytest.raises(ConfigError, match=r"wrist.json: timestamps: must be a list of \d+ finite"):
+    with pytest.raises(ConfigError, match=r"wrist.json: timestamps\[\d+\]: must be a finite n"):
         WRITERS["wrist path"].bad(tmp_path, 0, False)
     with pytest.raises(PlyError, match=r"scene.ply: 1 of \d+ points are NaN"):
         WRITERS["point cloud"].bad(tmp_path, 0, False)

@@ -65,3 +65,32 @@ def test_bad_files_name_the_field(tmp_path, change, field):
 def test_from_json_rejects_other_formats():
     with pytest.raises(ConfigError, match="format"):
         from_json({"format": "omniguide.guidance", "version": 1, "positions": []})
+
+
+def test_the_schema_names_the_row_and_takes_json_types_only():
+    """A bad row is named by its index with its form; true is not a number, nor a version."""
+    data = _path().to_json()
+    data["positions"][3] = [0.1, True, 0.2]
+    with pytest.raises(ConfigError, match=r"^w.json: positions\[3\]: must be \[x, y, z\], three"):
+        from_json(data, "w.json")
+    data = _path().to_json()
+    data["orientations"][1] = [1.0, 0.0, 0.0]
+    with pytest.raises(ConfigError, match=r"^w.json: orientations\[1\]: must be \[w, x, y, z\]"):
+        from_json(data, "w.json")
+    data = _path().to_json()
+    data["version"] = True
+    with pytest.raises(ConfigError, match=r"^w.json: version: this build reads version 1"):
+        from_json(data, "w.json")
+
+
+def test_a_path_without_the_optional_parts_writes_none_of_them(tmp_path):
+    """Timestamps, orientations and anchor are left out when absent (not written as null),
+    and the file reads back equal."""
+    bare = WristPath(_path().positions)
+    data = bare.to_json()
+    assert set(data) == {"format", "version", "scene", "positions"} and data["scene"] is None
+    target = tmp_path / "bare.json"
+    save(bare, target)
+    back = load(target)
+    assert np.array_equal(back.positions, bare.positions)
+    assert (back.timestamps, back.orientations, back.anchor) == (None, None, None)
