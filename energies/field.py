@@ -117,6 +117,16 @@ class VoxelDistanceField:
         self._first_centre = lower + 0.5 * voxel_size
         self._last_centre = lower + (dims - 0.5) * voxel_size
         self._to_grid = 2.0 / (self._last_centre - self._first_centre)  # metres -> [-1, 1]
+        self._cell_minimum: Tensor | None = None
+        cells = [s - 1 for s in self.shape]
+        like = {"dtype": lower.dtype, "device": lower.device}
+        self._zero_cell = torch.zeros(3, **like)
+        self._last_cell = torch.tensor(cells, **like) - 1.0
+        # Flat cell indices are formed in floating point: exact below 2**24 cells in float32.
+        exact = like["dtype"] if cells[0] * cells[1] * cells[2] < 2**24 else torch.float64
+        self._cell_strides = torch.tensor(
+            [cells[1] * cells[2], cells[2], 1], dtype=exact, device=lower.device
+        )
 
     @property
     def distance_grid(self) -> Tensor:
@@ -170,6 +180,39 @@ class VoxelDistanceField:
             gradient,
             count,
         )
+
+    def cell_minimum(self) -> Tensor:
+        """(X-1)(Y-1)(Z-1) flat: the least distance at the 8 centres of each cell, so a lower bound
+        of the trilinear distance anywhere in that cell (cached; the fused step's cheap test)."""
+        if self._cell_minimum is None:
+            lowest = -F.max_pool3d(-self._values, kernel_size=2, stride=1)
+            self._cell_minimum = lowest.reshape(-1).contiguous()
+        return self._cell_minimum
+
+    def bounded(self, flat: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """For points (P, 3): their nearest box points (P, 3), the offsets from those (P, 3), the
+        offsets' softened lengths (P,) and a lower bound (P,) of the distance, from
+        cell_minimum(); the first three as __call__ computes them."""
+        inside = torch.clamp(flat, min=self._first_centre, max=self._last_centre)
+        offset = flat - inside
+        length = torch.sqrt((offset * offset).sum(-1) + 1e-12)  # _safe_norm
+        cell = ((inside - self._first_centre) / self.voxel_size).floor_()
+        cell = torch.clamp(cell, min=self._zero_cell, max=self._last_cell)
+        index = (cell.to(self._cell_strides.dtype) @ self._cell_strides).long()
+        bound = self.cell_minimum().index_select(0, index) + (length - 1e-6)
+        return inside, offset, length, bound
+
+    def value_and_slope(
+        self, flat: Tensor, inside: Tensor, offset: Tensor, length: Tensor, slope: bool
+    ) -> tuple[Tensor, Tensor | None]:
+        """Distance (P,) at points (P, 3) given their bounded() parts and, with `slope`, its
+        gradient (P, 3) as autograd takes it of __call__ with gradient="smooth"."""
+        grid = (inside - self._first_centre) * self._to_grid - 1.0
+        value = _sample(self._values, grid)[:, 0] + (length - 1e-6)
+        if not slope:
+            return value, None
+        within = (flat >= self._first_centre) & (flat <= self._last_centre)  # clamp passes these
+        return value, _sample(self._gradients, grid) * within + offset / length[:, None]
 
     def __call__(self, points: Tensor) -> Tensor:
         if points.shape[-1] != 3:

@@ -133,20 +133,28 @@ def tree_from_pytorch_kinematics(chain, root: str) -> KinematicTree:
 
 @dataclass(frozen=True)
 class _Plan:
-    """Constants that turn joint values into every frame's local 4x4 transform in a few ops.
+    """Constants that turn joint values into every frame's world transform in a few ops.
 
     Revolute: offset @ Rot(axis, q) = offset @ (I + sin q K + (1 - cos q) K^2) (Rodrigues), so the
     local rotation is A + sin q B + (1 - cos q) C with A, B, C precomputed. Prismatic: the offset's
     translation plus q times the axis in the parent frame.
+
+    Fixed frames between a frame and its nearest moving ancestor (its anchor) are constants, so they
+    are multiplied into A, B, C and the slide term ahead of time: T_world_f = T_world_anchor @
+    (A + sin q B + ...), and the frames sharing an anchor take one batched matmul. The Panda's 13
+    frames take 7 sequential matmuls instead of 12.
     """
 
-    base: Tensor  # (F, 4, 4) local transforms at q = 0
+    base: Tensor  # (F, 4, 4) anchor-to-frame transforms at q = 0
     sin_term: Tensor  # (F, 4, 4)
     cos_term: Tensor  # (F, 4, 4)
     slide_term: Tensor  # (F, 4, 4)
     frame_slot: Tensor  # (F,) joint slot per frame, 0 for fixed frames (their terms are zero)
     revolute: Tensor  # (F,) 1.0 for revolute frames
     moving_frames: Tensor  # (J,) the frame each joint slot drives
+    groups: tuple[tuple[int, tuple[int, ...]], ...]  # (anchor or -1, frames), anchors first
+    order: Tensor  # (F,) where each frame lands in the groups' concatenation
+    in_order: bool  # the concatenation is already frame order (then `order` is not applied)
 
 
 def _plan(tree: KinematicTree) -> _Plan:
@@ -174,7 +182,32 @@ def _plan(tree: KinematicTree) -> _Plan:
             revolute[f] = 1.0
         else:
             slide_term[f, :3, 3] = tree.offset_rot[f] @ tree.axis[f]
-    return _Plan(base, sin_term, cos_term, slide_term, slot, revolute, moving)
+    # Fold each frame's fixed ancestors up to its anchor into its terms (parents come first).
+    anchor = [-1] * count
+    prefix = [torch.eye(4, dtype=dtype, device=device) for _ in range(count)]
+    for f, parent in enumerate(tree.parent):
+        if parent < 0:
+            continue
+        if tree.joint_type[parent] == "fixed":
+            anchor[f] = anchor[parent]
+            prefix[f] = prefix[parent] @ base[parent]
+        else:
+            anchor[f] = parent
+    for f in range(count):
+        base[f] = prefix[f] @ base[f]
+        sin_term[f] = prefix[f] @ sin_term[f]
+        cos_term[f] = prefix[f] @ cos_term[f]
+        slide_term[f] = prefix[f] @ slide_term[f]
+    grouped: dict[int, list[int]] = {}
+    for f in range(count):  # frames in order, so a group's anchor is placed before the group
+        grouped.setdefault(anchor[f], []).append(f)
+    groups = tuple((a, tuple(frames)) for a, frames in grouped.items())
+    flat = [f for _, frames in groups for f in frames]
+    order = torch.tensor([flat.index(f) for f in range(count)], dtype=torch.long, device=device)
+    in_order = flat == list(range(count))
+    return _Plan(
+        base, sin_term, cos_term, slide_term, slot, revolute, moving, groups, order, in_order
+    )
 
 
 def _evaluate(tree: KinematicTree, plan: _Plan, q: Tensor) -> Tensor:
@@ -186,10 +219,20 @@ def _evaluate(tree: KinematicTree, plan: _Plan, q: Tensor) -> Tensor:
         + (1.0 - torch.cos(value)) * plan.cos_term
         + value * plan.slide_term
     )
-    world: list[Tensor] = []
-    for f, parent in enumerate(tree.parent):
-        world.append(local[:, f] if parent < 0 else world[parent] @ local[:, f])
-    return torch.stack(world, 1)
+    world: dict[int, Tensor] = {}
+    parts: list[Tensor] = []
+    for anchor, frames in plan.groups:
+        if frames == tuple(range(frames[0], frames[-1] + 1)):
+            block = local[:, frames[0] : frames[-1] + 1]
+        else:
+            block = local[:, list(frames)]
+        if anchor >= 0:
+            block = world[anchor][:, None] @ block
+        parts.append(block)
+        for i, f in enumerate(frames):
+            world[f] = block[:, i]
+    stacked = torch.cat(parts, 1)
+    return stacked if plan.in_order else stacked.index_select(1, plan.order)
 
 
 def _vex_of_skew_part(w: Tensor) -> Tensor:
@@ -199,16 +242,60 @@ def _vex_of_skew_part(w: Tensor) -> Tensor:
     )
 
 
+def _frames_and_points(
+    tree: KinematicTree, plan: _Plan, q: Tensor, point_matrix: Tensor
+) -> tuple[Tensor, Tensor, Tensor]:
+    """q (N, J) -> rotations (N, F, 3, 3), origins (N, F, 3), points (N, P, 3)."""
+    transforms = _evaluate(tree, plan, q)
+    n, frames = transforms.shape[:2]
+    # Every frame's [R | t] side by side, times the (F*4, P) point matrix: one matmul.
+    side_by_side = transforms[:, :, :3, :].permute(0, 2, 1, 3).reshape(n, 3, frames * 4)
+    points = (side_by_side @ point_matrix).transpose(1, 2)
+    return transforms[..., :3, :3], transforms[..., :3, 3], points
+
+
+def _joint_vjp(
+    plan: _Plan,
+    rot: Tensor,
+    pos: Tensor,
+    descendants: Tensor,
+    axis: Tensor,
+    point_matrix: Tensor,
+    grad_rot: Tensor | None,
+    grad_pos: Tensor,
+    grad_points: Tensor,
+) -> Tensor:
+    """The gradient (N, J) of the joints from gradients on frame rotations (None: zero), frame
+    origins and points.
+
+    A point p below joint j moves by a x (p - o) per radian (a: world axis, o: joint origin) and a
+    frame rotation R by skew(a) R; a prismatic joint moves points by a per metre.
+    """
+    n, frames = pos.shape[:2]
+    # Points pass their gradient to their frame's [R | t] (the transpose of the forward matmul).
+    grad_frame = (grad_points.transpose(1, 2) @ point_matrix.T).view(n, 3, frames, 4)
+    grad_frame = grad_frame.permute(0, 2, 1, 3)
+    grad_rot = grad_frame[..., :3] if grad_rot is None else grad_rot + grad_frame[..., :3]
+    grad_pos = grad_pos + grad_frame[..., 3]
+    force = grad_pos
+    moment = torch.linalg.cross(pos, grad_pos) + _vex_of_skew_part(rot @ grad_rot.transpose(-1, -2))
+    frames_moved = plan.moving_frames
+    below = descendants.index_select(0, frames_moved)  # (J, F)
+    force_below = torch.einsum("jf,nfc->njc", below, force)
+    moment_below = torch.einsum("jf,nfc->njc", below, moment)
+    axis_world = torch.einsum(
+        "njab,jb->nja", rot.index_select(1, frames_moved), axis.index_select(0, frames_moved)
+    )
+    about_joint = moment_below - torch.linalg.cross(pos.index_select(1, frames_moved), force_below)
+    revolute = plan.revolute.index_select(0, frames_moved)[:, None]
+    effort = revolute * about_joint + (1.0 - revolute) * force_below
+    return (axis_world * effort).sum(-1)
+
+
 class _TreeForward(torch.autograd.Function):
     @staticmethod
     def forward(ctx, q, tree, plan, descendants, point_matrix):  # type: ignore[override]
-        transforms = _evaluate(tree, plan, q)
-        rot = transforms[..., :3, :3]
-        pos = transforms[..., :3, 3]
-        n, frames = pos.shape[:2]
-        # Every frame's [R | t] side by side, times the (F*4, P) point matrix: one matmul.
-        side_by_side = transforms[:, :, :3, :].permute(0, 2, 1, 3).reshape(n, 3, frames * 4)
-        points = (side_by_side @ point_matrix).transpose(1, 2)
+        rot, pos, points = _frames_and_points(tree, plan, q, point_matrix)
         ctx.plan = plan
         ctx.save_for_backward(rot, pos, descendants, tree.axis, point_matrix)
         return rot, pos, points
@@ -216,33 +303,11 @@ class _TreeForward(torch.autograd.Function):
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad_rot, grad_pos, grad_points):  # type: ignore[override]
-        # A point p below joint j moves by a x (p - o) per radian (a: world axis, o: joint origin)
-        # and a frame rotation R by skew(a) R; a prismatic joint moves points by a per metre.
         rot, pos, descendants, axis, point_matrix = ctx.saved_tensors
-        plan: _Plan = ctx.plan
-        n, frames = pos.shape[:2]
-        # Points pass their gradient to their frame's [R | t] (the transpose of the forward matmul).
-        grad_frame = (grad_points.transpose(1, 2) @ point_matrix.T).view(n, 3, frames, 4)
-        grad_frame = grad_frame.permute(0, 2, 1, 3)
-        grad_rot = grad_rot + grad_frame[..., :3]
-        grad_pos = grad_pos + grad_frame[..., 3]
-        force = grad_pos
-        moment = torch.linalg.cross(pos, grad_pos) + _vex_of_skew_part(
-            rot @ grad_rot.transpose(-1, -2)
+        grad_q = _joint_vjp(
+            ctx.plan, rot, pos, descendants, axis, point_matrix, grad_rot, grad_pos, grad_points
         )
-        frames_moved = plan.moving_frames
-        below = descendants.index_select(0, frames_moved)  # (J, F)
-        force_below = torch.einsum("jf,nfc->njc", below, force)
-        moment_below = torch.einsum("jf,nfc->njc", below, moment)
-        axis_world = torch.einsum(
-            "njab,jb->nja", rot.index_select(1, frames_moved), axis.index_select(0, frames_moved)
-        )
-        about_joint = moment_below - torch.linalg.cross(
-            pos.index_select(1, frames_moved), force_below
-        )
-        revolute = plan.revolute.index_select(0, frames_moved)[:, None]
-        effort = revolute * about_joint + (1.0 - revolute) * force_below
-        return (axis_world * effort).sum(-1), None, None, None, None
+        return grad_q, None, None, None, None
 
 
 class TreeKinematics:
@@ -277,3 +342,30 @@ class TreeKinematics:
         q = q.to(self.point_local.dtype)
         result = _TreeForward.apply(q, self.tree, self._plan, self._descendants, self._point_matrix)
         return result  # type: ignore[return-value]
+
+    def evaluate(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """As calling it, without autograd (q (N, J) in the kinematics' dtype): for code that
+        takes its gradient with vjp() instead of a graph."""
+        return _frames_and_points(self.tree, self._plan, q, self._point_matrix)
+
+    def vjp(
+        self,
+        rot: Tensor,
+        pos: Tensor,
+        grad_rot: Tensor | None,
+        grad_pos: Tensor,
+        grad_points: Tensor,
+    ) -> Tensor:
+        """(N, J) joint gradient of evaluate()'s outputs (rot, pos) from gradients on frame
+        rotations (N, F, 3, 3) or None, frame origins (N, F, 3) and points (N, P, 3)."""
+        return _joint_vjp(
+            self._plan,
+            rot,
+            pos,
+            self._descendants,
+            self.tree.axis,
+            self._point_matrix,
+            grad_rot,
+            grad_pos,
+            grad_points,
+        )

@@ -28,6 +28,7 @@ import torch
 from torch import Tensor
 
 from energies.decoders import Decoder
+from energies.fused import FusedGuidance, FusedValue, fuse
 from energies.guidance import Guidance, GuidanceValue
 from energies.policy import FlowPolicy
 from energies.trajectory import RobotTrajectory
@@ -265,6 +266,87 @@ def _guided_step(
     return new_actions, trace
 
 
+def _fused_trace_gradients(guidance: Guidance, fused: FusedValue) -> dict[str, CartesianGradient]:
+    """What _trace_gradients returns, from the fused step's Cartesian derivatives."""
+    ee, centres = fused.trajectory.ee_pos, fused.trajectory.sphere_centres
+    out: dict[str, CartesianGradient] = {}
+    for term in guidance.terms:
+        part = fused.cartesian[term.name]
+        out[term.name] = CartesianGradient(
+            torch.zeros_like(ee)
+            if part.ee_pos is None
+            else torch.nan_to_num(term.weight * part.ee_pos),
+            torch.zeros_like(centres)
+            if part.sphere_centres is None
+            else torch.nan_to_num(term.weight * part.sphere_centres),
+        )
+    return out
+
+
+def _fused_step(
+    policy: FlowPolicy,
+    fast: FusedGuidance,
+    guidance: Guidance,
+    settings: SamplerSettings,
+    actions: Tensor,
+    tau: float,
+    context: Any,
+    want_trace: bool,
+    clock: _Clock,
+) -> tuple[Tensor, StepTrace | None]:
+    """_guided_step with the energies' gradient in closed form (energies/fused.py); the same
+    numbers. With jacobian="policy" that gradient is pulled back through v by one VJP."""
+    delta = 1.0 / settings.steps
+    through_policy = settings.jacobian == "policy"
+    leaf = clean_graph = None
+    if through_policy:
+        with torch.enable_grad(), clock("guidance"):
+            leaf = actions.detach().requires_grad_(True)
+            v = _velocity(policy, leaf, tau, context)
+            clean_graph = leaf + (1.0 - tau) * v
+        clean = clean_graph.detach()
+    else:
+        with torch.no_grad(), clock("policy"):
+            v = _velocity(policy, actions, tau, context)
+        clean = actions + (1.0 - tau) * v
+    with clock("guidance"):
+        with torch.no_grad():
+            if settings.clip_placement == "sum":
+                weights = {t.name: t.weight for t in guidance.terms}
+                fused, total = fast.gradient(clean, weights)
+                grads, term_weights = [total], [1.0]
+            else:
+                active = [t for t in guidance.terms if t.weight != 0.0]
+                fused, grads = fast.term_gradients(clean, [t.name for t in active])
+                term_weights = [t.weight for t in active]
+        if through_policy:
+            assert leaf is not None and clean_graph is not None
+            grads = [
+                torch.autograd.grad(clean_graph, leaf, own, retain_graph=i < len(grads) - 1)[0]
+                for i, own in enumerate(grads)
+            ]
+        g = torch.zeros_like(actions)
+        if settings.clip_placement == "sum":
+            g = clip_gradient(grads[0], settings.clip, settings.clip_scope)
+        else:
+            for weight, own in zip(term_weights, grads, strict=True):
+                g = g + weight * clip_gradient(own, settings.clip, settings.clip_scope)
+        g = g.detach()
+    new_actions = (actions + delta * (v.detach() - g)).detach()
+    if not want_trace:
+        return new_actions, None
+    trace = StepTrace(
+        tau=tau,
+        clean=clean,
+        trajectory=fused.trajectory,
+        energy=fused.value.total,
+        term_energies=dict(fused.value.terms),
+        gradients=_fused_trace_gradients(guidance, fused),
+        action_gradient=g,
+    )
+    return new_actions, trace
+
+
 def _unguided_trace(
     policy: FlowPolicy,
     decoder: Decoder,
@@ -299,6 +381,7 @@ def _select_initial_noise(
     candidates: Tensor,
     context: Any,
     clock: _Clock,
+    fast: FusedGuidance | None = None,
 ) -> tuple[Tensor, Tensor]:
     """candidates (B, N, H, D) -> chosen noise (B, H, D) and every candidate's energy (B, N)."""
     batch, count = candidates.shape[:2]
@@ -306,7 +389,8 @@ def _select_initial_noise(
     with clock("policy"):
         clean = integrate(policy, flat, settings.init_steps, context)
     with torch.no_grad(), clock("guidance"):
-        energy = guidance(decoder(clean)).total.reshape(batch, count)
+        value = guidance(decoder(clean)) if fast is None else fast.value(clean)
+        energy = value.total.reshape(batch, count)
     energy = torch.nan_to_num(energy, nan=float("inf"))
     best = energy.argmin(dim=1)
     return candidates[torch.arange(batch, device=candidates.device), best], energy
@@ -324,14 +408,20 @@ def sample(
     trace: bool = False,
     dtype: torch.dtype = torch.float32,
     device: torch.device | str = "cpu",
+    fused: bool = True,
 ) -> SampleResult:
     """Samples `batch` guided chunks for one observation's `context` (from policy.prepare).
 
     noise: (B, H, D), or (B, N, H, D) candidates for selection; drawn from `generator` if None.
     With guidance None (or both guidance switches off) this is the plain flow sampler.
+    fused: take the guidance gradient in closed form (energies/fused.py) where the decoder and
+    every term are covered, else (or with False) by autograd; the two agree to rounding.
     """
     spec = policy.spec
     clock = _Clock()
+    if noise is not None:
+        dtype, device = noise.dtype, noise.device
+    fast = fuse(decoder, guidance, dtype, device) if fused else None
     select = guidance is not None and settings.init_selection and settings.init_candidates > 1
     if noise is None:
         count = settings.init_candidates if select else 1
@@ -344,7 +434,7 @@ def sample(
         if select:
             assert guidance is not None
             noise, init_energies = _select_initial_noise(
-                policy, decoder, guidance, settings, noise, context, clock
+                policy, decoder, guidance, settings, noise, context, clock, fast
             )
         else:
             noise = noise[:, 0]
@@ -358,7 +448,14 @@ def sample(
     steps: list[StepTrace] = []
     for k in range(settings.steps):
         tau = k / settings.steps
-        if guide:
+        if guide and fast is not None:
+            assert guidance is not None
+            actions, record = _fused_step(
+                policy, fast, guidance, settings, actions, tau, context, trace, clock
+            )
+            if record is not None:
+                steps.append(record)
+        elif guide:
             assert guidance is not None
             actions, record = _guided_step(
                 policy, decoder, guidance, settings, actions, tau, context, trace, clock
@@ -381,6 +478,6 @@ def sample(
         terms: dict[str, Tensor] = {}
     else:
         with torch.no_grad():
-            value = guidance(decoder(actions))
+            value = guidance(decoder(actions)) if fast is None else fast.value(actions)
         energy, terms = value.total, value.terms
     return SampleResult(actions, noise, energy, terms, init_energies, steps, clock.ms)

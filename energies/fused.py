@@ -1,0 +1,383 @@
+"""The fused guidance step: decode, kinematics, energies and their gradient in closed form.
+
+The reference path builds an autograd graph per step (decoder, kinematics node, field node, each
+term's arithmetic) and walks it back: on a CPU with 128 configurations that is a few hundred small
+operations, nearly all of it per-operation overhead. Here the same numbers come from one forward
+pass without a graph and explicit derivatives:
+
+    a = unnormalize(x)                 ∂a/∂x = the Unnormalizer's scale
+    q → frames, sphere centres         TreeKinematics.evaluate, then TreeKinematics.vjp
+    collision  L = Σ w_s L_C(s/d)      ∂L/∂c = w_s L_C'(s/d)/d · ∇SDF(c)
+    attractor  ‖x − x*‖²/(2σ²)         ∂L/∂x = (x − x*)/σ²
+    orientation 1 − (R g)·r*           ∂L/∂R = −r* gᵀ, ∂L/∂x from r* = (x* − x)/‖x* − x‖
+
+Collision spheres far from every obstacle cost nothing: a lower bound of the distance (each voxel
+cell's least corner value) finds the spheres that may lie inside their barrier, and only those are
+interpolated. Beyond the barrier the energy and its gradient are exactly zero, as in the reference.
+
+fuse() says whether a decoder and guidance are covered (a joint-position decoder on the Panda;
+collision on voxel fields with the smooth gradient, sphere repellers, planes and their unions;
+attractor; orientation; all in the robot's dtype). Anything else (demo path, relative end-effector
+decoders, gradient="exact") is None there and the sampler keeps its autograd path, which stays the
+reference the tests compare against (tests/energies/test_fused.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from energies.decoders import JointPositionDecoder, Unnormalizer
+from energies.field import NO_OBSTACLE_DISTANCE, SphereRepeller, UnionField, VoxelDistanceField
+from energies.guidance import Guidance, GuidanceValue
+from energies.robot import FINGER_TRAVEL, Panda
+from energies.terms.attractor import AttractorEnergy, select_waypoints, target_tensor
+from energies.terms.collision import CollisionEnergy, PlaneField
+from energies.terms.orientation import ApproachOrientationEnergy
+from energies.trajectory import RobotTrajectory
+
+# Spheres whose distance bound lies within this much of their barrier are evaluated exactly; it
+# covers rounding in the bound (float32 interpolation weights), not geometry.
+BOUND_MARGIN = 1e-4  # metres
+
+
+@dataclass(frozen=True)
+class _Decoded:
+    trajectory: RobotTrajectory
+    rot: Tensor  # (N, F, 3, 3) every frame, N = B·H
+    pos: Tensor  # (N, F, 3)
+    finger: Tensor  # (N,) opening before the clamp to the finger travel
+
+
+@dataclass(frozen=True)
+class TermGradient:
+    """∂L/∂(points) of one unweighted term; None where the term does not read them."""
+
+    ee_pos: Tensor | None = None  # (B, H, 3)
+    ee_rot: Tensor | None = None  # (B, H, 3, 3)
+    sphere_centres: Tensor | None = None  # (B, H, S, 3)
+
+
+@dataclass(frozen=True)
+class FusedValue:
+    trajectory: RobotTrajectory
+    value: GuidanceValue
+    cartesian: dict[str, TermGradient]  # name -> ∂L_i/∂points, unweighted
+
+
+# ------------------------------------------------------------------------------------ fields
+def _field_parts(field: Any) -> list[Any] | None:
+    """The fields a union is the minimum of, if every one is covered."""
+    if isinstance(field, UnionField):
+        parts: list[Any] = []
+        for f in field.fields:
+            inner = _field_parts(f)
+            if inner is None:
+                return None
+            parts.extend(inner)
+        return parts
+    if type(field) is VoxelDistanceField and field.gradient == "smooth":
+        return [field]
+    if type(field) in (SphereRepeller, PlaneField):
+        return [field]
+    return None
+
+
+def _analytic(field: SphereRepeller | PlaneField, flat: Tensor) -> tuple[Tensor, Tensor]:
+    if isinstance(field, PlaneField):
+        slope = torch.zeros_like(flat)
+        slope[:, 2] = 1.0
+        return flat[:, 2] - field.height, slope
+    centre = torch.as_tensor(field.centre, dtype=flat.dtype, device=flat.device)
+    offset = flat - centre
+    length = torch.sqrt((offset * offset).sum(-1) + 1e-12)
+    return length - field.radius, offset / length[:, None]
+
+
+class _Collision:
+    """CollisionEnergy on a covered field; evaluates only spheres that may be inside the barrier."""
+
+    def __init__(self, energy: CollisionEnergy, parts: list[Any], like: Tensor) -> None:
+        self.energy = energy
+        self.parts = parts
+        barrier = torch.as_tensor(energy.barrier, dtype=like.dtype, device=like.device)
+        self.barrier = barrier
+        self.weights = None if energy.weights is None else energy.weights.to(like)
+
+    def __call__(self, trajectory: RobotTrajectory, grad: bool) -> tuple[Tensor, TermGradient]:
+        centres = trajectory.sphere_centres
+        batch, horizon, spheres = centres.shape[:3]
+        flat = centres.reshape(-1, 3)
+        radii = trajectory.sphere_radii
+        barrier = self.barrier.expand(spheres) if self.barrier.ndim == 0 else self.barrier
+        # The reach of each point: a sphere farther than this from every obstacle is inactive.
+        reach = (barrier + radii + BOUND_MARGIN).repeat(batch * horizon)
+        voxel_parts = [
+            (f, f.bounded(flat)) for f in self.parts if isinstance(f, VoxelDistanceField)
+        ]
+        analytic = [_analytic(f, flat) for f in self.parts if not isinstance(f, VoxelDistanceField)]
+        bounds = [p[3] for _, p in voxel_parts] + [v for v, _ in analytic]
+        if not bounds:  # no field: NO_OBSTACLE_DISTANCE everywhere, a constant
+            bound = torch.full_like(flat[:, 0], NO_OBSTACLE_DISTANCE)
+        else:
+            bound = bounds[0] if len(bounds) == 1 else torch.stack(bounds).amin(0)
+        active = torch.nonzero(bound <= reach).squeeze(1)
+        per_point = torch.zeros_like(flat[:, 0])
+        slope_out = torch.zeros_like(flat) if grad else None
+        if active.numel() > 0:
+            values: list[Tensor] = []
+            slopes: list[Tensor] = []
+            picked = flat.index_select(0, active)
+            for f, (inside, offset, length, _) in voxel_parts:
+                v, s = f.value_and_slope(
+                    picked,
+                    inside.index_select(0, active),
+                    offset.index_select(0, active),
+                    length.index_select(0, active),
+                    grad,
+                )
+                values.append(v)
+                if s is not None:
+                    slopes.append(s)
+            for v, s in analytic:
+                values.append(v.index_select(0, active))
+                slopes.append(s.index_select(0, active))
+            sphere = active % spheres
+            clearance = values[0] if len(values) == 1 else torch.stack(values).amin(0)
+            clearance = clearance - radii.index_select(0, sphere)
+            d = barrier.index_select(0, sphere)
+            floor = self.energy.floor
+            ratio = clearance / d
+            log_part = -torch.log(ratio.clamp(min=floor, max=1.0))
+            linear = torch.relu(floor - ratio) / floor
+            point = log_part + linear
+            w = None if self.weights is None else self.weights.index_select(0, sphere)
+            if w is not None:
+                point = point * w
+            per_point.index_copy_(0, active, point)
+            if slope_out is not None:
+                # L_C'(r): −1/r on [floor, 1] (the clamp passes its ends), −1/floor below.
+                inner = (ratio >= floor) & (ratio <= 1.0)
+                d_ratio = torch.where(inner, -1.0 / ratio, (ratio < floor) * (-1.0 / floor))
+                d_clear = d_ratio / d if w is None else d_ratio * w / d
+                if len(values) == 1:
+                    slope = slopes[0]
+                else:  # the minimum's gradient, shared evenly between ties as amin's is
+                    stacked = torch.stack(values)
+                    tie = (stacked == stacked.amin(0)).to(flat.dtype)
+                    slope = (tie[..., None] * torch.stack(slopes)).sum(0) / tie.sum(0)[:, None]
+                slope_out.index_copy_(0, active, d_clear[:, None] * slope)
+        energy = per_point.view(batch, horizon * spheres).sum(-1)
+        if slope_out is None:
+            return energy, TermGradient()
+        return energy, TermGradient(sphere_centres=slope_out.view(batch, horizon, spheres, 3))
+
+
+def _waypoint_mask(waypoints: Any, horizon: int, like: Tensor) -> Tensor:
+    """(H,) 1 on the waypoints select_waypoints reads, 0 elsewhere."""
+    mask = torch.zeros(horizon, dtype=like.dtype, device=like.device)
+    if waypoints == "all":
+        mask[:] = 1.0
+    elif waypoints == "last":
+        mask[-1] = 1.0
+    else:
+        mask[: int(waypoints)] = 1.0
+    return mask
+
+
+class _Attractor:
+    def __init__(self, energy: AttractorEnergy) -> None:
+        self.energy = energy
+
+    def __call__(self, trajectory: RobotTrajectory, grad: bool) -> tuple[Tensor, TermGradient]:
+        e = self.energy
+        offset = trajectory.ee_pos - target_tensor(e.target, trajectory.ee_pos)
+        per_waypoint = (offset * offset).sum(-1) / (2.0 * e.sigma**2)
+        energy = select_waypoints(per_waypoint, e.waypoints)
+        if not grad:
+            return energy, TermGradient()
+        mask = _waypoint_mask(e.waypoints, trajectory.horizon, offset)
+        return energy, TermGradient(ee_pos=offset * (mask[:, None] / e.sigma**2))
+
+
+class _Orientation:
+    def __init__(self, energy: ApproachOrientationEnergy) -> None:
+        self.energy = energy
+
+    def __call__(self, trajectory: RobotTrajectory, grad: bool) -> tuple[Tensor, TermGradient]:
+        e = self.energy
+        ee = trajectory.ee_pos
+        to_target = target_tensor(e.target, ee) - ee
+        length = torch.sqrt((to_target * to_target).sum(-1, keepdim=True) + e.softening**2)
+        wanted = to_target / length
+        g = torch.as_tensor(e.approach_axis, dtype=ee.dtype, device=ee.device)
+        approach = trajectory.ee_rot @ g
+        along = (approach * wanted).sum(-1)
+        energy = select_waypoints(1.0 - along, e.waypoints)
+        if not grad:
+            return energy, TermGradient()
+        mask = _waypoint_mask(e.waypoints, trajectory.horizon, ee)[:, None]
+        # ∂(a·r*)/∂t = (a − (a·r*) r*)/ℓ with t = x* − x, ℓ = ‖t‖ softened; ∂L/∂x is +that.
+        d_pos = (approach - along[..., None] * wanted) / length
+        d_rot = -wanted[..., :, None] * g  # ∂L/∂R_ij = −r*_i g_j
+        return energy, TermGradient(ee_pos=d_pos * mask, ee_rot=d_rot * mask[..., None])
+
+
+# ------------------------------------------------------------------------------------ the step
+class FusedGuidance:
+    """A covered (decoder, guidance) pair; see the module docstring. Build it with fuse()."""
+
+    def __init__(
+        self,
+        decoder: JointPositionDecoder,
+        guidance: Guidance,
+        handlers: list[Callable[[RobotTrajectory, bool], tuple[Tensor, TermGradient]]],
+    ) -> None:
+        self.decoder = decoder
+        self.guidance = guidance
+        self.robot: Panda = decoder.robot
+        self.handlers = handlers
+        unnormalize = decoder.unnormalize
+        like = {"dtype": self.robot.dtype, "device": self.robot.device}
+        self.low = self.high = self.scale = None
+        if unnormalize is not None:
+            self.low = torch.as_tensor(unnormalize.low, **like)
+            self.high = torch.as_tensor(unnormalize.high, **like)
+            # ∂a/∂x per action dim
+            self.scale = (
+                self.high if unnormalize.mode == "mean_std" else 0.5 * (self.high - self.low)
+            )
+        self.radii = self.robot.sphere_radii
+
+    def _decode(self, actions: Tensor) -> _Decoded:
+        unnormalize = self.decoder.unnormalize
+        if unnormalize is not None:
+            assert self.low is not None and self.high is not None
+            if unnormalize.mode == "mean_std":
+                actions = actions * self.high + self.low
+            else:
+                actions = (actions + 1.0) * 0.5 * (self.high - self.low) + self.low
+        batch, horizon = actions.shape[:2]
+        q = actions[..., :7].reshape(-1, 7)
+        finger = actions[..., 7].reshape(-1, 1)
+        held = finger.clamp(*FINGER_TRAVEL)
+        rot, pos, points = self.robot.kinematics.evaluate(torch.cat([q, held, held], -1))
+        ee = self.robot.ee_index
+        trajectory = RobotTrajectory(
+            ee_pos=pos[:, ee].reshape(batch, horizon, 3),
+            ee_rot=rot[:, ee].reshape(batch, horizon, 3, 3),
+            sphere_centres=points.reshape(batch, horizon, -1, 3),
+            sphere_radii=self.radii,
+            gripper=actions[..., 7],
+        )
+        return _Decoded(trajectory, rot, pos, finger[:, 0])
+
+    def _evaluate(self, decoded: _Decoded, grad: bool) -> FusedValue:
+        trajectory = decoded.trajectory
+        energies: dict[str, Tensor] = {}
+        cartesian: dict[str, TermGradient] = {}
+        for term, handler in zip(self.guidance.terms, self.handlers, strict=True):
+            energies[term.name], cartesian[term.name] = handler(trajectory, grad)
+        total = torch.zeros(
+            trajectory.batch, dtype=trajectory.ee_pos.dtype, device=trajectory.ee_pos.device
+        )
+        for t in self.guidance.terms:  # as Guidance.__call__ sums them
+            if t.weight != 0.0:
+                total = total + t.weight * energies[t.name]
+        return FusedValue(trajectory, GuidanceValue(total, energies), cartesian)
+
+    def value(self, actions: Tensor) -> GuidanceValue:
+        """guidance(decoder(actions)) without a gradient."""
+        return self._evaluate(self._decode(actions), grad=False).value
+
+    def gradient(self, actions: Tensor, weights: dict[str, float]) -> tuple[FusedValue, Tensor]:
+        """The value at actions (B, H, D) and ∇_actions Σ weights[name] L_name (B, H, D)."""
+        decoded = self._decode(actions)
+        fused = self._evaluate(decoded, grad=True)
+        return fused, self._action_gradient(decoded, fused, weights)
+
+    def term_gradients(self, actions: Tensor, names: list[str]) -> tuple[FusedValue, list[Tensor]]:
+        """The value and each named term's own ∇_actions L_i (unweighted)."""
+        decoded = self._decode(actions)
+        fused = self._evaluate(decoded, grad=True)
+        grads = [self._action_gradient(decoded, fused, {name: 1.0}) for name in names]
+        return fused, grads
+
+    def _action_gradient(
+        self, decoded: _Decoded, fused: FusedValue, weights: dict[str, float]
+    ) -> Tensor:
+        trajectory = decoded.trajectory
+        batch, horizon = trajectory.ee_pos.shape[:2]
+        ee_pos = ee_rot = centres = None
+        for name, weight in weights.items():
+            if weight == 0.0:
+                continue
+            part = fused.cartesian[name]
+            if part.ee_pos is not None:
+                ee_pos = weight * part.ee_pos if ee_pos is None else ee_pos + weight * part.ee_pos
+            if part.ee_rot is not None:
+                ee_rot = weight * part.ee_rot if ee_rot is None else ee_rot + weight * part.ee_rot
+            if part.sphere_centres is not None:
+                c = part.sphere_centres
+                centres = weight * c if centres is None else centres + weight * c
+        rot, pos = decoded.rot, decoded.pos
+        n, frames = pos.shape[:2]
+        ee = self.robot.ee_index
+        grad_pos = torch.zeros_like(pos)
+        if ee_pos is not None:
+            grad_pos[:, ee] = ee_pos.reshape(n, 3)
+        grad_rot = None
+        if ee_rot is not None:
+            grad_rot = torch.zeros_like(rot)
+            grad_rot[:, ee] = ee_rot.reshape(n, 3, 3)
+        if centres is None:
+            grad_points = torch.zeros(
+                n, self.robot.num_spheres, 3, dtype=pos.dtype, device=pos.device
+            )
+        else:
+            grad_points = centres.reshape(n, -1, 3)
+        joints = self.robot.kinematics.vjp(rot, pos, grad_rot, grad_pos, grad_points)
+        travel = (decoded.finger >= FINGER_TRAVEL[0]) & (decoded.finger <= FINGER_TRAVEL[1])
+        finger = (joints[:, 7] + joints[:, 8]) * travel
+        grad = torch.cat([joints[:, :7], finger[:, None]], -1).view(batch, horizon, 8)
+        return grad if self.scale is None else grad * self.scale
+
+
+def fuse(
+    decoder: Any, guidance: Guidance | None, dtype: torch.dtype, device: torch.device | str
+) -> FusedGuidance | None:
+    """A FusedGuidance when every part of decoder and guidance is covered, else None."""
+    if guidance is None or type(decoder) is not JointPositionDecoder:
+        return None
+    robot = decoder.robot
+    if type(robot) is not Panda or decoder.action_dim != 8:
+        return None
+    if robot.dtype != dtype or robot.device != torch.device(device):
+        return None
+    if decoder.unnormalize is not None and type(decoder.unnormalize) is not Unnormalizer:
+        return None
+    like = torch.zeros((), dtype=dtype, device=device)
+    handlers: list[Callable[[RobotTrajectory, bool], tuple[Tensor, TermGradient]]] = []
+    for term in guidance.terms:
+        energy = term.energy
+        if type(energy) is CollisionEnergy:
+            parts = _field_parts(energy.field)
+            if parts is None:
+                return None
+            for f in parts:
+                if isinstance(f, VoxelDistanceField) and (
+                    f.lower.dtype != dtype or f.lower.device != like.device
+                ):
+                    return None
+            handlers.append(_Collision(energy, parts, like))
+        elif type(energy) is AttractorEnergy:
+            handlers.append(_Attractor(energy))
+        elif type(energy) is ApproachOrientationEnergy:
+            handlers.append(_Orientation(energy))
+        else:
+            return None
+    return FusedGuidance(decoder, guidance, handlers)
