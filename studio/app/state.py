@@ -14,7 +14,10 @@ import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from annotated_types import MinLen
+from pydantic import Strict
 
 from energies.config import (
     AttractorTerm,
@@ -33,7 +36,21 @@ from energies.config import (
 )
 from energies.files import write_atomically
 from energies.sampler import SamplerSettings
-from energies.validation import ConfigError, JsonReader, Vec3, read_json_file
+from energies.validation import (
+    AtLeastOne,
+    ConfigError,
+    Count,
+    FieldError,
+    Form,
+    Number,
+    Text,
+    Vec3,
+    dump,
+    envelope,
+    read,
+    read_envelope,
+    read_json_file,
+)
 from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, SAMPLES, Range
 from studio.eval.experiments import CONFIG_DIR
 
@@ -78,8 +95,14 @@ class Knobs:
 
 @dataclass(frozen=True)
 class WristTrack:
-    positions: tuple[Vec3, ...]
-    timestamps: tuple[float, ...] | None = None
+    positions: Annotated[tuple[Vec3, ...], MinLen(2), Form("a list of at least 2 [x, y, z] points")]
+    timestamps: tuple[Number, ...] | None = None
+
+    def check(self) -> None:
+        n = len(self.positions)
+        if self.timestamps is not None and len(self.timestamps) != n:
+            expected = f"must be a list of {n} finite numbers (one per position)"
+            raise FieldError("timestamps", expected, list(self.timestamps))
 
 
 @dataclass(frozen=True)
@@ -205,68 +228,53 @@ class Session:
         )
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            "format": SESSION_FORMAT,
-            "version": SESSION_VERSION,
-            "scene": self.scene,
-            "scene_seed": self.scene_seed,
-            "samples": self.samples,
-            "task_relevant": list(self.task_relevant),
-            "paths": {
-                name: {
-                    "positions": [list(p) for p in track.positions],
-                    "timestamps": None if track.timestamps is None else list(track.timestamps),
-                }
-                for name, track in self.paths.items()
-            },
-            "guidance": self.guidance_config().to_json(),
-        }
+        document = SessionFile(
+            scene=self.scene,
+            scene_seed=self.scene_seed,
+            samples=self.samples,
+            task_relevant=self.task_relevant,
+            paths=self.paths,
+            guidance=self.guidance_config().to_json(),
+        )
+        return envelope(SESSION_FORMAT, SESSION_VERSION, dump(SessionFile, document))
+
+
+@dataclass(frozen=True, kw_only=True)
+class SessionFile:
+    """The session file's schema (what follows "format" and "version"): the session's guidance
+    config as its own versioned document (energies.config reads it) and what a config lacks."""
+
+    scene: Text
+    scene_seed: Count = 0
+    samples: AtLeastOne = 4
+    task_relevant: Annotated[
+        tuple[Annotated[str, Strict()], ...], Form("a list of object names")
+    ] = ()
+    paths: Annotated[
+        dict[str, WristTrack], Form("an object of name -> {positions, timestamps}")
+    ] = field(default_factory=dict)
+    guidance: dict[str, Any]  # a guidance config document (energies.config)
+
+
+def _read_session(data: Any, source: str) -> Session:
+    """The session `data` holds, exactly as saved (slider values not clamped)."""
+    _, body = read_envelope(data, source, SESSION_FORMAT, (SESSION_VERSION,))
+    file = read(SessionFile, body, source, also_known=("format", "version"))
+    base = Session(
+        scene=file.scene,
+        scene_seed=file.scene_seed,
+        samples=file.samples,
+        task_relevant=file.task_relevant,
+        paths=file.paths,
+    )
+    session = base.with_config(from_json(file.guidance, f"{source}: guidance"), source)
+    return replace(session, paths={**file.paths, **session.paths})
 
 
 def session_from_json(data: Any, source: str) -> Session:
-    r = JsonReader(data, "", source)
-    r.unknown(
-        {
-            "format",
-            "version",
-            "scene",
-            "scene_seed",
-            "samples",
-            "task_relevant",
-            "paths",
-            "guidance",
-        }
-    )
-    if r.raw("format") != SESSION_FORMAT or r.raw("version") != SESSION_VERSION:
-        r.fail("format", f"must be {SESSION_FORMAT!r} version {SESSION_VERSION}", r.raw("format"))
-    relevant = r.raw("task_relevant", [])
-    if not isinstance(relevant, list) or not all(isinstance(n, str) for n in relevant):
-        r.fail("task_relevant", "must be a list of object names", relevant)
-    raw_paths = r.raw("paths", {})
-    if not isinstance(raw_paths, dict):
-        r.fail("paths", "must be an object of name -> {positions, timestamps}", raw_paths)
-    paths = {}
-    for name, value in raw_paths.items():
-        p = JsonReader(value, f"paths.{name}", source)
-        points = p.raw("positions")
-        if not isinstance(points, list) or len(points) < 2:
-            p.fail(f"paths.{name}.positions", "must list at least 2 [x, y, z] points", points)
-        positions = tuple(
-            p.vec3("", value=v, where=f"paths.{name}.positions[{i}]") for i, v in enumerate(points)
-        )
-        stamps = p.raw("timestamps", None)
-        timestamps = None if stamps is None else p.vector("timestamps", len(positions))
-        paths[name] = WristTrack(positions, timestamps)
-    base = Session(
-        scene=r.text("scene"),
-        scene_seed=r.integer("scene_seed", 0),
-        samples=r.integer("samples", 4, minimum=1),
-        task_relevant=tuple(relevant),
-        paths=paths,
-    )
-    session = base.with_config(from_json(r.raw("guidance"), f"{source}: guidance"), source)
-    session = replace(session, paths={**paths, **session.paths})
-    session, notes = clamped(session)
+    """The session `data` holds, with slider values outside their ranges clamped (a warning
+    each)."""
+    session, notes = clamped(_read_session(data, source))
     for note in notes:
         log.warning("%s: %s", source, note)
     return session
@@ -326,7 +334,12 @@ def clamped(session: Session) -> tuple[Session, list[str]]:
 
 
 def save_session(session: Session, path: str | os.PathLike[str]) -> None:
-    write_atomically(path, json.dumps(session.to_json(), indent=1) + "\n", overwrite=True)
+    """Writes `session` atomically (replacing the file); a session that `load_session` would
+    refuse (two attractors of one name, a NaN σ, say) raises its ConfigError, naming the file
+    and the field, and nothing is written."""
+    document = session.to_json()
+    _read_session(document, str(path))
+    write_atomically(path, json.dumps(document, indent=1) + "\n", overwrite=True)
 
 
 def load_session(path: str | os.PathLike[str]) -> Session:

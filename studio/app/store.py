@@ -1,9 +1,10 @@
 """The session store: the one Session the studio edits, its file, and who hears of a change.
 
 No viser here: the panels read the session from the store and change it through it; the store
-saves each change to the session file (atomically) and tells its listeners, in the order they
-subscribed, while it still holds its lock, so a change is never seen before its listeners ran
-(the studio's listener queues the preview that goes with it).
+saves each change to the session file (atomically; a change the file could not hold is refused
+before it is made) and tells its listeners, in the order they subscribed, while it still holds
+its lock, so a change is never seen before its listeners ran (the studio's listener queues the
+preview that goes with it).
 
 Threads: viser runs GUI callbacks concurrently; a read-modify-write takes `lock` around both
 (`with store.lock: ... store.update(...)`), the lock being re-entrant.
@@ -69,12 +70,15 @@ class SessionStore:
         self._listeners.append(listener)
 
     def put(self, session: Session) -> None:
-        """`session` replaces the whole session (an import); saved, and the listeners told."""
+        """`session` replaces the whole session (an import); saved, and the listeners told.
+        A session that its file could not hold (see save_session) raises ConfigError before
+        anything changes: the store keeps the session it had and the file its content."""
         with self.lock:
+            if self.path is not None:
+                save_session(session, self.path)
             before, self._session = self._session, session
             for listener in self._listeners:
                 listener(before, session)
-            self.save()
 
     def update(self, **changes: Any) -> Session:
         """The session with `changes` (Session fields); saved, and the listeners told."""

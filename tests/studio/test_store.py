@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import subprocess
 import sys
 import threading
 
 import pytest
 
-from studio.app.state import Attractor, Knobs, Session, load_session
+from energies.validation import ConfigError
+from studio.app.state import Attractor, Knobs, Session, WristTrack, load_session, save_session
 from studio.app.store import SessionStore
 
 SCENES = ("tabletop", "single_pick")
@@ -112,3 +114,30 @@ def test_open_moves_a_session_off_a_scene_no_longer_shipped(tmp_path, caplog):
         store = SessionStore.open(path, SCENES)
     assert store.session.scene == Session.scene and store.session.task_relevant == ()
     assert any("no scene 'gone' any more" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize(
+    ("session", "field"),
+    [
+        (Session(attractors=(Attractor("a1", (0.5, 0.0, 0.1)),) * 2), r"terms\[3\]\.name"),
+        (Session(attractors=(Attractor("a1", (0.5, 0.0, float("nan"))),)), r"terms\[2\]\.target"),
+        (Session(paths={"p": WristTrack(((0.1, 0.2, 0.3),))}), r"paths\.p\.positions"),
+        (Session(samples=0), "samples"),
+    ],
+)
+def test_a_session_its_reader_would_refuse_is_never_written(tmp_path, session, field):
+    """save_session validates the document it is about to write with the reader's own schema:
+    the error names the file and the field, and no file (nor temporary file) appears; the
+    store refuses such a change before making it."""
+    path = tmp_path / "session.json"
+    with pytest.raises(ConfigError, match=rf"^{re.escape(str(path))}: (guidance: )?{field}"):
+        save_session(session, path)
+    assert list(tmp_path.iterdir()) == []
+    store = SessionStore(Session(), path)
+    heard: list[Session] = []
+    store.subscribe(lambda before, after: heard.append(after))
+    with pytest.raises(ConfigError):
+        store.put(session)
+    assert store.session == Session() and heard == [] and list(tmp_path.iterdir()) == []
+    store.update(samples=3)  # a good change still goes through
+    assert load_session(path).samples == 3
