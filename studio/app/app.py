@@ -50,6 +50,7 @@ from studio.app.painter import PreviewPainter
 from studio.app.paths_panel import PathsPanel
 from studio.app.preview import Preview, compute_preview
 from studio.app.scene_panel import NONE, ScenePanel
+from studio.app.shell import ShellMesh, barrier_shell
 from studio.app.state import Session
 from studio.app.store import SessionStore
 from studio.app.views import SphereView, arm_sphere_view, energy_plot, field_slice
@@ -319,25 +320,36 @@ class StudioApp:
             if names:
                 self.mark_relevant(names[0])
 
-    def shell_points(self, spacing: float = 0.02) -> np.ndarray:
-        """The barrier shell: grid points where the field's distance is d (± 1 cm)."""
+    def shell_mesh(self, spacing: float = 0.02) -> ShellMesh | None:
+        """The barrier shell: the faces between grid samples nearer to the field's obstacles than
+        the barrier d and those farther (studio.app.shell); None before the first field."""
         if self._field_cache is None:
-            return np.zeros((0, 3), np.float32)
+            return None
         field = self._field_cache[1]
         lo, hi = np.array(self.session.field.lower), np.array(self.session.field.upper)
         axes = [np.arange(lo[i], hi[i], spacing) for i in range(3)]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).astype(np.float32)
         with torch.no_grad():
-            distance = field(torch.from_numpy(grid)).numpy()
-        return grid[np.abs(distance - self.session.knobs.barrier) < 0.01]
+            distance = field(torch.from_numpy(grid.reshape(-1, 3))).numpy()
+        return barrier_shell(
+            distance.reshape(grid.shape[:3]), lo, spacing, self.session.knobs.barrier
+        )
 
     def _draw_shell(self) -> None:
-        shell = (
-            self.shell_points()
-            if self.scene_panel.show_shell.value
-            else np.zeros((0, 3), np.float32)
+        shell = self.shell_mesh() if self.scene_panel.show_shell.value else None
+        if shell is None or len(shell.faces) == 0:
+            self.server.scene.remove_by_name("/shell")
+            return
+        self.server.scene.add_mesh_simple(
+            "/shell",
+            shell.vertices,
+            shell.faces,
+            color=(255, 150, 0),
+            opacity=0.25,
+            side="double",
+            cast_shadow=False,
+            receive_shadow=False,
         )
-        self.server.scene.add_point_cloud("/shell", shell, (255, 150, 0), point_size=0.01)
 
     # ------------------------------------------------------------------------------ preview
 

@@ -318,16 +318,24 @@ def test_barrier_shell_lies_at_distance_d_from_the_cloud(app):
 
     app.set_knob("barrier", 0.1)
     assert app.worker.wait_idle(60)
-    shell = app.shell_points()
-    assert len(shell) > 100
+    mesh = app.shell_mesh()
+    assert mesh is not None and len(mesh.centres) > 100
+    shell = mesh.centres
     repellers = app.session.repellers
-    if repellers:  # keep the points whose nearest obstacle is the cloud
+    if repellers:  # keep the faces whose nearest obstacle is the cloud
         centres = np.array([r.centre for r in repellers])
         radii = np.array([r.radius for r in repellers])
         gap = np.linalg.norm(shell[:, None] - centres[None], axis=-1) - radii[None]
         shell = shell[gap.min(1) > 0.12]
     distance, _ = cKDTree(app.field_cloud).query(shell)  # independent of the voxel field
     assert np.percentile(np.abs(distance - 0.1), 95) < 0.03
+    app.scene_panel.show_shell.value = True  # shown: a translucent mesh in the scene
+    assert app.worker.wait_idle(60)
+    shown = app.server.scene.get_handle_by_name("/shell")
+    assert shown is not None and shown.opacity is not None and shown.opacity < 1
+    app.scene_panel.show_shell.value = False
+    assert app.worker.wait_idle(60)
+    assert app.server.scene.get_handle_by_name("/shell") is None
 
 
 def test_command_line_scene_overrides_the_saved_one(app):
