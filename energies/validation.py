@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import os
 import types
 import typing
@@ -39,12 +38,15 @@ class ConfigError(ValueError):
     """A document that does not validate; the message names the file, the field and the form."""
 
 
+NOTHING: Any = object()  # a FieldError with no value to show ("no such URDF ...")
+
+
 class FieldError(ValueError):
     """Raised by a schema's check(): `where` is the field path below the checked object ("" for
     the object itself), `expected` the whole phrase ("must be ...", "needs ...")."""
 
-    def __init__(self, where: str, expected: str, got: Any) -> None:
-        super().__init__(f"{where}: {expected}, got {got!r}")
+    def __init__(self, where: str, expected: str, got: Any = NOTHING) -> None:
+        super().__init__(_say(where, expected, got))
         self.where, self.expected, self.got = where, expected, got
 
 
@@ -261,7 +263,7 @@ class _Level:
 
 
 def _join(where: str, key: str) -> str:
-    return f"{where}.{key}" if where else key
+    return f"{where}.{key}" if where and key else where or key
 
 
 def _item(value: Any, index: Any) -> Any:
@@ -360,8 +362,9 @@ def _message(schema: Any, data: Any, error: Any, also_known: tuple[str, ...] = (
     return _say(at.where, f"must be {form_of(at.annotation)}", value)
 
 
-def _say(where: str, expected: str, got: Any) -> str:
-    return f"{where}: {expected}, got {got!r}" if where else f"{expected}, got {got!r}"
+def _say(where: str, expected: str, got: Any = NOTHING) -> str:
+    said = expected if got is NOTHING else f"{expected}, got {got!r}"
+    return f"{where}: {said}" if where else said
 
 
 @functools.cache
@@ -409,11 +412,19 @@ def read(schema: type[T], data: Any, source: str, also_known: tuple[str, ...] = 
     return value
 
 
-def dump(schema: type[T], value: T, omit_null: bool = False) -> Any:
+def dump(schema: type[T], value: T, omit_null: bool = False, omit_defaults: bool = False) -> Any:
     """`value` as JSON data (lists, dicts, numbers, strings) through `schema`; `omit_null`
-    leaves out the fields that are None (their default) rather than writing null."""
+    leaves out the fields that are None rather than writing null, `omit_defaults` those that
+    equal their default."""
     adapter = _adapter(schema)
-    return adapter.dump_python((value,), mode="json", warnings=False, exclude_none=omit_null)[0]
+    document = adapter.dump_python(
+        (value,),
+        mode="json",
+        warnings=False,
+        exclude_none=omit_null,
+        exclude_defaults=omit_defaults,
+    )
+    return document[0]
 
 
 def read_envelope(
@@ -450,123 +461,3 @@ def read_json_file(path: str | os.PathLike[str]) -> Any:
     except json.JSONDecodeError as error:
         where = f"line {error.lineno}, column {error.colno}"
         raise ConfigError(f"{source}: not valid JSON ({where}: {error.msg})") from error
-
-
-# The hand reader the formats not yet on a schema still use (removed with the last of them).
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-class JsonReader:
-    """Reads one JSON object, naming the source file and the field path in every error."""
-
-    def __init__(self, data: Any, where: str, source: str) -> None:
-        self.source = source
-        self.where = where
-        if not isinstance(data, dict):
-            self.fail(where, "must be a JSON object", data)
-        self.data: dict[str, Any] = data
-
-    def fail(self, where: str, expected: str, got: Any) -> None:
-        raise ConfigError(f"{self.source}: {where}: {expected}, got {got!r}")
-
-    def _at(self, key: str) -> str:
-        return f"{self.where}.{key}" if self.where else key
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def raw(self, key: str, default: Any = ...) -> Any:
-        if key not in self.data:
-            if default is ...:
-                self.fail(self._at(key), "is required", None)
-            return default
-        return self.data[key]
-
-    def number(
-        self, key: str, default: Any = ..., positive: bool = False, minimum: float | None = None
-    ) -> float:
-        value = self.raw(key, default)
-        ok = (
-            isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-        )
-        if ok and positive and not value > 0:
-            ok = False
-        if ok and minimum is not None and value < minimum:
-            ok = False
-        if not ok:
-            want = "a finite number" + (" > 0" if positive else "")
-            want += f" >= {minimum}" if minimum is not None else ""
-            self.fail(self._at(key), f"must be {want}", value)
-        return float(value)
-
-    def integer(self, key: str, default: Any = ..., minimum: int = 0) -> int:
-        value = self.raw(key, default)
-        if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-            self.fail(self._at(key), f"must be an integer >= {minimum}", value)
-        return int(value)
-
-    def boolean(self, key: str, default: Any = ...) -> bool:
-        value = self.raw(key, default)
-        if not isinstance(value, bool):
-            self.fail(self._at(key), "must be true or false", value)
-        return bool(value)
-
-    def choice(self, key: str, options: tuple[str, ...], default: Any = ...) -> Any:
-        value = self.raw(key, default)
-        if value not in options:
-            self.fail(self._at(key), f"must be one of {{{', '.join(options)}}}", value)
-        return value
-
-    def text(self, key: str, default: Any = ...) -> str:
-        value = self.raw(key, default)
-        if not isinstance(value, str) or not value:
-            self.fail(self._at(key), "must be a non-empty string", value)
-        return value
-
-    def vector(
-        self,
-        key: str,
-        length: int,
-        default: Any = ...,
-        where: str | None = None,
-        value: Any = ...,
-        form: str | None = None,
-    ) -> tuple[float, ...]:
-        """A list of `length` finite numbers (from `key`, or the given `value` named `where`)."""
-        if value is ...:
-            value = self.raw(key, default)
-        ok = (
-            isinstance(value, (list, tuple))
-            and len(value) == length
-            and all(_is_number(v) for v in value)
-        )
-        if not ok:
-            form = form or f"a list of {length} finite numbers"
-            self.fail(where or self._at(key), f"must be {form}", value)
-        return tuple(float(v) for v in value)
-
-    def vec3(
-        self, key: str, default: Any = ..., where: str | None = None, value: Any = ...
-    ) -> Vec3:
-        """[x, y, z] in metres."""
-        form = "[x, y, z], three finite numbers (metres)"
-        x, y, z = self.vector(key, 3, default, where, value, form)
-        return (x, y, z)
-
-    def objects(self, key: str) -> list[JsonReader]:
-        value = self.raw(key, [])
-        if not isinstance(value, list):
-            self.fail(self._at(key), "must be a list", value)
-        return [
-            JsonReader(item, f"{self._at(key)}[{i}]", self.source) for i, item in enumerate(value)
-        ]
-
-    def unknown(self, allowed: set[str]) -> None:
-        extra = sorted(set(self.data) - allowed)
-        if extra:
-            self.fail(
-                self._at(extra[0]),
-                f"is not a known field (known: {', '.join(sorted(allowed))})",
-                self.data[extra[0]],
-            )

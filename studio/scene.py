@@ -39,11 +39,32 @@ from __future__ import annotations
 import math
 import os
 import random
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
-from energies.validation import ConfigError, JsonReader, Vec3, read_json_file
+from annotated_types import Ge, Le, Len
+from pydantic import Strict
+from pydantic.types import AllowInfNan
+
+from energies.validation import (
+    NOTHING,
+    ConfigError,
+    Count,
+    FieldError,
+    Form,
+    NonNegative,
+    Number,
+    OneOf,
+    Positive,
+    Text,
+    Vec3,
+    dump,
+    envelope,
+    read,
+    read_envelope,
+    read_json_file,
+)
 from studio import paths
 
 FORMAT = "omniguide.scene"
@@ -56,69 +77,102 @@ TaskKind = Literal["pick", "drawer", "reach"]
 ROLES = ("obstacle", "furniture", "candidate", "target", "articulated")
 SHAPES = ("box", "cylinder", "sphere", "urdf")
 STATIC_ROLES = ("obstacle", "furniture", "articulated")
-Colour = tuple[float, float, float, float]
+DRAWERS = ("top", "bottom")
+
+# The file's schema is the dataclasses below (and SceneFile, the file's layout of a Scene):
+# their annotations are what `load` checks, their check() methods what a type cannot say.
+_Unit = Annotated[float, Strict(), AllowInfNan(False), Ge(0.0), Le(1.0)]
+Colour = Annotated[tuple[_Unit, _Unit, _Unit, _Unit], Form("[r, g, b, a] with each in [0, 1]")]
+Drawer = Annotated[str, OneOf(DRAWERS)]
+Range = Annotated[tuple[Number, Number], Form("[low, high]")]
+Pixels = Annotated[int, Strict(), Ge(8)]
+
+
+def _ordered(where: str, bounds: tuple[float, float]) -> None:
+    if bounds[1] < bounds[0]:
+        raise FieldError(where, "must be [low, high] with low <= high", list(bounds))
 
 
 @dataclass(frozen=True)
 class SceneObject:
-    name: str
+    name: Text
     shape: Shape
     position: Vec3
     role: Role
-    yaw: float = 0.0
+    yaw: Number = 0.0
     size: Vec3 = (0.05, 0.05, 0.05)  # box edges
-    radius: float = 0.03  # cylinder, sphere
-    height: float = 0.1  # cylinder
-    urdf: str = ""
-    scale: float = 1.0
+    radius: Positive = 0.03  # cylinder, sphere
+    height: Positive = 0.1  # cylinder
+    urdf: Text = ""  # shape urdf: "pybullet:<path>" or "studio:<file>"
+    scale: Positive = 1.0
     colour: Colour = (0.6, 0.6, 0.6, 1.0)
-    mass: float = 0.0  # 0: fixed in the world
+    mass: NonNegative = 0.0  # 0: fixed in the world
 
     @property
     def colour_name(self) -> str:
         return self.name.split("_")[0]
+
+    def check(self) -> None:
+        if any(s <= 0 for s in self.size):
+            raise FieldError("size", "must be three edge lengths > 0 (metres)", list(self.size))
+        if self.shape == "urdf" and not self.urdf:
+            raise FieldError("urdf", "is required for shape urdf")
+        if self.shape == "urdf":
+            problem = _urdf_problem(self.urdf)
+            if problem is not None:
+                raise FieldError("urdf", *problem)
 
 
 @dataclass(frozen=True)
 class Camera:
     """A pinhole camera looking from `position` at `target` with z up; fov is vertical."""
 
-    name: str
+    name: Text
     position: Vec3
     target: Vec3
-    fov_deg: float = 60.0
-    width: int = 320
-    height: int = 240
-    near: float = 0.05
-    far: float = 3.0
+    fov_deg: Positive = 60.0
+    width: Pixels = 320
+    height: Pixels = 240
+    near: Positive = 0.05
+    far: Positive = 3.0
+
+    def check(self) -> None:
+        if self.far <= self.near or self.fov_deg >= 180:
+            raise FieldError("", "needs far > near and fov_deg < 180", [self.near, self.far])
+        if math.dist(self.position, self.target) < 1e-6:
+            raise FieldError("target", "must differ from the camera position", list(self.target))
 
 
 @dataclass(frozen=True)
 class Task:
     kind: TaskKind
-    instruction: str
-    target: str
-    lift: float = 0.05
-    drawer: str = "top"
-    open_distance: float = 0.08
-    tolerance: float = 0.03
+    instruction: Text
+    target: Text
+    lift: Positive = 0.05
+    drawer: Drawer = "top"
+    open_distance: Positive = 0.08
+    tolerance: Positive = 0.03
 
 
 @dataclass(frozen=True)
 class Placement:
-    object: str
-    x: tuple[float, float]
-    y: tuple[float, float]
-    yaw: tuple[float, float] = (0.0, 0.0)
-    relative_to: str = ""  # x and y are offsets from this object's (already drawn) position
+    object: Text
+    x: Range
+    y: Range
+    yaw: Range = (0.0, 0.0)
+    relative_to: Text = ""  # x and y are offsets from this object's (already drawn) position
+
+    def check(self) -> None:
+        for key in ("x", "y", "yaw"):
+            _ordered(key, getattr(self, key))
 
 
 @dataclass(frozen=True)
 class Dynamic:
     """An obstacle that is out of the scene until `appear_at_step` control steps have passed."""
 
-    object: str
-    appear_at_step: int
+    object: Text
+    appear_at_step: Count
     position: Vec3
 
 
@@ -189,201 +243,135 @@ class Scene:
         return replace(self, objects=objects, task=task, dynamic=dynamic)
 
 
-def _read_object(r: JsonReader) -> SceneObject:
-    r.unknown(
-        {
-            "name",
-            "shape",
-            "position",
-            "role",
-            "yaw",
-            "size",
-            "radius",
-            "height",
-            "urdf",
-            "scale",
-            "colour",
-            "mass",
-        }
-    )
-    shape = r.choice("shape", SHAPES)
-    obj = SceneObject(
-        name=r.text("name"),
-        shape=shape,
-        position=r.vec3("position"),
-        role=r.choice("role", ROLES),
-        yaw=r.number("yaw", 0.0),
-        size=r.vec3("size", [0.05, 0.05, 0.05]),
-        radius=r.number("radius", 0.03, positive=True),
-        height=r.number("height", 0.1, positive=True),
-        urdf=r.text("urdf") if shape == "urdf" else "",
-        scale=r.number("scale", 1.0, positive=True),
-        colour=_colour(r, "colour", [0.6, 0.6, 0.6, 1.0]),
-        mass=r.number("mass", 0.0, minimum=0.0),
-    )
-    if any(s <= 0 for s in obj.size):
-        r.fail(f"{r.where}.size", "must be three edge lengths > 0 (metres)", list(obj.size))
-    if shape == "urdf":
-        resolve_urdf(obj.urdf, f"{r.source}: {r.where}.urdf")
-    return obj
+def _urdf_problem(reference: str) -> tuple[str, Any] | None:
+    """(what is wrong, the value to show) for a URDF reference that does not resolve."""
+    if not reference.startswith(("pybullet:", "studio:")):
+        return "must start with 'pybullet:' or 'studio:'", reference
+    path = _urdf_path(reference)
+    if not path.is_file():
+        return f"no such URDF {reference!r} ({path})", NOTHING
+    return None
 
 
-def _colour(r: JsonReader, key: str, default: list[float]) -> Colour:
-    rgba = r.vector(key, 4, default, form="[r, g, b, a] with each in [0, 1]")
-    if not all(0.0 <= c <= 1.0 for c in rgba):
-        r.fail(f"{r.where}.{key}", "must be [r, g, b, a] with each in [0, 1]", list(rgba))
-    return (rgba[0], rgba[1], rgba[2], rgba[3])
+def _urdf_path(reference: str) -> Path:
+    if reference.startswith("pybullet:"):
+        import pybullet_data
+
+        return Path(pybullet_data.getDataPath()) / reference.removeprefix("pybullet:")
+    return ASSET_URDF_DIR / reference.removeprefix("studio:")
 
 
 def resolve_urdf(reference: str, where: str = "urdf") -> str:
     """'pybullet:<path>' or 'studio:<file>' -> an existing file path."""
-    if reference.startswith("pybullet:"):
-        import pybullet_data
-
-        path = Path(pybullet_data.getDataPath()) / reference.removeprefix("pybullet:")
-    elif reference.startswith("studio:"):
-        path = ASSET_URDF_DIR / reference.removeprefix("studio:")
-    else:
-        raise ConfigError(f"{where}: must start with 'pybullet:' or 'studio:', got {reference!r}")
-    if not path.is_file():
-        raise ConfigError(f"{where}: no such URDF {reference!r} ({path})")
-    return str(path)
+    problem = _urdf_problem(reference)
+    if problem is not None:
+        expected, got = problem
+        raise ConfigError(str(FieldError(where, expected, got)))
+    return str(_urdf_path(reference))
 
 
-def _range(r: JsonReader, key: str, default: list[float] | None = None) -> tuple[float, float]:
-    lo, hi = r.vector(key, 2, default if default is not None else ..., form="[low, high]")
-    if hi < lo:
-        r.fail(f"{r.where}.{key}", "must be [low, high] with low <= high", [lo, hi])
-    return (lo, hi)
+@dataclass(frozen=True)
+class Table:
+    centre: Vec3 = Scene.table_centre
+    size: Vec3 = Scene.table_size
+    colour: Colour = Scene.table_colour
+
+
+@dataclass(frozen=True)
+class Robot:
+    position: Vec3 = Scene.robot_position
+    yaw: Number = Scene.robot_yaw
+    start_q: Annotated[
+        tuple[Number, ...], Len(7, 7), Form("a list of 7 finite numbers (radians)")
+    ] = Scene.start_q
+    gripper: NonNegative = Scene.start_gripper
+
+
+@dataclass(frozen=True)
+class Randomise:
+    placements: tuple[Placement, ...] = ()
+    target_from: tuple[Text, ...] = ()
+    drawer_from: tuple[Drawer, ...] = ()
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneFile:
+    """The scene file's schema (what follows "format" and "version"): a Scene as the file lays
+    it out, with the checks that tie its parts together."""
+
+    name: Text
+    table: Table = field(default_factory=Table)
+    robot: Robot = field(default_factory=Robot)
+    objects: tuple[SceneObject, ...] = ()
+    cameras: tuple[Camera, ...] = ()
+    task: Task
+    randomise: Randomise = field(default_factory=Randomise)
+    dynamic: Dynamic | None = None
+
+    def check(self) -> None:
+        names = [o.name for o in self.objects]
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise FieldError(f"objects[{i}].name", "must be unique among the objects", name)
+        one_of = f"(one of {names})"
+        if self.task.target not in names:
+            raise FieldError("task.target", f"must name an object {one_of}", self.task.target)
+        placements = self.randomise.placements
+        for i, p in enumerate(placements):
+            if p.object not in names:
+                where = f"randomise.placements[{i}].object"
+                raise FieldError(where, f"must name an object {one_of}", p.object)
+        for i, p in enumerate(placements):
+            where = f"randomise.placements[{i}].relative_to"
+            if p.relative_to and (p.relative_to not in names or p.relative_to == p.object):
+                raise FieldError(where, f"must name another object {one_of}", p.relative_to)
+            if p.relative_to and p.relative_to in {q.object for q in placements[i:]}:
+                expected = "must name an object placed by an earlier placement or by none"
+                raise FieldError(where, expected, p.relative_to)
+        if not all(n in names for n in self.randomise.target_from):
+            expected = f"must be a list of object names from {names}"
+            raise FieldError("randomise.target_from", expected, list(self.randomise.target_from))
+        if self.dynamic is not None and self.dynamic.object not in names:
+            where = "dynamic.object"
+            raise FieldError(where, f"must name an object {one_of}", self.dynamic.object)
 
 
 def from_json(data: object, source: str = "<scene>") -> Scene:
-    top = JsonReader(data, "", source)
-    if top.raw("format", None) != FORMAT:
-        top.fail("format", f"must be {FORMAT!r}", top.raw("format", None))
-    version = top.raw("version", None)
-    if not isinstance(version, int) or isinstance(version, bool) or version != VERSION:
-        top.fail("version", f"this build reads version {VERSION}", version)
-    top.unknown(
-        {
-            "format",
-            "version",
-            "name",
-            "table",
-            "robot",
-            "objects",
-            "cameras",
-            "task",
-            "randomise",
-            "dynamic",
-        }
-    )
-    table = JsonReader(top.raw("table", {}), "table", source)
-    table.unknown({"centre", "size", "colour"})
-    robot = JsonReader(top.raw("robot", {}), "robot", source)
-    robot.unknown({"position", "yaw", "start_q", "gripper"})
-    objects = tuple(_read_object(o) for o in top.objects("objects"))
-    names = [o.name for o in objects]
-    for i, name in enumerate(names):
-        if name in names[:i]:
-            top.fail(f"objects[{i}].name", "must be unique among the objects", name)
-    cameras = []
-    for c in top.objects("cameras"):
-        c.unknown({"name", "position", "target", "fov_deg", "width", "height", "near", "far"})
-        camera = Camera(
-            name=c.text("name"),
-            position=c.vec3("position"),
-            target=c.vec3("target"),
-            fov_deg=c.number("fov_deg", 60.0, positive=True),
-            width=c.integer("width", 320, minimum=8),
-            height=c.integer("height", 240, minimum=8),
-            near=c.number("near", 0.05, positive=True),
-            far=c.number("far", 3.0, positive=True),
-        )
-        if camera.far <= camera.near or camera.fov_deg >= 180:
-            c.fail(c.where, "needs far > near and fov_deg < 180", [camera.near, camera.far])
-        if math.dist(camera.position, camera.target) < 1e-6:
-            c.fail(f"{c.where}.target", "must differ from the camera position", list(camera.target))
-        cameras.append(camera)
-    t = JsonReader(top.raw("task"), "task", source)
-    t.unknown({"kind", "instruction", "target", "lift", "drawer", "open_distance", "tolerance"})
-    task = Task(
-        kind=t.choice("kind", ("pick", "drawer", "reach")),
-        instruction=t.text("instruction"),
-        target=t.text("target"),
-        lift=t.number("lift", 0.05, positive=True),
-        drawer=t.choice("drawer", ("top", "bottom"), "top"),
-        open_distance=t.number("open_distance", 0.08, positive=True),
-        tolerance=t.number("tolerance", 0.03, positive=True),
-    )
-    if task.target not in names:
-        t.fail("task.target", f"must name an object (one of {names})", task.target)
-    rand = JsonReader(top.raw("randomise", {}), "randomise", source)
-    rand.unknown({"placements", "target_from", "drawer_from"})
-    placements: list[Placement] = []
-    readers = rand.objects("placements")
-    for p in readers:
-        p.unknown({"object", "x", "y", "yaw", "relative_to"})
-        placement = Placement(
-            p.text("object"),
-            _range(p, "x"),
-            _range(p, "y"),
-            _range(p, "yaw", [0, 0]),
-            p.text("relative_to") if p.has("relative_to") else "",
-        )
-        if placement.object not in names:
-            p.fail(f"{p.where}.object", f"must name an object (one of {names})", placement.object)
-        placements.append(placement)
-    for i, (p, placement) in enumerate(zip(readers, placements, strict=True)):
-        reference = placement.relative_to
-        if not reference:
-            continue
-        if reference not in names or reference == placement.object:
-            p.fail(
-                f"{p.where}.relative_to", f"must name another object (one of {names})", reference
-            )
-        if reference in {q.object for q in placements[i:]}:
-            p.fail(
-                f"{p.where}.relative_to",
-                "must name an object placed by an earlier placement or by none",
-                reference,
-            )
-    target_from = rand.raw("target_from", [])
-    if not isinstance(target_from, list) or not all(n in names for n in target_from):
-        rand.fail(
-            "randomise.target_from", f"must be a list of object names from {names}", target_from
-        )
-    drawer_from = rand.raw("drawer_from", [])
-    if not isinstance(drawer_from, list) or not all(d in ("top", "bottom") for d in drawer_from):
-        rand.fail("randomise.drawer_from", "must be a list of 'top' and 'bottom'", drawer_from)
-    dynamic = None
-    if top.has("dynamic"):
-        d = JsonReader(top.raw("dynamic"), "dynamic", source)
-        d.unknown({"object", "appear_at_step", "position"})
-        dynamic = Dynamic(
-            d.text("object"), d.integer("appear_at_step", minimum=0), d.vec3("position")
-        )
-        if dynamic.object not in names:
-            d.fail("dynamic.object", f"must name an object (one of {names})", dynamic.object)
-    start_q = robot.vector("start_q", 7, list(Scene.start_q))
+    _, body = read_envelope(data, source, FORMAT, (VERSION,))
+    file = read(SceneFile, body, source, also_known=("format", "version"))
     return Scene(
-        name=top.text("name"),
-        objects=objects,
-        cameras=tuple(cameras),
-        task=task,
-        robot_position=robot.vec3("position", [0.0, 0.0, 0.0]),
-        robot_yaw=robot.number("yaw", 0.0),
-        start_q=start_q,
-        start_gripper=robot.number("gripper", 0.04, minimum=0.0),
-        table_centre=table.vec3("centre", list(Scene.table_centre)),
-        table_size=table.vec3("size", list(Scene.table_size)),
-        table_colour=_colour(table, "colour", list(Scene.table_colour)),
-        placements=tuple(placements),
-        target_from=tuple(target_from),
-        drawer_from=tuple(drawer_from),
-        dynamic=dynamic,
+        name=file.name,
+        objects=file.objects,
+        cameras=file.cameras,
+        task=file.task,
+        robot_position=file.robot.position,
+        robot_yaw=file.robot.yaw,
+        start_q=file.robot.start_q,
+        start_gripper=file.robot.gripper,
+        table_centre=file.table.centre,
+        table_size=file.table.size,
+        table_colour=file.table.colour,
+        placements=file.randomise.placements,
+        target_from=file.randomise.target_from,
+        drawer_from=file.randomise.drawer_from,
+        dynamic=file.dynamic,
         source=source,
     )
+
+
+def to_json(scene: Scene) -> dict[str, Any]:
+    """The scene file's document for `scene` (from_json(to_json(s), s.source) == s)."""
+    file = SceneFile(
+        name=scene.name,
+        table=Table(scene.table_centre, scene.table_size, scene.table_colour),
+        robot=Robot(scene.robot_position, scene.robot_yaw, scene.start_q, scene.start_gripper),
+        objects=scene.objects,
+        cameras=scene.cameras,
+        task=scene.task,
+        randomise=Randomise(scene.placements, scene.target_from, scene.drawer_from),
+        dynamic=scene.dynamic,
+    )
+    return envelope(FORMAT, VERSION, dump(SceneFile, file, omit_defaults=True))
 
 
 def load(path: str | os.PathLike[str]) -> Scene:

@@ -16,7 +16,7 @@ import pytest
 
 from energies.validation import ConfigError
 from studio.paths import scenes_dir
-from studio.scene import from_json, load, load_named, shipped_scenes
+from studio.scene import from_json, load, load_named, shipped_scenes, to_json
 
 SOURCE = "bad_scene.json"
 SEEDS = range(40)
@@ -452,3 +452,45 @@ def test_a_placed_dynamic_obstacle_appears_where_its_placement_puts_it() -> None
         appear = np.array(moved.dynamic.position)
         assert appear[2] == scene.dynamic.position[2]
         assert 0.10 <= appear[1] - cube[1] <= 0.12 and abs(appear[0] - cube[0]) <= 0.011
+
+
+# ----------------------------------------------------------------------------- one schema
+@pytest.mark.parametrize("name", shipped_scenes())
+def test_a_shipped_scene_round_trips_through_its_schema(name: str) -> None:
+    """to_json writes through the schema load reads with: the document reads back equal."""
+    scene = load_named(name)
+    assert from_json(to_json(scene), scene.source) == scene
+    assert from_json(json.loads(json.dumps(to_json(scene))), scene.source) == scene
+
+
+@pytest.mark.parametrize(
+    ("edit", "path", "expected"),
+    [
+        (
+            lambda d: d["objects"][0]["position"].__setitem__(2, True),
+            "objects[0].position",
+            "[x, y, z]",
+        ),
+        (lambda d: d["cameras"][1].update(width=7), "cameras[1].width", "must be an integer >= 8"),
+        (lambda d: d["cameras"][1].update(width=320.0), "cameras[1].width", "must be an integer"),
+        (lambda d: d["robot"].update(start_q=[0.0] * 6), "robot.start_q", "a list of 7 finite"),
+        (
+            lambda d: d["randomise"].update(drawer_from=["top", "middle"]),
+            "randomise.drawer_from[1]",
+            "must be one of {top, bottom}",
+        ),
+        (lambda d: d["task"].update(lift="high"), "task.lift", "must be a finite number > 0"),
+    ],
+)
+def test_the_schema_names_the_field_and_its_form(edit, path: str, expected: str) -> None:
+    """Errors from the types themselves: the field path (to the list entry) and its form."""
+    assert_names(config_error(edited(edit)), path, expected)
+
+
+def test_a_urdf_object_without_its_urdf_says_so() -> None:
+    def edit(doc: dict[str, Any]) -> None:
+        doc["objects"].append(
+            {"name": "cab", "shape": "urdf", "role": "articulated", "position": [0.7, 0, 0]}
+        )
+
+    assert_names(config_error(edited(edit)), "objects[4].urdf", "is required for shape urdf")
