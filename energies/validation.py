@@ -79,8 +79,10 @@ class Keyed:
         key = self.key
 
         def to_items(value: Any) -> Any:
-            if not isinstance(value, dict):
-                raise ValueError("must be a JSON object")
+            if not isinstance(value, dict) or any(
+                isinstance(v, dict) and key in v for v in value.values()
+            ):
+                raise ValueError(f"must be a JSON object keyed by {key}")
             return [
                 {key: k, **v} if isinstance(v, dict) and key not in v else v
                 for k, v in value.items()
@@ -349,6 +351,11 @@ def _message(schema: Any, data: Any, error: Any, also_known: tuple[str, ...] = (
             return f"{_join(leaf.where, key)}: is required"
         form = f"one of {{{', '.join(_tags(base, key))}}}"
         return _say(_join(leaf.where, key), f"must be {form}", _item(leaf.value, key))
+    has_form = any(isinstance(m, (Form, OneOf)) for m in _unwrap(leaf.annotation)[1])
+    if kind == "value_error" and not has_form:  # a dataclass's own __post_init__ refused it
+        return (
+            f"{leaf.where}: {error['ctx']['error']}" if leaf.where else str(error["ctx"]["error"])
+        )
     if leaf.schema:  # not an object where one belongs
         return _say(leaf.where, f"must be {form_of(leaf.annotation)}", leaf.value)
     inner = max((i for i, lv in enumerate(levels[:-1]) if lv.schema), default=-1)
