@@ -36,7 +36,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.target == "studio":
         from studio.bench import studio
 
-        return studio.main(args.json, args.repeats, args.overwrite)
+        return studio.main(args.json, args.repeats, args.overwrite, args.browser)
     if args.target == "perception":
         from studio.bench import perception
 
@@ -120,6 +120,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--repeats", type=int, default=20, help="timed repeats per chunk measurement"
     )
     bench.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
+    bench.add_argument(
+        "--browser",
+        action="store_true",
+        help="studio: also time it in headless Chromium, key press to preview in the page",
+    )
     bench.add_argument("--trials", type=int, default=50, help="policy: episodes per scene")
     bench.add_argument("--seed", type=int, default=0, help="policy: first scene seed")
     bench.add_argument("--policy", metavar="CHECKPOINT", help="policy: default the bundled one")

@@ -84,6 +84,7 @@ class PreviewDrawing:
     step: StepDrawing
     sample: SampleDrawing
     energy_text: str
+    timing_text: str
 
 
 def picked_sample(preview: Preview, choice: str) -> int:
@@ -146,6 +147,13 @@ def energy_text(preview: Preview) -> str:
     return "Energies L, unweighted (chosen sample, last step): " + (", ".join(lines) or "none")
 
 
+def timing_text(preview: Preview) -> str:
+    """What computing the preview cost: its sampling, and the policy's and guidance's parts."""
+    t = preview.timings
+    parts = ", ".join(f"{k} {t[k]:.0f}" for k in ("policy", "guidance") if k in t)
+    return f"{t.get('sampling', 0.0):.0f} ms" + (f" ({parts})" if parts else "")
+
+
 def preview_drawing(
     preview: Preview, options: ViewOptions, arm_spheres: SphereView | None = None
 ) -> PreviewDrawing:
@@ -155,6 +163,7 @@ def preview_drawing(
         step=step_drawing(preview, options.step, options.weighted),
         sample=sample_drawing(preview, options, arm_spheres),
         energy_text=energy_text(preview),
+        timing_text=timing_text(preview),
     )
 
 

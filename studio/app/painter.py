@@ -28,6 +28,7 @@ class PreviewPainter:
         self.scene, self.watch, self.views = scene, watch, views
         self.lock = threading.RLock()
         self._arrow_nodes: set[str] = set()  # the terms whose arrows are on screen
+        self.painted = 0  # previews drawn so far
 
     def paint(self, drawing: PreviewDrawing) -> None:
         """All of one preview's drawing."""
@@ -42,6 +43,9 @@ class PreviewPainter:
             self.paint_spheres(sample.spheres)
             self.paint_candidates(sample)
             self.watch.energy_text.content = drawing.energy_text
+            # last, and different every time: a browser sees the whole preview arrive with it
+            self.painted += 1
+            self.watch.preview_text.content = f"Preview {self.painted}: {drawing.timing_text}"
 
     def paint_step(self, step: StepDrawing) -> None:
         """One denoising step: paths, every term's arrows and the total's, the energy plot."""

@@ -42,6 +42,7 @@ class WatchPanel:
             # A second Panda mesh costs a software-WebGL browser most of its frame rate.
             self.ghost_toggle = gui.add_checkbox("Show ghost arm", True)
             self.energy_text = gui.add_markdown("Energies: —")
+            self.preview_text = gui.add_markdown("Preview: —")  # its number and its cost
             self.energy_plot = gui.add_uplot(
                 (np.zeros(1), np.zeros(1)),
                 ({"label": "step"}, {"label": "energy", "stroke": "red"}),

@@ -16,6 +16,7 @@ from studio.app.drawing import (
     preview_drawing,
     sample_drawing,
     step_drawing,
+    timing_text,
 )
 from studio.app.preview import Preview
 from studio.app.state import Session, WristTrack
@@ -151,6 +152,9 @@ def test_the_whole_drawing_and_its_energy_line():
     empty = _preview()
     empty.energies = {}
     assert energy_text(empty).endswith(": none")
+    preview.timings = {"field": 0.4, "sampling": 61.6, "policy": 20.2, "guidance": 35.5}
+    assert timing_text(preview) == "62 ms (policy 20, guidance 36)"
+    assert timing_text(empty) == "0 ms"
 
 
 def test_path_lines_colour_the_active_path():

@@ -20,13 +20,8 @@ import numpy as np
 import pytest
 from studio_fixtures import running_studio
 
-CHROMIUM = "/usr/bin/chromium"  # Debian's; never `playwright install`
-FLAGS = [
-    "--no-sandbox",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-]
+from studio.bench.browser import CHROMIUM, slider_latencies, summary
+from studio.bench.browser import CHROMIUM_FLAGS as FLAGS
 
 
 def ensure_chromium(path: str = CHROMIUM) -> str:
@@ -159,6 +154,15 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
             lambda: not app.ghost_toggle.value and app.ghost.show_visual is False,
             what="the ghost arm to hide",
         )
+
+        # The latency a person sees: key press to the preview in the page, 20 changes.
+        latencies = slider_latencies(page, "λ collision", 20, lambda: app.worker.wait_idle(60))
+        seen = summary(latencies)
+        print(
+            f"browser latency, slider to preview: median {seen['median']:.0f} ms, "
+            f"p90 {seen['p90']:.0f} ms over 20 changes (target <= 100 ms on 2 idle cores)"
+        )
+        assert app.session.knobs.collision_weight == pytest.approx(weight + 0.5)  # all 20 landed
 
         other = browser.new_page(viewport={"width": 1400, "height": 900})
         other.set_default_timeout(120_000)

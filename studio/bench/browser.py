@@ -1,0 +1,81 @@
+"""The studio's latency as a person sees it: in Chromium, from a slider's key press to the preview
+arriving in the page.
+
+Both ends are stamped by the page's own clock: a capturing keydown listener at the press, and a
+MutationObserver when the Watch folder's "Preview N" line changes. The painter sets that line
+last in each preview's batch, and viser applies a batch in one frame, so it is on screen with the
+trajectories and arrows. (viser's websocket runs in a Web Worker, so page-level frame events do
+not see the messages themselves.)
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+PREVIEW_LINE = "Preview "  # studio.app.painter: "Preview N: … ms"
+CHROMIUM = "/usr/bin/chromium"  # Debian's (apt-get install -y chromium); never `playwright install`
+# Software WebGL: the machines this runs on have no GPU.
+CHROMIUM_FLAGS = [
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+]
+
+# Installs the two stamps; each preview line change after a press is recorded once.
+_STAMPS = """(prefix) => {
+  const lat = {down: [], up: [], text: null};
+  window.__latency = lat;
+  const line = () => {
+    const hit = document.evaluate(
+      `//*[starts-with(normalize-space(text()), "${prefix}")]`, document.body, null,
+      XPathResult.FIRST_ORDERED_NODE_TYPE, null).singleNodeValue;
+    return hit ? hit.textContent : null;
+  };
+  lat.text = line();
+  document.addEventListener('keydown', () => lat.down.push(performance.now()), true);
+  new MutationObserver(() => {
+    const now = performance.now(), text = line();
+    if (text !== lat.text) { lat.text = text; lat.up.push(now); }
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+  return lat.text;
+}"""
+
+
+def slider_latencies(
+    page: Any, label: str, repeats: int, settle: Callable[[], None], timeout: float = 30.0
+) -> list[float]:
+    """Milliseconds from each of `repeats` ArrowRight presses on slider `label` to the next
+    preview line change; `settle()` waits (server side) until that preview is done."""
+    if page.evaluate(_STAMPS, PREVIEW_LINE) is None:
+        raise RuntimeError(f"the page shows no line starting {PREVIEW_LINE!r}")
+    field = page.get_by_text(label, exact=True)
+    thumb = page.locator(f'[id="{field.evaluate("e => e.htmlFor")}"]').get_by_role("slider")
+    thumb.focus()
+    latencies = []
+    for _ in range(repeats):
+        arrived = page.evaluate("window.__latency.up.length")
+        thumb.press("ArrowRight")
+        deadline = time.perf_counter() + timeout
+        while page.evaluate("window.__latency.up.length") == arrived:
+            if time.perf_counter() > deadline:
+                raise TimeoutError(f"no preview arrived {timeout:.0f} s after moving {label!r}")
+            time.sleep(0.005)
+        settle()
+        time.sleep(0.2)  # let any late update land before the next press
+        down, up = page.evaluate(f"[window.__latency.down.at(-1), window.__latency.up[{arrived}]]")
+        latencies.append(up - down)
+    return latencies
+
+
+def summary(latencies: list[float]) -> dict[str, float]:
+    ordered = sorted(latencies)
+    return {
+        "median": statistics.median(ordered),
+        "p90": ordered[min(len(ordered) - 1, int(0.9 * len(ordered)))],
+        "min": ordered[0],
+        "max": ordered[-1],
+    }
