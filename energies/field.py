@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
 import torch
@@ -28,6 +28,9 @@ from scipy import ndimage
 from torch import Tensor
 
 NO_OBSTACLE_DISTANCE = 1e3  # metres, the value of a grid with no occupied voxel
+# Memory allowed for a field's per-cell corner table (the fused step's interpolation): a 2 cm grid
+# over the workspace takes about 22 MB; a finer grid falls back to grid_sample.
+CORNER_TABLE_BYTES = 64 * 2**20
 
 
 class DistanceField(Protocol):
@@ -91,6 +94,51 @@ class _SmoothTrilinear(torch.autograd.Function):
         return grad_grid, None, None, None
 
 
+class BoxQuery(NamedTuple):
+    """What VoxelDistanceField.bounded() finds for points (3, P); select() takes a subset.
+
+    Coordinates come first (3, P) so that every operation runs along the long axis; `packed` holds
+    what interpolation needs in one tensor, so a subset is a single gather."""
+
+    bound: Tensor  # (P,) a lower bound of the distance
+    # (8, P): rows 0-2 the offset from the nearest point of the box of voxel centres (0 inside it),
+    # 3 its length (softened as __call__ softens it), 4-6 where that box point lies in its cell of
+    # centres (0..1 per axis), 7 that cell's flat index (exact in floating point)
+    packed: Tensor
+
+    def select(self, index: Tensor) -> BoxQuery:
+        return BoxQuery(self.bound.index_select(0, index), self.packed.index_select(1, index))
+
+
+def occupancy(
+    points: np.ndarray | Tensor,
+    lower: Sequence[float],
+    upper: Sequence[float],
+    voxel_size: float,
+) -> np.ndarray:
+    """(X, Y, Z) bool: the voxels of the box [lower, upper] holding a point of the cloud (N, 3);
+    non-finite points and points outside the box are dropped. A field depends on its cloud only
+    through this grid."""
+    cloud = points.detach().cpu().numpy() if isinstance(points, Tensor) else np.asarray(points)
+    if cloud.ndim != 2 or cloud.shape[1] != 3:
+        raise ValueError(f"points must be an (N, 3) array, got shape {cloud.shape}")
+    if not voxel_size > 0:
+        raise ValueError(f"voxel_size must be > 0 metres, got {voxel_size}")
+    lo = np.asarray(lower, dtype=np.float64)
+    hi = np.asarray(upper, dtype=np.float64)
+    if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
+        raise ValueError(f"bounds must be 3 numbers each with upper > lower, got {lower}, {upper}")
+    # The tolerance keeps a span of k voxels at k despite rounding (0.6 / 0.02 = 30.0000…04).
+    dims = np.maximum(np.ceil((hi - lo) / voxel_size - 1e-9).astype(np.int64), 2)
+    cloud = cloud[np.isfinite(cloud).all(axis=1)]
+    index = np.floor((cloud - lo) / voxel_size).astype(np.int64)
+    inside = np.all((index >= 0) & (index < dims), axis=1)
+    index = index[inside]
+    occupied = np.zeros(int(np.prod(dims)), dtype=bool)
+    occupied[np.ravel_multi_index(index.T, tuple(dims))] = True
+    return occupied.reshape(tuple(dims))
+
+
 class VoxelDistanceField:
     """Unsigned distance to a point cloud on a voxel grid, queried trilinearly (see module doc)."""
 
@@ -118,9 +166,9 @@ class VoxelDistanceField:
         self._last_centre = lower + (dims - 0.5) * voxel_size
         self._to_grid = 2.0 / (self._last_centre - self._first_centre)  # metres -> [-1, 1]
         self._cell_minimum: Tensor | None = None
+        self._corners: Tensor | None = None
         cells = [s - 1 for s in self.shape]
         like = {"dtype": lower.dtype, "device": lower.device}
-        self._zero_cell = torch.zeros(3, **like)
         self._last_cell = torch.tensor(cells, **like) - 1.0
         # Flat cell indices are formed in floating point: exact below 2**24 cells in float32.
         exact = like["dtype"] if cells[0] * cells[1] * cells[2] < 2**24 else torch.float64
@@ -145,29 +193,23 @@ class VoxelDistanceField:
         device: torch.device | str = "cpu",
     ) -> VoxelDistanceField:
         """Builds the field of a cloud (N, 3) over the box [lower, upper] at `voxel_size` metres."""
-        cloud = points.detach().cpu().numpy() if isinstance(points, Tensor) else np.asarray(points)
-        if cloud.ndim != 2 or cloud.shape[1] != 3:
-            raise ValueError(f"points must be an (N, 3) array, got shape {cloud.shape}")
-        if not voxel_size > 0:
-            raise ValueError(f"voxel_size must be > 0 metres, got {voxel_size}")
-        lo = np.asarray(lower, dtype=np.float64)
-        hi = np.asarray(upper, dtype=np.float64)
-        if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
-            raise ValueError(
-                f"bounds must be 3 numbers each with upper > lower, got {lower}, {upper}"
-            )
-        # The tolerance keeps a span of k voxels at k despite rounding (0.6 / 0.02 = 30.0000…04).
-        dims = np.maximum(np.ceil((hi - lo) / voxel_size - 1e-9).astype(np.int64), 2)
-        cloud = cloud[np.isfinite(cloud).all(axis=1)]
-        index = np.floor((cloud - lo) / voxel_size).astype(np.int64)
-        inside = np.all((index >= 0) & (index < dims), axis=1)
-        index = index[inside]
-        occupied = np.zeros(int(np.prod(dims)), dtype=bool)
-        occupied[np.ravel_multi_index(index.T, tuple(dims))] = True
-        occupied = occupied.reshape(tuple(dims))
+        occupied = occupancy(points, lower, upper, voxel_size)
+        return cls.from_occupancy(occupied, lower, voxel_size, gradient, dtype, device)
+
+    @classmethod
+    def from_occupancy(
+        cls,
+        occupied: np.ndarray,
+        lower: Sequence[float],
+        voxel_size: float,
+        gradient: Literal["smooth", "exact"] = "smooth",
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str = "cpu",
+    ) -> VoxelDistanceField:
+        """The field of an occupancy grid (X, Y, Z) whose corner is `lower` (see occupancy())."""
         count = int(occupied.sum())
         if count == 0:
-            distance = np.full(tuple(dims), NO_OBSTACLE_DISTANCE, dtype=np.float32)
+            distance = np.full(occupied.shape, NO_OBSTACLE_DISTANCE, dtype=np.float32)
         else:
             distance = ndimage.distance_transform_edt(~occupied, sampling=voxel_size)
             distance = np.asarray(distance, dtype=np.float32)
@@ -175,7 +217,7 @@ class VoxelDistanceField:
         return cls(
             torch.from_numpy(distance).to(dtype=dtype, device=device),
             torch.from_numpy(grads).to(dtype=dtype, device=device),
-            torch.as_tensor(lo, dtype=dtype, device=device),
+            torch.as_tensor(np.asarray(lower, dtype=np.float64), dtype=dtype, device=device),
             voxel_size,
             gradient,
             count,
@@ -189,30 +231,60 @@ class VoxelDistanceField:
             self._cell_minimum = lowest.reshape(-1).contiguous()
         return self._cell_minimum
 
-    def bounded(self, flat: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """For points (P, 3): their nearest box points (P, 3), the offsets from those (P, 3), the
-        offsets' softened lengths (P,) and a lower bound (P,) of the distance, from
-        cell_minimum(); the first three as __call__ computes them."""
-        inside = torch.clamp(flat, min=self._first_centre, max=self._last_centre)
-        offset = flat - inside
-        length = torch.sqrt((offset * offset).sum(-1) + 1e-12)  # _safe_norm
-        cell = ((inside - self._first_centre) / self.voxel_size).floor_()
-        cell = torch.clamp(cell, min=self._zero_cell, max=self._last_cell)
-        index = (cell.to(self._cell_strides.dtype) @ self._cell_strides).long()
-        bound = self.cell_minimum().index_select(0, index) + (length - 1e-6)
-        return inside, offset, length, bound
+    def cell_corners(self) -> Tensor | None:
+        """(32, C): per cell its 8 corners' distances (rows 0-7) and then their gradients (3 x 8),
+        corner a·4 + b·2 + c at offset (a, b, c); cached, None for grids whose table would exceed
+        CORNER_TABLE_BYTES. One gather then interpolates a point, several times faster than
+        grid_sample's 3-D CPU kernel."""
+        if self._corners is None:
+            x, y, z = self.shape
+            cells = (x - 1) * (y - 1) * (z - 1)
+            if cells * 32 * self._values.element_size() > CORNER_TABLE_BYTES:
+                return None
+            grids = torch.cat([self._values[0], self._gradients[0]])  # (4, X, Y, Z)
+            corners = [
+                grids[:, a : x - 1 + a, b : y - 1 + b, c : z - 1 + c].reshape(4, cells)
+                for a in (0, 1)
+                for b in (0, 1)
+                for c in (0, 1)
+            ]
+            self._corners = torch.stack(corners, 1).reshape(32, cells).contiguous()
+        return self._corners
 
-    def value_and_slope(
-        self, flat: Tensor, inside: Tensor, offset: Tensor, length: Tensor, slope: bool
-    ) -> tuple[Tensor, Tensor | None]:
-        """Distance (P,) at points (P, 3) given their bounded() parts and, with `slope`, its
-        gradient (P, 3) as autograd takes it of __call__ with gradient="smooth"."""
-        grid = (inside - self._first_centre) * self._to_grid - 1.0
-        value = _sample(self._values, grid)[:, 0] + (length - 1e-6)
+    def bounded(self, points: Tensor) -> BoxQuery:
+        """For points (3, P), coordinates first: what the fused step reads of them (BoxQuery),
+        with a lower bound of the distance from cell_minimum()."""
+        first, last = self._first_centre[:, None], self._last_centre[:, None]
+        inside = torch.minimum(torch.maximum(points, first), last)
+        offset = points - inside
+        length = torch.sqrt((offset * offset).sum(0, keepdim=True) + 1e-12)  # _safe_norm
+        position = (inside - first) / self.voxel_size  # voxels from the first centre
+        cell = torch.minimum(position.floor().clamp_(min=0.0), self._last_cell[:, None])
+        index = self._cell_strides @ cell.to(self._cell_strides.dtype)
+        bound = self.cell_minimum().index_select(0, index.long()) + (length[0] - 1e-6)
+        packed = torch.cat([offset, length, position - cell, index.to(points.dtype)[None]])
+        return BoxQuery(bound, packed)
+
+    def value_and_slope(self, query: BoxQuery, slope: bool) -> tuple[Tensor, Tensor | None]:
+        """Distance (P,) at the points of a bounded() query and, with `slope`, its gradient (3, P)
+        as autograd takes it of __call__ with gradient="smooth"."""
+        offset, length, fraction = query.packed[:3], query.packed[3], query.packed[4:7]
+        cell = query.packed[7].long()
+        corners = self.cell_corners()
+        if corners is None:
+            raise ValueError("the field's corner table exceeds CORNER_TABLE_BYTES")
+        pairs = torch.stack([1.0 - fraction, fraction])  # (2, 3, P): low and high corner weights
+        weights = (
+            pairs[:, None, None, 0] * pairs[None, :, None, 1] * pairs[None, None, :, 2]
+        ).reshape(8, -1)
         if not slope:
-            return value, None
-        within = (flat >= self._first_centre) & (flat <= self._last_centre)  # clamp passes these
-        return value, _sample(self._gradients, grid) * within + offset / length[:, None]
+            value = (corners[:8].index_select(1, cell) * weights).sum(0)
+            return value + (length - 1e-6), None
+        rows = corners.index_select(1, cell).view(4, 8, -1)
+        interpolated = (rows * weights).sum(1)  # (4, P): distance and its gradient
+        # the clamp passes the gradient where the point lies on the box (its offset is 0 there)
+        slope_value = interpolated[1:] * (offset == 0.0) + offset / length
+        return interpolated[0] + (length - 1e-6), slope_value
 
     def __call__(self, points: Tensor) -> Tensor:
         if points.shape[-1] != 3:

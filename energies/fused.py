@@ -81,21 +81,22 @@ def _field_parts(field: Any) -> list[Any] | None:
             parts.extend(inner)
         return parts
     if type(field) is VoxelDistanceField and field.gradient == "smooth":
-        return [field]
+        return [field] if field.cell_corners() is not None else None
     if type(field) in (SphereRepeller, PlaneField):
         return [field]
     return None
 
 
-def _analytic(field: SphereRepeller | PlaneField, flat: Tensor) -> tuple[Tensor, Tensor]:
+def _analytic(field: SphereRepeller | PlaneField, points: Tensor) -> tuple[Tensor, Tensor]:
+    """Distance (P,) and its gradient (3, P) of a plane or a sphere repeller at points (3, P)."""
     if isinstance(field, PlaneField):
-        slope = torch.zeros_like(flat)
-        slope[:, 2] = 1.0
-        return flat[:, 2] - field.height, slope
-    centre = torch.as_tensor(field.centre, dtype=flat.dtype, device=flat.device)
-    offset = flat - centre
-    length = torch.sqrt((offset * offset).sum(-1) + 1e-12)
-    return length - field.radius, offset / length[:, None]
+        slope = torch.zeros_like(points)
+        slope[2] = 1.0
+        return points[2] - field.height, slope
+    centre = torch.as_tensor(field.centre, dtype=points.dtype, device=points.device)
+    offset = points - centre[:, None]
+    length = torch.sqrt((offset * offset).sum(0) + 1e-12)
+    return length - field.radius, offset / length
 
 
 class _Collision:
@@ -111,51 +112,47 @@ class _Collision:
     def __call__(self, trajectory: RobotTrajectory, grad: bool) -> tuple[Tensor, TermGradient]:
         centres = trajectory.sphere_centres
         batch, horizon, spheres = centres.shape[:3]
-        flat = centres.reshape(-1, 3)
+        # Coordinates first, (3, P), point p = (b·H + h)·S + s: every operation runs along P.
+        points = centres.permute(3, 0, 1, 2).reshape(3, -1)
         radii = trajectory.sphere_radii
         barrier = self.barrier.expand(spheres) if self.barrier.ndim == 0 else self.barrier
         # The reach of each point: a sphere farther than this from every obstacle is inactive.
         reach = (barrier + radii + BOUND_MARGIN).repeat(batch * horizon)
-        voxel_parts = [
-            (f, f.bounded(flat)) for f in self.parts if isinstance(f, VoxelDistanceField)
+        voxels = [(f, f.bounded(points)) for f in self.parts if isinstance(f, VoxelDistanceField)]
+        analytic = [
+            _analytic(f, points) for f in self.parts if not isinstance(f, VoxelDistanceField)
         ]
-        analytic = [_analytic(f, flat) for f in self.parts if not isinstance(f, VoxelDistanceField)]
-        bounds = [p[3] for _, p in voxel_parts] + [v for v, _ in analytic]
+        bounds = [q.bound for _, q in voxels] + [v for v, _ in analytic]
         if not bounds:  # no field: NO_OBSTACLE_DISTANCE everywhere, a constant
-            bound = torch.full_like(flat[:, 0], NO_OBSTACLE_DISTANCE)
+            bound = torch.full_like(points[0], NO_OBSTACLE_DISTANCE)
         else:
             bound = bounds[0] if len(bounds) == 1 else torch.stack(bounds).amin(0)
         active = torch.nonzero(bound <= reach).squeeze(1)
-        per_point = torch.zeros_like(flat[:, 0])
-        slope_out = torch.zeros_like(flat) if grad else None
+        per_point = torch.zeros_like(points[0])
+        slope_out = torch.zeros_like(points) if grad else None
         if active.numel() > 0:
             values: list[Tensor] = []
             slopes: list[Tensor] = []
-            picked = flat.index_select(0, active)
-            for f, (inside, offset, length, _) in voxel_parts:
-                v, s = f.value_and_slope(
-                    picked,
-                    inside.index_select(0, active),
-                    offset.index_select(0, active),
-                    length.index_select(0, active),
-                    grad,
-                )
+            for f, query in voxels:
+                v, s = f.value_and_slope(query.select(active), grad)
                 values.append(v)
                 if s is not None:
                     slopes.append(s)
             for v, s in analytic:
                 values.append(v.index_select(0, active))
-                slopes.append(s.index_select(0, active))
-            sphere = active % spheres
+                slopes.append(s.index_select(1, active))
+            # each active point's sphere radius, barrier and weight, in one gather
+            per_sphere = [radii, barrier] + ([] if self.weights is None else [self.weights])
+            sphere = torch.stack(per_sphere).index_select(1, active % spheres)
             clearance = values[0] if len(values) == 1 else torch.stack(values).amin(0)
-            clearance = clearance - radii.index_select(0, sphere)
-            d = barrier.index_select(0, sphere)
+            clearance = clearance - sphere[0]
+            d = sphere[1]
             floor = self.energy.floor
             ratio = clearance / d
             log_part = -torch.log(ratio.clamp(min=floor, max=1.0))
             linear = torch.relu(floor - ratio) / floor
             point = log_part + linear
-            w = None if self.weights is None else self.weights.index_select(0, sphere)
+            w = None if self.weights is None else sphere[2]
             if w is not None:
                 point = point * w
             per_point.index_copy_(0, active, point)
@@ -168,13 +165,15 @@ class _Collision:
                     slope = slopes[0]
                 else:  # the minimum's gradient, shared evenly between ties as amin's is
                     stacked = torch.stack(values)
-                    tie = (stacked == stacked.amin(0)).to(flat.dtype)
-                    slope = (tie[..., None] * torch.stack(slopes)).sum(0) / tie.sum(0)[:, None]
-                slope_out.index_copy_(0, active, d_clear[:, None] * slope)
+                    tie = (stacked == stacked.amin(0)).to(points.dtype)
+                    slope = (tie[:, None] * torch.stack(slopes)).sum(0) / tie.sum(0)
+                slope_out.index_copy_(1, active, d_clear * slope)
         energy = per_point.view(batch, horizon * spheres).sum(-1)
         if slope_out is None:
             return energy, TermGradient()
-        return energy, TermGradient(sphere_centres=slope_out.view(batch, horizon, spheres, 3))
+        # (B, H, S, 3) as a view of the (3, P) layout
+        gradient = slope_out.view(3, batch, horizon, spheres).permute(1, 2, 3, 0)
+        return energy, TermGradient(sphere_centres=gradient)
 
 
 def _waypoint_mask(waypoints: Any, horizon: int, like: Tensor) -> Tensor:
@@ -338,8 +337,8 @@ class FusedGuidance:
             grad_points = torch.zeros(
                 n, self.robot.num_spheres, 3, dtype=pos.dtype, device=pos.device
             )
-        else:
-            grad_points = centres.reshape(n, -1, 3)
+        else:  # (N, S, 3) as a view of the coordinates-first layout the vjp multiplies
+            grad_points = centres.permute(0, 1, 3, 2).reshape(n, 3, -1).transpose(1, 2)
         joints = self.robot.kinematics.vjp(rot, pos, grad_rot, grad_pos, grad_points)
         travel = (decoded.finger >= FINGER_TRAVEL[0]) & (decoded.finger <= FINGER_TRAVEL[1])
         finger = (joints[:, 7] + joints[:, 8]) * travel

@@ -26,9 +26,9 @@ from energies.config import (
     GuidanceConfig,
     OrientationTerm,
     TermConfig,
-    build_field,
     build_guidance,
 )
+from energies.field_cache import FieldCache
 from energies.terms.demo_path import advance_progress
 from energies.zones import FreezeZone, box_distance, neutral_mask
 from studio.eval.perceive import Perception, perceive
@@ -103,6 +103,8 @@ class GuidedPlanner:
         self.freeze = None if config.freeze is None else FreezeZone(**vars(config.freeze))
         self.base = BasePlanner(policy, replace(config.sampler, init_selection=False))
         self.records: list[dict[str, Any]] | None = None  # per re-plan details when tracing
+        # The field is rebuilt only when the obstacle cloud's occupancy changed (static scenes).
+        self.fields = FieldCache()
 
     def _terms(self, world: World, seen: Perception) -> tuple[TermConfig, ...]:
         terms: list[TermConfig] = []
@@ -170,7 +172,7 @@ class GuidedPlanner:
             return plan
         start = time.perf_counter()
         cloud = self._obstacles(world, seen) if "collision" in self.kinds else None
-        field = build_field(self.config, cloud if cloud is not None and len(cloud) else None)
+        field = self.fields.build(self.config, cloud if cloud is not None and len(cloud) else None)
         field_ms = (time.perf_counter() - start) * 1e3
         guidance = build_guidance(
             replace(self.config, terms=self._terms(world, seen)), field, table_top(world)

@@ -29,7 +29,7 @@ import viser
 import yourdfpy
 from viser.extras import ViserUrdf
 
-from energies.config import build_field
+from energies.field_cache import FieldCache
 from studio.app.cloud_world import cloud_obstacles, voxel_mesh
 from studio.app.clouds import LoadedCloud, load_cloud_file
 from studio.app.config_panel import ConfigPanel
@@ -116,7 +116,8 @@ class StudioApp:
         self.last_rollout: tuple[EpisodeResult, np.ndarray] | None = None
         self.notices: deque[tuple[str, str, bool]] = deque(maxlen=50)  # (title, body, error)
         self._failed = False  # the status line shows a worker error
-        self._field_cache: tuple[Any, Any] | None = None
+        self._field_cache: tuple[Any, Any] | None = None  # (unused, the last preview's field)
+        self._fields = FieldCache()
         self.arm_spheres: SphereView | None = None  # the arm's collision spheres as it stands
         self.urdf = ViserUrdf(server, _panda_urdf(), root_node_name="/robot")
         ghost = ViserUrdf(
@@ -386,11 +387,11 @@ class StudioApp:
         self.arm_spheres = arm_sphere_view(robot, *self.world.joint_state())
         context = self.policy.prepare(observe(self.world))
         self.field_cloud = self._field_points(session)
-        key = (id(self.cloud), self.field_cloud.shape, config.field, config.repellers)
-        if self._field_cache is None or self._field_cache[0] != key:
-            cloud = self.field_cloud if len(self.field_cloud) else None
-            self._field_cache = (key, build_field(config, cloud))
-        field = self._field_cache[1]
+        # Rebuilt only when the field's cloud (its occupancy) or box changed: a slider, a weight or
+        # a repeller leaves the distance transform as it was.
+        cloud = self.field_cloud if len(self.field_cloud) else None
+        field = self._fields.build(config, cloud)
+        self._field_cache = (None, field)
         preview = compute_preview(
             self.policy,
             robot,

@@ -19,10 +19,8 @@ import numpy as np
 import torch
 
 from energies import SamplerSettings
-from energies.config import (
-    GuidanceConfig,
-    build_field,
-)
+from energies.config import GuidanceConfig
+from energies.field_cache import FieldCache
 from studio.eval.demodiffusion import DemoDiffusion
 from studio.eval.perceive import perceive
 from studio.eval.posthoc import PosthocSettings, posthoc_optimise
@@ -75,13 +73,14 @@ class PosthocPlanner:
         self.config, self.execute = config, execute
         self.settings = settings or PosthocSettings()
         self.semantic = any(t.kind in SEMANTIC for t in config.terms)
+        self.fields = FieldCache()  # rebuilt only when the cloud's occupancy changed
 
     def plan(self, world, context, decoder, generator) -> Plan:
         plan = self.base.plan(world, context, decoder, generator)
         instruction = world.scene.task.instruction if self.semantic else None
         seen = perceive(world, _bounds(self.config), self.config.field.voxel_size, instruction)
         start = time.perf_counter()
-        field = build_field(self.config, seen.points if len(seen.points) else None)
+        field = self.fields.build(self.config, seen.points if len(seen.points) else None)
         field_ms = (time.perf_counter() - start) * 1e3
         start = time.perf_counter()
         robot = decoder.robot

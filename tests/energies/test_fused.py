@@ -10,6 +10,7 @@ import pytest
 import torch
 from torch import Tensor
 
+import energies.field
 from energies import (
     ApproachOrientationEnergy,
     AttractorEnergy,
@@ -220,7 +221,7 @@ def test_cell_minimum_bounds_the_field_from_below_inside_and_outside_its_box():
     field = voxel_field(3, voxel=0.04)
     g = torch.Generator().manual_seed(3)
     points = torch.rand(20000, 3, generator=g, dtype=F64) * 1.6 - 0.3  # some beyond the box
-    _, _, _, bound = field.bounded(points)
+    bound = field.bounded(points.T.contiguous()).bound
     value = field(points)
     assert bool((bound <= value + 1e-12).all())
     assert float((value - bound).max()) < 3 * 0.04  # tight to a few voxels
@@ -282,7 +283,7 @@ def test_sampling_with_the_fused_step_equals_the_autograd_step(
         assert max(norms) > 0.1
 
 
-def test_settings_the_fused_step_does_not_cover_fall_back_to_autograd(robot):
+def test_settings_the_fused_step_does_not_cover_fall_back_to_autograd(robot, monkeypatch):
     field = voxel_field(0)
     exact = VoxelDistanceField.from_points(random_cloud(0), LOWER, UPPER, 0.03, "exact", F64)
     demo = DemoPathEnergy(torch.tensor([[0.4, 0.0, 0.3], [0.5, 0.1, 0.3]], dtype=F64), 0.1)
@@ -293,6 +294,11 @@ def test_settings_the_fused_step_does_not_cover_fall_back_to_autograd(robot):
     assert fuse(decode, Guidance([Term("demo", 1.0, demo)]), F64, "cpu") is None
     exact_guidance = Guidance([Term("collision", 0.03, CollisionEnergy(exact, 0.15))])
     assert fuse(decode, exact_guidance, F64, "cpu") is None
+    monkeypatch.setattr(energies.field, "CORNER_TABLE_BYTES", 1000)  # as for a fine grid
+    fine = VoxelDistanceField.from_points(random_cloud(0), LOWER, UPPER, 0.03, dtype=F64)
+    assert fine.cell_corners() is None  # its corner table would be too large
+    fine_guidance = Guidance([Term("collision", 0.03, CollisionEnergy(fine, 0.15))])
+    assert fuse(decode, fine_guidance, F64, "cpu") is None
     assert fuse(decode, covered, torch.float32, "cpu") is None  # robot and field are float64
     relative = RelativeEEDecoder(torch.zeros(3, dtype=F64), torch.eye(3, dtype=F64))
     assert fuse(relative, covered, F64, "cpu") is None

@@ -1,0 +1,44 @@
+"""GuidedPlanner rebuilds its distance field only when the perceived obstacle cloud changed: a
+re-plan of an unchanged scene skips the distance transform and plans exactly what a fresh planner
+plans."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from energies import JointPositionDecoder
+from energies.config import load
+from studio.eval.conditions import condition_config
+from studio.eval.experiments import CONFIG_DIR
+from studio.planner import GuidedPlanner
+from studio.policies.checkpoint import load_policy
+from studio.policies.observation import observe
+from studio.rollout import robot_model
+from studio.scene import load_named
+from studio.world import World
+
+
+@pytest.fixture(scope="module")
+def policy():
+    torch.set_num_threads(1)
+    return load_policy()
+
+
+def test_a_replan_of_an_unchanged_scene_reuses_the_field_and_plans_the_same(policy):
+    scene = load_named("clutter_pick", 0)
+    config = condition_config(load(CONFIG_DIR / "collision.json"), "full")
+    planner = GuidedPlanner(policy, config)
+    with World(scene) as world:
+        context = policy.prepare(observe(world))
+        decoder = JointPositionDecoder(robot_model(scene), policy.unnormalizer(context))
+        first = planner.plan(world, context, decoder, torch.Generator().manual_seed(3))
+        again = planner.plan(world, context, decoder, torch.Generator().manual_seed(3))
+        assert (planner.fields.builds, planner.fields.reuses) == (1, 1)
+        fresh = GuidedPlanner(policy, config)
+        reference = fresh.plan(world, context, decoder, torch.Generator().manual_seed(3))
+        assert fresh.fields.builds == 1
+    assert np.array_equal(again.actions, reference.actions)
+    assert np.array_equal(first.actions, reference.actions)
+    assert again.timings["field"] < first.timings["field"]
