@@ -31,6 +31,7 @@ from energies.config import (
     OrientationTerm,
     RepellerConfig,
     SupportTerm,
+    WaypointsField,
     from_json,
     load,
 )
@@ -66,12 +67,34 @@ SESSION_FORMAT = "omniguide.studio_session"
 SESSION_VERSION = 1
 
 
+def _orientation_owners(
+    attractors: list[AttractorTerm], orientation: list[OrientationTerm], source: str
+) -> dict[str, OrientationTerm]:
+    """attractor name -> its orientation term. The studio turns the approach towards an
+    attractor, so each orientation term belongs to an attractor at its target: the one it is
+    named after ("NAME:orientation", as the studio writes it) if several are there."""
+    owners: dict[str, OrientationTerm] = {}
+    for term in orientation:
+        named = term.name.removesuffix(":orientation")
+        there = [a for a in attractors if a.name not in owners and a.target == term.target]
+        if not there:
+            raise ConfigError(
+                f"{source}: terms: orientation term {term.name!r} has no attractor at its target "
+                f"{list(term.target)}; the studio turns the approach towards an attractor"
+            )
+        owner = next((a for a in there if a.name == named), there[0])
+        owners[owner.name] = term
+    return owners
+
+
 @dataclass(frozen=True)
 class Attractor:
     name: str
     position: Vec3
     sigma: float = 0.1
     orientation: bool = False  # also pull the approach direction towards it
+    waypoints: WaypointsField = "all"  # the waypoints it pulls (energies.config.AttractorTerm)
+    orientation_waypoints: WaypointsField = "last"  # and those the orientation term turns
 
 
 @dataclass(frozen=True)
@@ -139,12 +162,21 @@ class Session:
         terms.extend(self.support)
         for a in self.attractors:
             terms.append(
-                AttractorTerm(a.position, name=a.name, weight=k.attractor_weight, sigma=a.sigma)
+                AttractorTerm(
+                    a.position,
+                    name=a.name,
+                    weight=k.attractor_weight,
+                    sigma=a.sigma,
+                    waypoints=a.waypoints,
+                )
             )
             if a.orientation:
                 terms.append(
                     OrientationTerm(
-                        a.position, name=f"{a.name}:orientation", weight=k.orientation_weight
+                        a.position,
+                        name=f"{a.name}:orientation",
+                        weight=k.orientation_weight,
+                        waypoints=a.orientation_waypoints,
                     )
                 )
         track = self.paths.get(self.active_path or "")
@@ -176,17 +208,15 @@ class Session:
         """This session with every field, path and slider of `config` (an import)."""
         collision = [t for t in config.terms if isinstance(t, CollisionTerm)]
         attractors = [t for t in config.terms if isinstance(t, AttractorTerm)]
-        oriented = {
-            t.name.removesuffix(":orientation")
-            for t in config.terms
-            if isinstance(t, OrientationTerm)
-        }
         orientation = [t for t in config.terms if isinstance(t, OrientationTerm)]
+        oriented = _orientation_owners(attractors, orientation, source)
         demos = [t for t in config.terms if isinstance(t, DemoPathTerm)]
         if len(collision) > 1 or len(demos) > 1:
             raise ConfigError(f"{source}: terms: the studio edits one collision and one demo term")
         if len({t.weight for t in attractors}) > 1:
             raise ConfigError(f"{source}: terms: the studio gives all attractors one weight")
+        if len({t.weight for t in orientation}) > 1:
+            raise ConfigError(f"{source}: terms: the studio gives all orientation terms one weight")
         s = config.sampler
         knobs = Knobs(
             collision_weight=collision[0].weight if collision else 0.0,
@@ -213,7 +243,15 @@ class Session:
         return replace(
             self,
             attractors=tuple(
-                Attractor(t.name, t.target, t.sigma, t.name in oriented) for t in attractors
+                Attractor(
+                    t.name,
+                    t.target,
+                    t.sigma,
+                    t.name in oriented,
+                    t.waypoints,
+                    oriented[t.name].waypoints if t.name in oriented else "last",
+                )
+                for t in attractors
             ),
             repellers=config.repellers,
             paths=paths,

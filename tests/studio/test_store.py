@@ -141,3 +141,52 @@ def test_a_session_its_reader_would_refuse_is_never_written(tmp_path, session, f
     assert store.session == Session() and heard == [] and list(tmp_path.iterdir()) == []
     store.update(samples=3)  # a good change still goes through
     assert load_session(path).samples == 3
+
+
+def test_importing_a_shipped_config_keeps_its_attractor_and_orientation_terms():
+    """semantic.json and composition.json name their orientation term "orientation", at the
+    attractor's target: the import ties it to that attractor, and the export writes both terms
+    back with their targets, weights and waypoints (the orientation's name becomes the studio's
+    "attractor:orientation")."""
+    from energies.config import AttractorTerm, OrientationTerm, load
+    from studio.eval.experiments import CONFIG_DIR
+
+    for name in ("semantic.json", "composition.json"):
+        config = load(CONFIG_DIR / name)
+        session = Session().with_config(config, name)
+        assert [a.orientation for a in session.attractors] == [True]
+        exported = session.guidance_config()
+        for kind in (AttractorTerm, OrientationTerm):
+            before = [t for t in config.terms if isinstance(t, kind)]
+            after = [t for t in exported.terms if isinstance(t, kind)]
+            assert [(t.target, t.weight, t.waypoints) for t in after] == [
+                (t.target, t.weight, t.waypoints) for t in before
+            ]
+        assert Session().with_config(exported, name).guidance_config() == exported
+
+
+def test_an_orientation_term_without_an_attractor_is_refused_by_name():
+    from energies.config import AttractorTerm, GuidanceConfig, OrientationTerm
+
+    config = GuidanceConfig(
+        (
+            AttractorTerm((0.5, 0.0, 0.1), name="cube", waypoints="last"),
+            OrientationTerm((0.2, 0.3, 0.1), name="approach"),
+        )
+    )
+    with pytest.raises(ConfigError, match="in.json: terms: orientation term 'approach' has no a"):
+        Session().with_config(config, "in.json")
+    at = (0.5, 0.0, 0.1)
+    config = GuidanceConfig(
+        (
+            AttractorTerm(at, name="other"),
+            AttractorTerm(at, name="cube", waypoints="last"),
+            OrientationTerm(at, name="cube:orientation", waypoints=3),
+        )
+    )
+    session = Session().with_config(config, "in.json")  # two at its target: tied by its name
+    other, cube = session.attractors
+    assert not other.orientation
+    assert (cube.orientation, cube.waypoints, cube.orientation_waypoints) == (True, "last", 3)
+    kept = (AttractorTerm, OrientationTerm)
+    assert [t for t in session.guidance_config().terms if isinstance(t, kept)] == list(config.terms)
