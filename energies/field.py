@@ -232,7 +232,7 @@ class VoxelDistanceField:
         return self._cell_minimum
 
     def cell_corners(self) -> Tensor | None:
-        """(32, C): per cell its 8 corners' distances (rows 0-7) and then their gradients (3 x 8),
+        """(C, 32): per cell its 8 corners' distances (0-7) and then their gradients (3 x 8),
         corner a·4 + b·2 + c at offset (a, b, c); cached, None for grids whose table would exceed
         CORNER_TABLE_BYTES. One gather then interpolates a point, several times faster than
         grid_sample's 3-D CPU kernel."""
@@ -248,7 +248,8 @@ class VoxelDistanceField:
                 for b in (0, 1)
                 for c in (0, 1)
             ]
-            self._corners = torch.stack(corners, 1).reshape(32, cells).contiguous()
+            # cell-major (C, 32): a gather reads one contiguous row per point
+            self._corners = torch.stack(corners, 1).reshape(32, cells).T.contiguous()
         return self._corners
 
     def bounded(self, points: Tensor) -> BoxQuery:
@@ -277,11 +278,12 @@ class VoxelDistanceField:
         weights = (
             pairs[:, None, None, 0] * pairs[None, :, None, 1] * pairs[None, None, :, 2]
         ).reshape(8, -1)
+        weights = weights.T.contiguous()  # (P, 8), as the gathered rows
         if not slope:
-            value = (corners[:8].index_select(1, cell) * weights).sum(0)
+            value = (corners[:, :8].index_select(0, cell) * weights).sum(-1)
             return value + (length - 1e-6), None
-        rows = corners.index_select(1, cell).view(4, 8, -1)
-        interpolated = (rows * weights).sum(1)  # (4, P): distance and its gradient
+        rows = corners.index_select(0, cell).view(-1, 4, 8)
+        interpolated = torch.bmm(rows, weights[:, :, None]).view(-1, 4).T  # distance, gradient
         # the clamp passes the gradient where the point lies on the box (its offset is 0 there)
         slope_value = interpolated[1:] * (offset == 0.0) + offset / length
         return interpolated[0] + (length - 1e-6), slope_value

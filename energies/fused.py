@@ -355,11 +355,11 @@ def fuse(
     robot = decoder.robot
     if type(robot) is not Panda or decoder.action_dim != 8:
         return None
-    if robot.dtype != dtype or robot.device != torch.device(device):
+    like = torch.zeros((), dtype=dtype, device=device)  # "cuda" names the tensors' "cuda:0"
+    if robot.dtype != dtype or robot.sphere_radii.device != like.device:
         return None
     if decoder.unnormalize is not None and type(decoder.unnormalize) is not Unnormalizer:
         return None
-    like = torch.zeros((), dtype=dtype, device=device)
     handlers: list[Callable[[RobotTrajectory, bool], tuple[Tensor, TermGradient]]] = []
     for term in guidance.terms:
         energy = term.energy

@@ -235,13 +235,6 @@ def _evaluate(tree: KinematicTree, plan: _Plan, q: Tensor) -> Tensor:
     return stacked if plan.in_order else stacked.index_select(1, plan.order)
 
 
-def _vex_of_skew_part(w: Tensor) -> Tensor:
-    """(..., 3, 3) -> (..., 3): a . result == trace(skew(a) @ w) for every a."""
-    return torch.stack(
-        [w[..., 1, 2] - w[..., 2, 1], w[..., 2, 0] - w[..., 0, 2], w[..., 0, 1] - w[..., 1, 0]], -1
-    )
-
-
 def _frames_and_points(
     tree: KinematicTree, plan: _Plan, q: Tensor, point_matrix: Tensor
 ) -> tuple[Tensor, Tensor, Tensor]:
@@ -273,12 +266,15 @@ def _joint_vjp(
     """
     n, frames = pos.shape[:2]
     # Points pass their gradient to their frame's [R | t] (the transpose of the forward matmul).
-    grad_frame = (grad_points.transpose(1, 2) @ point_matrix.T).view(n, 3, frames, 4)
+    grad_frame = grad_points.transpose(1, 2).reshape(n * 3, -1) @ point_matrix.T
+    grad_frame = grad_frame.view(n, 3, frames, 4)
     grad_frame = grad_frame.permute(0, 2, 1, 3)
     grad_rot = grad_frame[..., :3] if grad_rot is None else grad_rot + grad_frame[..., :3]
     grad_pos = grad_pos + grad_frame[..., 3]
     force = grad_pos
-    moment = torch.linalg.cross(pos, grad_pos) + _vex_of_skew_part(rot @ grad_rot.transpose(-1, -2))
+    # vex of the skew part of R Gᵀ is Σ_k R[:, k] × G[:, k] over columns: one op, no matmul
+    twist = torch.linalg.cross(rot, grad_rot, dim=-2).sum(-1)
+    moment = torch.linalg.cross(pos, grad_pos) + twist
     frames_moved = plan.moving_frames
     below = descendants.index_select(0, frames_moved)  # (J, F)
     force_below = torch.einsum("jf,nfc->njc", below, force)

@@ -32,7 +32,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.target == "guidance":
         from studio.bench import guidance
 
-        return guidance.main(args.json, args.repeats, args.overwrite)
+        return guidance.main(args.json, args.repeats, args.overwrite, args.device)
     if args.target == "studio":
         from studio.bench import studio
 
@@ -124,6 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--browser",
         action="store_true",
         help="studio: also time it in headless Chromium, key press to preview in the page",
+    )
+    bench.add_argument(
+        "--device",
+        choices=["cpu", "cuda"],
+        default="cpu",
+        help="guidance: where the policy, the field and the sampler run",
     )
     bench.add_argument("--trials", type=int, default=50, help="policy: episodes per scene")
     bench.add_argument("--seed", type=int, default=0, help="policy: first scene seed")

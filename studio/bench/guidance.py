@@ -1,9 +1,14 @@
 """`omniguide bench guidance`: what guidance costs at the default setting.
 
 Setting: B = 8 chunks, H = 16, 8 action dims, 10 steps, initial-noise selection with N = 8 and 2
-steps, collision + attractor terms, the base policy's network (randomly initialised: timing only
-depends on its size), a 2 cm field over a 1.2 × 1.2 × 1.0 m workspace built from a 200k-point
-tabletop cloud. Everything is measured in this one run, so the ratios compare like with like.
+steps, collision + attractor terms, the bundled base policy, a 2 cm field over a 1.2 × 1.2 × 1.0 m
+workspace built from a 200k-point tabletop cloud. Everything is measured in this one run, so the
+ratios compare like with like; measurements that are compared (eager against fused, guided against
+unguided) are timed in turns, repeat by repeat, so a change in the machine's load hits them alike.
+
+"eager" is the autograd guidance step (sample(fused=False)), "fused" the closed-form one
+(energies/fused.py, what sample() runs by default). The accuracy figures compare the two on this
+setting in float32: the step's action gradient and the chunks sampled from the same noise.
 """
 
 from __future__ import annotations
@@ -11,9 +16,11 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -27,18 +34,37 @@ from energies import (
     Panda,
     SamplerSettings,
     Term,
-    Unnormalizer,
     VoxelDistanceField,
     sample,
 )
-from energies.robot import READY_Q
+from energies.field_cache import FieldCache
+from energies.fused import fuse
 from studio.bench import run_and_report
-from studio.policies import BasePolicy, FlowMatchingMLP
+from studio.policies.checkpoint import load_policy
+from studio.policies.network import BasePolicy
 
 WORKSPACE_LOWER = (-0.1, -0.6, -0.05)
 WORKSPACE_UPPER = (1.1, 0.6, 0.95)
 
-TARGETS_MS = {"guidance_step_overhead": 1.0, "guided_chunk_identity": 30.0, "field_build_2cm": 30.0}
+TARGETS_MS = {
+    "guidance_step_overhead": 1.0,
+    "guidance_step_fused": 1.0,
+    "guided_chunk_identity": 30.0,
+    "field_build_2cm": 30.0,
+}
+# Ratios of medians measured in this run: (numerator, denominator, bound, "min" or "max").
+RATIO_TARGETS = {
+    "step_eager_over_fused": ("guidance_step_overhead", "guidance_step_fused", 3.0, "min"),
+    "guided_fused_over_unguided": ("guided_chunk_identity", "unguided_chunk", 2.5, "max"),
+}
+RATIOS = {
+    **{name: (a, b) for name, (a, b, _, _) in RATIO_TARGETS.items()},
+    "guided_eager_over_unguided": ("guided_chunk_identity_eager", "unguided_chunk"),
+    "guided_policy_fused_over_unguided": ("guided_chunk_policy", "unguided_chunk"),
+    "guided_policy_eager_over_unguided": ("guided_chunk_policy_eager", "unguided_chunk"),
+    "chunk_eager_over_fused": ("guided_chunk_identity_eager", "guided_chunk_identity"),
+    "field_build_over_reuse": ("field_build_2cm", "field_reuse_2cm"),
+}
 
 
 @dataclass(frozen=True)
@@ -81,6 +107,10 @@ def timed(fn: Callable[[], Any], repeats: int, warmup: int = 2) -> dict[str, flo
         start = time.perf_counter()
         fn()
         samples.append((time.perf_counter() - start) * 1e3)
+    return _stats(samples)
+
+
+def _stats(samples: list[float]) -> dict[str, float]:
     quartiles = statistics.quantiles(samples, n=4) if len(samples) > 1 else samples * 3
     return {
         "median_ms": statistics.median(samples),
@@ -88,75 +118,176 @@ def timed(fn: Callable[[], Any], repeats: int, warmup: int = 2) -> dict[str, flo
         "p75_ms": quartiles[2],
         "min_ms": min(samples),
         "max_ms": max(samples),
-        "repeats": float(repeats),
+        "repeats": float(len(samples)),
     }
 
 
-def run(repeats: int = 20, setting: BenchSetting = BenchSetting()) -> dict[str, Any]:
-    torch.manual_seed(0)
-    robot = Panda()
-    network = FlowMatchingMLP()
-    policy = BasePolicy(network, steps=setting.steps)
-    context = policy.prepare(torch.zeros(network.shape.observation_dim))
-    # Normalised actions around the ready pose, as the trained policy's decoder will have.
-    mean = list(READY_Q) + [0.02]
-    std = [0.3] * 7 + [0.01]
-    decoder = JointPositionDecoder(robot, Unnormalizer("mean_std", mean, std))
+def timed_together(
+    fns: dict[str, Callable[[], Any]], repeats: int, warmup: int = 2
+) -> dict[str, dict[str, float]]:
+    """Times each function once per round, in turns, for `repeats` rounds."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    samples: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            samples[name].append((time.perf_counter() - start) * 1e3)
+    return {name: _stats(values) for name, values in samples.items()}
+
+
+@dataclass(frozen=True)
+class Setup:
+    """The bench's guidance problem on one device: policy, decoder, field and guidance."""
+
+    robot: Panda
+    policy: BasePolicy
+    context: torch.Tensor
+    decoder: JointPositionDecoder
+    cloud: np.ndarray
+    field: VoxelDistanceField
+    guidance: Guidance
+    device: torch.device
+
+
+def make_setup(
+    setting: BenchSetting, policy: BasePolicy | None = None, device: str = "cpu"
+) -> Setup:
+    """`policy` (default the bundled one) moved to `device`, with everything else there too."""
+    robot = Panda(device=device)
+    policy = (policy if policy is not None else load_policy()).to(device)
+    # The observation the policy saw on average: its chunks decode to the poses it was trained on.
+    context = policy.prepare(policy.observation_mean)
+    decoder = JointPositionDecoder(robot, policy.unnormalizer(context))
     cloud = tabletop_cloud(setting.cloud_points)
-    field = VoxelDistanceField.from_points(cloud, WORKSPACE_LOWER, WORKSPACE_UPPER, 0.02)
+    field = VoxelDistanceField.from_points(
+        cloud, WORKSPACE_LOWER, WORKSPACE_UPPER, 0.02, device=device
+    )
     guidance = Guidance(
         [
             Term("collision", 0.02, CollisionEnergy(field, barrier=0.15)),
             Term("attractor", 5.0, AttractorEnergy((0.55, 0.1, 0.2), sigma=0.1)),
         ]
     )
+    where = torch.zeros((), device=device).device
+    return Setup(robot, policy, context, decoder, cloud, field, guidance, where)
+
+
+def synced(fn: Callable[[], Any], device: torch.device) -> Callable[[], Any]:
+    """fn, waiting for the device's queued work before returning (so a timer sees all of it)."""
+    if device.type != "cuda":
+        return fn
+
+    def call() -> Any:
+        out = fn()
+        torch.cuda.synchronize(device)
+        return out
+
+    return call
+
+
+def chunk_timings(
+    setup: Setup, setting: BenchSetting, repeats: int, eager: bool = True
+) -> dict[str, dict[str, float]]:
+    """Unguided and guided chunks (identity and policy Jacobians, fused and eager), in turns."""
     identity = SamplerSettings(
         steps=setting.steps, init_candidates=setting.init_candidates, init_steps=setting.init_steps
     )
-    through = SamplerSettings(
-        steps=setting.steps,
-        init_candidates=setting.init_candidates,
-        init_steps=setting.init_steps,
-        jacobian="policy",
+    through = replace(identity, jacobian="policy")
+    generator = torch.Generator(device=setup.device).manual_seed(0)
+
+    def chunk(
+        guide: Guidance | None, settings: SamplerSettings, fused: bool = True
+    ) -> Callable[[], Any]:
+        call = partial(
+            sample,
+            setup.policy,
+            setup.decoder,
+            guide,
+            setup.context,
+            setting.batch,
+            settings,
+            generator,
+            fused=fused,
+            device=setup.device,
+        )
+        return synced(call, setup.device)
+
+    fns = {
+        "unguided_chunk": chunk(None, identity),
+        "guided_chunk_identity": chunk(setup.guidance, identity),
+        "guided_chunk_identity_eager": chunk(setup.guidance, identity, fused=False),
+        "guided_chunk_policy": chunk(setup.guidance, through),
+        "guided_chunk_policy_eager": chunk(setup.guidance, through, fused=False),
+    }
+    if not eager:
+        fns = {k: f for k, f in fns.items() if not k.endswith("_eager")}
+    return timed_together(fns, repeats)
+
+
+def run(
+    repeats: int = 20, setting: BenchSetting = BenchSetting(), device: str = "cpu"
+) -> dict[str, Any]:
+    torch.manual_seed(0)
+    setup = make_setup(setting, device=device)
+    robot, policy, context, decoder = setup.robot, setup.policy, setup.context, setup.decoder
+    cloud, guidance, where = setup.cloud, setup.guidance, setup.device
+    identity = SamplerSettings(
+        steps=setting.steps, init_candidates=setting.init_candidates, init_steps=setting.init_steps
     )
-    generator = torch.Generator().manual_seed(0)
-
-    def chunk(guide: Guidance | None, settings: SamplerSettings) -> Callable[[], Any]:
-        return lambda: sample(policy, decoder, guide, context, setting.batch, settings, generator)
-
-    results: dict[str, dict[str, Any]] = {}
-    results["unguided_chunk"] = timed(chunk(None, identity), repeats)
-    results["guided_chunk_identity"] = timed(chunk(guidance, identity), repeats)
-    results["guided_chunk_policy"] = timed(chunk(guidance, through), repeats)
-
+    generator = torch.Generator(device=where).manual_seed(0)
+    results: dict[str, dict[str, Any]] = dict(chunk_timings(setup, setting, repeats))
     # One guidance step on B chunks: decode (kinematics), energies (field queries), backward.
-    clean = torch.randn(setting.batch, setting.horizon, setting.action_dim, generator=generator)
+    clean = torch.randn(
+        setting.batch, setting.horizon, setting.action_dim, generator=generator, device=where
+    )
     step_repeats = repeats * 10
     leaf = clean.clone().requires_grad_(True)
-    results["step_kinematics"] = timed(lambda: decoder(leaf), step_repeats)
+    results["step_kinematics"] = timed(synced(lambda: decoder(leaf), where), step_repeats)
     trajectory = decoder(leaf)
-    results["step_energies"] = timed(lambda: guidance(trajectory).total, step_repeats)
+    results["step_energies"] = timed(
+        synced(lambda: guidance(trajectory).total, where), step_repeats
+    )
 
-    def backward() -> None:
+    def backward() -> torch.Tensor:
         value = guidance(decoder(leaf)).total.sum()
-        torch.autograd.grad(value, leaf)
+        return torch.autograd.grad(value, leaf)[0]
 
-    whole = timed(backward, step_repeats)
-    results["guidance_step_overhead"] = whole
+    fast = fuse(decoder, guidance, torch.float32, where)
+    assert fast is not None, "the bench's guidance is one the fused step covers"
+    weights = {t.name: t.weight for t in guidance.terms}
+
+    def fused_step() -> torch.Tensor:
+        return fast.gradient(clean, weights)[1]
+
+    steps = timed_together(
+        {
+            "guidance_step_overhead": synced(backward, where),
+            "guidance_step_fused": synced(fused_step, where),
+        },
+        step_repeats,
+    )
+    whole = steps["guidance_step_overhead"]
+    results.update(steps)
     results["step_backward"] = {
         "median_ms": whole["median_ms"]
         - results["step_kinematics"]["median_ms"]
         - results["step_energies"]["median_ms"],
         "note": "overhead median minus the kinematics and energies medians",
     }
+    tau = torch.zeros(setting.batch, device=where)
     results["policy_velocity_B8"] = timed(
-        lambda: policy.velocity(clean, torch.zeros(setting.batch), context), step_repeats
+        synced(lambda: policy.velocity(clean, tau, context), where), step_repeats
     )
 
     # The same kinematics through pytorch-kinematics' own forward_kinematics (the baseline).
-    results["pk_kinematics_fwd_bwd"] = timed(_pytorch_kinematics_step(setting, clean), step_repeats)
+    pk_step = _pytorch_kinematics_step(setting, clean.cpu())  # pytorch-kinematics on the CPU
+    results["pk_kinematics_fwd_bwd"] = timed(pk_step, step_repeats)
+    cpu_robot = robot if where.type == "cpu" else Panda()
     results["ours_kinematics_fwd_bwd"] = timed(
-        _our_kinematics_step(robot, setting, clean), step_repeats
+        _our_kinematics_step(cpu_robot, setting, clean.cpu()), step_repeats
     )
 
     for voxel, name in ((0.02, "field_build_2cm"), (0.01, "field_build_1cm")):
@@ -168,6 +299,7 @@ def run(repeats: int = 20, setting: BenchSetting = BenchSetting()) -> dict[str, 
             warmup=1,
         )
 
+    results.update(_field_reuse(cloud, max(3, repeats // 2)))
     summary = {
         name: {
             "target_ms": target,
@@ -176,12 +308,40 @@ def run(repeats: int = 20, setting: BenchSetting = BenchSetting()) -> dict[str, 
         }
         for name, target in TARGETS_MS.items()
     }
+    ratios = {
+        name: results[a]["median_ms"] / results[b]["median_ms"] for name, (a, b) in RATIOS.items()
+    }
+    ratio_targets = {
+        name: {
+            "ratio": ratios[name],
+            "bound": bound,
+            "kind": kind,
+            "met": ratios[name] >= bound if kind == "min" else ratios[name] <= bound,
+        }
+        for name, (_, _, bound, kind) in RATIO_TARGETS.items()
+    }
+
+    def chunk_from(noise: torch.Tensor, fused: bool) -> Any:
+        return sample(
+            policy, decoder, guidance, context, setting.batch, identity, noise=noise, fused=fused
+        )
+
+    candidates = torch.randn(
+        setting.batch,
+        setting.init_candidates,
+        setting.horizon,
+        setting.action_dim,
+        generator=generator,
+        device=where,
+    )
+    accuracy = _accuracy(backward(), fused_step(), chunk_from, candidates)
     ratio = (
         results["pk_kinematics_fwd_bwd"]["median_ms"]
         / results["ours_kinematics_fwd_bwd"]["median_ms"]
     )
     return {
         "setting": setting.__dict__,
+        "device": str(where),
         "machine": {
             "cpus": os.cpu_count(),
             "torch_threads": torch.get_num_threads(),
@@ -191,8 +351,52 @@ def run(repeats: int = 20, setting: BenchSetting = BenchSetting()) -> dict[str, 
         },
         "results": results,
         "targets": summary,
+        "ratios": ratios,
+        "ratio_targets": ratio_targets,
+        "accuracy": accuracy,
         "kinematics_speedup_vs_pytorch_kinematics": ratio,
     }
+
+
+def _accuracy(
+    eager_gradient: torch.Tensor,
+    fused_gradient: torch.Tensor,
+    chunk_from: Callable[[torch.Tensor, bool], Any],
+    noise: torch.Tensor,
+) -> dict[str, float]:
+    """Fused against eager on this setting (float32): one step's gradient, and whole chunks
+    sampled from the same noise candidates."""
+    fused, eager = chunk_from(noise, True), chunk_from(noise, False)
+    return {
+        "step_gradient_max_abs_diff": float((fused_gradient - eager_gradient).abs().max()),
+        "step_gradient_max_abs": float(eager_gradient.abs().max()),
+        "chunk_max_abs_diff": float((fused.actions - eager.actions).abs().max()),
+        "chunk_energy_max_abs_diff": float((fused.energy - eager.energy).abs().max()),
+        "chunk_energy_max_abs": float(eager.energy.abs().max()),
+    }
+
+
+def _field_reuse(cloud: np.ndarray, repeats: int) -> dict[str, dict[str, float]]:
+    """A field cache's hit (the cloud unchanged: its occupancy is compared, the distance transform
+    skipped) against a fresh build, in turns."""
+    cache = FieldCache()
+
+    def reuse() -> Any:
+        return cache.field(cloud, WORKSPACE_LOWER, WORKSPACE_UPPER, 0.02)
+
+    reuse()
+    timings = timed_together(
+        {
+            "field_build_2cm_again": lambda: VoxelDistanceField.from_points(
+                cloud, WORKSPACE_LOWER, WORKSPACE_UPPER, 0.02
+            ),
+            "field_reuse_2cm": reuse,
+        },
+        repeats,
+        warmup=1,
+    )
+    assert cache.builds == 1, "an unchanged cloud rebuilt the field"
+    return timings
 
 
 def _pytorch_kinematics_step(setting: BenchSetting, clean: torch.Tensor) -> Callable[[], None]:
@@ -248,10 +452,28 @@ def print_report(report: dict[str, Any]) -> None:
         "our kinematics vs pytorch-kinematics: "
         f"{report['kinematics_speedup_vs_pytorch_kinematics']:.2f}x faster"
     )
+    for name, value in report["ratios"].items():
+        a, b = RATIOS[name]
+        print(f"ratio {name:36s} {value:7.2f}x  ({a} / {b})")
+    a = report["accuracy"]
+    print(
+        f"fused vs eager: step gradient max |diff| {a['step_gradient_max_abs_diff']:.2e} "
+        f"(max |g| {a['step_gradient_max_abs']:.2f}); chunks from the same noise max |diff| "
+        f"{a['chunk_max_abs_diff']:.2e}, energies {a['chunk_energy_max_abs_diff']:.2e} "
+        f"(max {a['chunk_energy_max_abs']:.1f})"
+    )
     for name, t in report["targets"].items():
         verdict = "met" if t["met"] else "MISSED"
         print(f"target {name}: {t['median_ms']:.2f} ms vs <= {t['target_ms']:.0f} ms: {verdict}")
+    for name, t in report["ratio_targets"].items():
+        verdict = "met" if t["met"] else "MISSED"
+        sign = ">=" if t["kind"] == "min" else "<="
+        print(f"target {name}: {t['ratio']:.2f}x vs {sign} {t['bound']:.1f}x: {verdict}")
 
 
-def main(json_path: str | None, repeats: int, overwrite: bool) -> int:
-    return run_and_report(lambda: run(repeats), print_report, json_path, overwrite)
+def main(json_path: str | None, repeats: int, overwrite: bool, device: str = "cpu") -> int:
+    if device == "cuda" and not torch.cuda.is_available():
+        message = "--device cuda: no CUDA device here (torch.cuda.is_available() is False)"
+        print(message, file=sys.stderr)
+        return 2
+    return run_and_report(lambda: run(repeats, device=device), print_report, json_path, overwrite)

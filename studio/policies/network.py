@@ -248,8 +248,20 @@ class BasePolicy:
         """Normalised chunks (..., H, D) -> joint targets in radians and finger openings in m."""
         return actions * self.action_std + self.action_mean + self.proprioception(context)
 
+    def to(self, device: torch.device | str) -> BasePolicy:
+        """Moves the network and the normalisation to `device`, in place; returns the policy."""
+        self.network.to(device)
+        self.observation_mean = self.observation_mean.to(device)
+        self.observation_std = self.observation_std.to(device)
+        self.action_mean = self.action_mean.to(device)
+        self.action_std = self.action_std.to(device)
+        return self
+
     def prepare(self, observation: Tensor | np.ndarray) -> Tensor:
-        observation = torch.as_tensor(observation, dtype=torch.float32).reshape(1, -1)
+        device = self.observation_mean.device
+        observation = torch.as_tensor(observation, dtype=torch.float32, device=device).reshape(
+            1, -1
+        )
         expected = self.network.shape.observation_dim
         if observation.shape[1] != expected:
             raise ValueError(f"observation must have {expected} values, got {observation.shape[1]}")

@@ -32,8 +32,12 @@ TIMED = [
     "step_kinematics",
     "step_energies",
     "guidance_step_overhead",
+    "guidance_step_fused",
+    "guided_chunk_identity_eager",
+    "guided_chunk_policy_eager",
     "field_build_2cm",
     "field_build_1cm",
+    "field_reuse_2cm",
 ]
 
 
@@ -151,6 +155,18 @@ def test_bench_writes_the_documented_report(
         assert target["median_ms"] == report["results"][name]["median_ms"]
         assert target["target_ms"] > 0
         assert target["met"] == (target["median_ms"] <= target["target_ms"])
+    # the ratios, measured in this one run, and the fused step's agreement with autograd
+    assert set(report["ratio_targets"]) == {"step_eager_over_fused", "guided_fused_over_unguided"}
+    results = report["results"]
+    step = (
+        results["guidance_step_overhead"]["median_ms"] / results["guidance_step_fused"]["median_ms"]
+    )
+    assert report["ratios"]["step_eager_over_fused"] == pytest.approx(step)
+    accuracy = report["accuracy"]
+    assert accuracy["step_gradient_max_abs_diff"] <= 1e-6 * max(
+        1.0, accuracy["step_gradient_max_abs"]
+    )
+    assert accuracy["chunk_max_abs_diff"] < 1e-4
 
 
 def test_bench_prints_the_figures(
