@@ -1,6 +1,7 @@
 """energies: test-time guidance fields for flow-matching robot policies (the OmniGuide method).
 
-torch + numpy/scipy + pytorch-kinematics only; nothing here imports the studio, viser or pybullet.
+torch + numpy/scipy + pytorch-kinematics + pydantic (the file formats' schemas) only; nothing here
+imports the studio, viser or pybullet.
 """
 
 from energies.config import (
