@@ -31,6 +31,10 @@ NO_OBSTACLE_DISTANCE = 1e3  # metres, the value of a grid with no occupied voxel
 # Memory allowed for a field's per-cell corner table (the fused step's interpolation): a 2 cm grid
 # over the workspace takes about 22 MB; a finer grid falls back to grid_sample.
 CORNER_TABLE_BYTES = 64 * 2**20
+# Building that table costs about as much as the distance transform (20-30 ms at 2 cm) and saves
+# about 0.5 ms per fused step, so a field builds it only after this many fused queries (a guided
+# chunk makes 12: a field reused across chunks, as FieldCache keeps it in a static scene).
+CORNER_TABLE_AFTER = 40
 
 
 class DistanceField(Protocol):
@@ -102,8 +106,8 @@ class BoxQuery(NamedTuple):
 
     bound: Tensor  # (P,) a lower bound of the distance
     # (8, P): rows 0-2 the offset from the nearest point of the box of voxel centres (0 inside it),
-    # 3 its length (softened as __call__ softens it), 4-6 where that box point lies in its cell of
-    # centres (0..1 per axis), 7 that cell's flat index (exact in floating point)
+    # 3 its length (softened as __call__ softens it), 4-6 that box point in voxels from the first
+    # centre, 7 the flat index of its cell of centres (exact in floating point)
     packed: Tensor
 
     def select(self, index: Tensor) -> BoxQuery:
@@ -165,8 +169,10 @@ class VoxelDistanceField:
         self._first_centre = lower + 0.5 * voxel_size
         self._last_centre = lower + (dims - 0.5) * voxel_size
         self._to_grid = 2.0 / (self._last_centre - self._first_centre)  # metres -> [-1, 1]
+        self._voxels_to_grid = 2.0 / (dims - 1.0)  # voxels from the first centre -> [-1, 1]
         self._cell_minimum: Tensor | None = None
         self._corners: Tensor | None = None
+        self._fused_queries = 0  # value_and_slope calls, for CORNER_TABLE_AFTER
         cells = [s - 1 for s in self.shape]
         like = {"dtype": lower.dtype, "device": lower.device}
         self._last_cell = torch.tensor(cells, **like) - 1.0
@@ -234,8 +240,8 @@ class VoxelDistanceField:
     def cell_corners(self) -> Tensor | None:
         """(C, 32): per cell its 8 corners' distances (0-7) and then their gradients (3 x 8),
         corner a·4 + b·2 + c at offset (a, b, c); cached, None for grids whose table would exceed
-        CORNER_TABLE_BYTES. One gather then interpolates a point, several times faster than
-        grid_sample's 3-D CPU kernel."""
+        CORNER_TABLE_BYTES. One row gather and one small matmul then interpolate a point, faster
+        than grid_sample's 3-D CPU kernel once the table is built (see CORNER_TABLE_AFTER)."""
         if self._corners is None:
             x, y, z = self.shape
             cells = (x - 1) * (y - 1) * (z - 1)
@@ -263,17 +269,27 @@ class VoxelDistanceField:
         cell = torch.minimum(position.floor().clamp_(min=0.0), self._last_cell[:, None])
         index = self._cell_strides @ cell.to(self._cell_strides.dtype)
         bound = self.cell_minimum().index_select(0, index.long()) + (length[0] - 1e-6)
-        packed = torch.cat([offset, length, position - cell, index.to(points.dtype)[None]])
+        packed = torch.cat([offset, length, position, index.to(points.dtype)[None]])
         return BoxQuery(bound, packed)
 
     def value_and_slope(self, query: BoxQuery, slope: bool) -> tuple[Tensor, Tensor | None]:
         """Distance (P,) at the points of a bounded() query and, with `slope`, its gradient (3, P)
         as autograd takes it of __call__ with gradient="smooth"."""
-        offset, length, fraction = query.packed[:3], query.packed[3], query.packed[4:7]
+        offset, length, position = query.packed[:3], query.packed[3], query.packed[4:7]
+        self._fused_queries += 1
+        corners = self._corners if self._fused_queries <= CORNER_TABLE_AFTER else None
+        if corners is None and self._fused_queries > CORNER_TABLE_AFTER:
+            corners = self.cell_corners()
+        if corners is None:  # grid_sample on the grids themselves
+            grid = (position * self._voxels_to_grid[:, None] - 1.0).T
+            value = _sample(self._values, grid)[:, 0] + (length - 1e-6)
+            if not slope:
+                return value, None
+            sampled = _sample(self._gradients, grid).T
+            return value, sampled * (offset == 0.0) + offset / length
         cell = query.packed[7].long()
-        corners = self.cell_corners()
-        if corners is None:
-            raise ValueError("the field's corner table exceeds CORNER_TABLE_BYTES")
+        low = torch.minimum(position.floor().clamp_(min=0.0), self._last_cell[:, None])
+        fraction = position - low
         pairs = torch.stack([1.0 - fraction, fraction])  # (2, 3, P): low and high corner weights
         weights = (
             pairs[:, None, None, 0] * pairs[None, :, None, 1] * pairs[None, None, :, 2]

@@ -81,7 +81,7 @@ def _field_parts(field: Any) -> list[Any] | None:
             parts.extend(inner)
         return parts
     if type(field) is VoxelDistanceField and field.gradient == "smooth":
-        return [field] if field.cell_corners() is not None else None
+        return [field]
     if type(field) in (SphereRepeller, PlaneField):
         return [field]
     return None

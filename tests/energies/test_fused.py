@@ -187,7 +187,14 @@ KINDS = [
 
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_fused_energies_and_gradients_equal_autograd_for_each_term_kind(robot, kind, seed):
+@pytest.mark.parametrize("lookup", ["grid_sample", "corner_table"])
+def test_fused_energies_and_gradients_equal_autograd_for_each_term_kind(
+    robot, kind, seed, lookup, monkeypatch
+):
+    # a fresh field interpolates with grid_sample; after CORNER_TABLE_AFTER queries, by its table
+    monkeypatch.setattr(
+        energies.field, "CORNER_TABLE_AFTER", 0 if lookup == "corner_table" else 10**9
+    )
     decode = decoder(robot, ("mean_std", "min_max", "none")[seed])
     guidance = term_kinds(robot, seed)[kind]
     actions = random_actions(seed, spread=0.3 if seed == 2 else 1.0)
@@ -215,6 +222,21 @@ def test_the_collision_test_really_reaches_obstacles(robot):
     value, total, _ = reference(decoder(robot), guidance, random_actions(0))
     assert bool((value.terms["collision"] > 1.0).all())
     assert float(total.abs().max()) > 0.1
+
+
+def test_a_grid_too_large_for_a_corner_table_keeps_grid_sample_and_the_same_numbers(
+    robot, monkeypatch
+):
+    monkeypatch.setattr(energies.field, "CORNER_TABLE_BYTES", 1000)  # as for a fine grid
+    monkeypatch.setattr(energies.field, "CORNER_TABLE_AFTER", 0)
+    guidance = term_kinds(robot, 1)["collision"]
+    field = guidance.terms[0].energy.field
+    fast = fuse(decoder(robot), guidance, F64, "cpu")
+    assert fast is not None
+    actions = random_actions(1)
+    _, total, _ = reference(decoder(robot), guidance, actions)
+    close(fast.gradient(actions, {"collision": 0.03})[1], total)
+    assert field.cell_corners() is None
 
 
 def test_cell_minimum_bounds_the_field_from_below_inside_and_outside_its_box():
@@ -283,7 +305,7 @@ def test_sampling_with_the_fused_step_equals_the_autograd_step(
         assert max(norms) > 0.1
 
 
-def test_settings_the_fused_step_does_not_cover_fall_back_to_autograd(robot, monkeypatch):
+def test_settings_the_fused_step_does_not_cover_fall_back_to_autograd(robot):
     field = voxel_field(0)
     exact = VoxelDistanceField.from_points(random_cloud(0), LOWER, UPPER, 0.03, "exact", F64)
     demo = DemoPathEnergy(torch.tensor([[0.4, 0.0, 0.3], [0.5, 0.1, 0.3]], dtype=F64), 0.1)
@@ -294,11 +316,6 @@ def test_settings_the_fused_step_does_not_cover_fall_back_to_autograd(robot, mon
     assert fuse(decode, Guidance([Term("demo", 1.0, demo)]), F64, "cpu") is None
     exact_guidance = Guidance([Term("collision", 0.03, CollisionEnergy(exact, 0.15))])
     assert fuse(decode, exact_guidance, F64, "cpu") is None
-    monkeypatch.setattr(energies.field, "CORNER_TABLE_BYTES", 1000)  # as for a fine grid
-    fine = VoxelDistanceField.from_points(random_cloud(0), LOWER, UPPER, 0.03, dtype=F64)
-    assert fine.cell_corners() is None  # its corner table would be too large
-    fine_guidance = Guidance([Term("collision", 0.03, CollisionEnergy(fine, 0.15))])
-    assert fuse(decode, fine_guidance, F64, "cpu") is None
     assert fuse(decode, covered, torch.float32, "cpu") is None  # robot and field are float64
     relative = RelativeEEDecoder(torch.zeros(3, dtype=F64), torch.eye(3, dtype=F64))
     assert fuse(relative, covered, F64, "cpu") is None
