@@ -132,6 +132,16 @@ def test_repeats_below_one_is_refused() -> None:
     assert "--repeats must be >= 1" in done.stderr
 
 
+def test_bench_on_cuda_without_a_cuda_device_says_so() -> None:
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA device")
+    done = omniguide("bench", "guidance", "--device", "cuda", "--repeats", "1")
+    assert done.returncode == 2
+    assert "no CUDA device" in done.stderr
+
+
 def test_bench_writes_the_documented_report(
     bench_report: tuple[subprocess.CompletedProcess[str], Path],
 ) -> None:
