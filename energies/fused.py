@@ -297,20 +297,22 @@ class FusedGuidance:
         """The value at actions (B, H, D) and ∇_actions Σ weights[name] L_name (B, H, D)."""
         decoded = self._decode(actions)
         fused = self._evaluate(decoded, grad=True)
-        return fused, self._action_gradient(decoded, fused, weights)
+        return fused, self._action_gradients(decoded, fused, [weights])[0]
 
     def term_gradients(self, actions: Tensor, names: list[str]) -> tuple[FusedValue, list[Tensor]]:
-        """The value and each named term's own ∇_actions L_i (unweighted)."""
+        """The value and each named term's own ∇_actions L_i (unweighted), from one pass back
+        through the kinematics for all of them."""
         decoded = self._decode(actions)
         fused = self._evaluate(decoded, grad=True)
-        grads = [self._action_gradient(decoded, fused, {name: 1.0}) for name in names]
-        return fused, grads
+        if not names:
+            return fused, []
+        grads = self._action_gradients(decoded, fused, [{name: 1.0} for name in names])
+        return fused, list(grads.unbind(0))
 
-    def _action_gradient(
-        self, decoded: _Decoded, fused: FusedValue, weights: dict[str, float]
-    ) -> Tensor:
-        trajectory = decoded.trajectory
-        batch, horizon = trajectory.ee_pos.shape[:2]
+    def _cartesian(
+        self, fused: FusedValue, weights: dict[str, float]
+    ) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
+        """Σ weights[name] ∂L_name/∂(ee position, ee rotation, sphere centres); None: no term."""
         ee_pos = ee_rot = centres = None
         for name, weight in weights.items():
             if weight == 0.0:
@@ -323,26 +325,50 @@ class FusedGuidance:
             if part.sphere_centres is not None:
                 c = part.sphere_centres
                 centres = weight * c if centres is None else centres + weight * c
+        return ee_pos, ee_rot, centres
+
+    def _action_gradients(
+        self, decoded: _Decoded, fused: FusedValue, combinations: list[dict[str, float]]
+    ) -> Tensor:
+        """(T, B, H, D): the action gradient of each weighted sum of terms, all T of them in one
+        vector-Jacobian product of the kinematics (its rows stacked T times)."""
+        trajectory = decoded.trajectory
+        batch, horizon = trajectory.ee_pos.shape[:2]
         rot, pos = decoded.rot, decoded.pos
-        n, frames = pos.shape[:2]
+        n = pos.shape[0]
+        count = len(combinations)
+        parts = [self._cartesian(fused, w) for w in combinations]
         ee = self.robot.ee_index
-        grad_pos = torch.zeros_like(pos)
-        if ee_pos is not None:
-            grad_pos[:, ee] = ee_pos.reshape(n, 3)
+        grad_pos = torch.zeros(count, *pos.shape, dtype=pos.dtype, device=pos.device)
         grad_rot = None
-        if ee_rot is not None:
-            grad_rot = torch.zeros_like(rot)
-            grad_rot[:, ee] = ee_rot.reshape(n, 3, 3)
-        if centres is None:
-            grad_points = torch.zeros(
-                n, self.robot.num_spheres, 3, dtype=pos.dtype, device=pos.device
-            )
-        else:  # (N, S, 3) as a view of the coordinates-first layout the vjp multiplies
-            grad_points = centres.permute(0, 1, 3, 2).reshape(n, 3, -1).transpose(1, 2)
-        joints = self.robot.kinematics.vjp(rot, pos, grad_rot, grad_pos, grad_points)
+        if any(r is not None for _, r, _ in parts):
+            grad_rot = torch.zeros(count, *rot.shape, dtype=rot.dtype, device=rot.device)
+        spheres = self.robot.num_spheres
+        if count == 1 and parts[0][2] is not None:
+            # (N, S, 3) as a view of the coordinates-first layout the vjp multiplies
+            grad_points = parts[0][2].permute(0, 1, 3, 2).reshape(n, 3, -1).transpose(1, 2)
+        else:
+            grad_points = torch.zeros(count, n, spheres, 3, dtype=pos.dtype, device=pos.device)
+        for t, (ee_pos, ee_rot, centres) in enumerate(parts):
+            if ee_pos is not None:
+                grad_pos[t, :, ee] = ee_pos.reshape(n, 3)
+            if ee_rot is not None and grad_rot is not None:
+                grad_rot[t, :, ee] = ee_rot.reshape(n, 3, 3)
+            if centres is not None and count > 1:
+                grad_points[t] = centres.reshape(n, spheres, 3)
+        if count > 1:
+            rot = rot.repeat(count, 1, 1, 1)
+            pos = pos.repeat(count, 1, 1)
+        joints = self.robot.kinematics.vjp(
+            rot,
+            pos,
+            None if grad_rot is None else grad_rot.view(-1, *grad_rot.shape[2:]),
+            grad_pos.view(-1, *grad_pos.shape[2:]),
+            grad_points.reshape(count * n, spheres, 3),
+        )
         travel = (decoded.finger >= FINGER_TRAVEL[0]) & (decoded.finger <= FINGER_TRAVEL[1])
-        finger = (joints[:, 7] + joints[:, 8]) * travel
-        grad = torch.cat([joints[:, :7], finger[:, None]], -1).view(batch, horizon, 8)
+        finger = (joints[:, 7] + joints[:, 8]) * travel.repeat(count)
+        grad = torch.cat([joints[:, :7], finger[:, None]], -1).view(count, batch, horizon, 8)
         return grad if self.scale is None else grad * self.scale
 
 
