@@ -215,3 +215,100 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
     assert shot.stat().st_size > 20_000
     if os.environ.get("OMNIGUIDE_SCREENSHOT"):
         shutil.copyfile(shot, os.environ["OMNIGUIDE_SCREENSHOT"])
+
+
+def _resident_mb() -> float:
+    """This process's resident memory (the studio's server runs in it)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def test_three_tabs_and_200_slider_events(chromium, studio):
+    """The last value wins in every tab, the server's memory stays bounded, stale previews are
+    dropped; the latency with three tabs open against one is printed (the issue's target, within
+    2x, is a figure to report: three software-WebGL renderers share the 2 cores)."""
+    from playwright.sync_api import sync_playwright
+
+    app, url = studio
+    app.watch.ghost_toggle.value = False  # the tabs' software WebGL shares the 2 cores
+    label = "λ collision"
+    settle = lambda: app.worker.wait_idle(60)  # noqa: E731
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
+        tabs = []
+        for _ in range(3):
+            tab = browser.new_page(viewport={"width": 1200, "height": 800})
+            tab.set_default_timeout(120_000)
+            tab.goto(url)
+            tab.get_by_text("Connected").wait_for()
+            tabs.append(tab)
+            if len(tabs) == 1:
+                one_tab = summary(slider_latencies(tab, label, 6, settle))
+        _wait(lambda: len(app.server.get_clients()) == 3, what="three tabs")
+        assert app.worker.wait_idle(60)
+        memory = _resident_mb()
+        computed = app.worker.completed
+        # 200 events: 150 from the first tab as fast as keys go, the last 50 from the second
+        thumbs = []
+        for tab in tabs[:2]:
+            field = tab.get_by_text(label, exact=True)
+            root = tab.locator(f'[id="{field.evaluate("e => e.htmlFor")}"]')
+            thumbs.append(root.get_by_role("slider"))
+        for k in range(200):
+            thumb = thumbs[0] if k < 150 else thumbs[1]
+            if k in (0, 150):
+                thumb.focus()
+            thumb.press("ArrowRight")
+        last = float(thumb.get_attribute("aria-valuenow"))  # the value the last event sent
+        _wait(
+            lambda: abs(app.session.knobs.collision_weight - last) < 1e-9,
+            what="the last value on the server",
+        )
+        assert app.worker.wait_idle(60)
+
+        def shown(tab) -> float:
+            field = tab.get_by_text(label, exact=True)
+            root = tab.locator(f'[id="{field.evaluate("e => e.htmlFor")}"]')
+            box = root.locator("xpath=..").locator("input.mantine-NumberInput-input")
+            return float(box.input_value())
+
+        for tab in tabs:
+            _wait(lambda tab=tab: shown(tab) == pytest.approx(last), what="every tab's value")
+        assert app.worker.completed - computed < 200  # stale previews were dropped
+        grown = _resident_mb() - memory
+        assert grown < 150, f"the server grew {grown:.0f} MB over 200 events"
+        three_tabs = summary(slider_latencies(tabs[2], label, 6, settle))
+        ratio = three_tabs["median"] / one_tab["median"]
+        print(
+            f"slider to preview in the page: one tab median {one_tab['median']:.0f} ms, three tabs "
+            f"{three_tabs['median']:.0f} ms ({ratio:.1f}x; target <= 2x); server memory "
+            f"+{grown:.0f} MB over 200 events"
+        )
+        browser.close()
+
+
+def test_the_page_connects_and_updates_with_one_core_kept_busy(chromium, studio):
+    """Another process spinning on one of the 2 cores (CI's neighbours, a training run): the
+    page still connects and a slider change still reaches the page (this once timed out
+    waiting for "Connected")."""
+    import sys
+
+    from playwright.sync_api import sync_playwright
+
+    app, url = studio
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.set_default_timeout(120_000)
+            page.goto(url)
+            page.get_by_text("Connected").wait_for(timeout=180_000)
+            before = app.session.knobs.collision_weight
+            latencies = slider_latencies(page, "λ collision", 3, lambda: app.worker.wait_idle(120))
+            assert app.session.knobs.collision_weight == pytest.approx(before + 0.03)
+            print(f"one core busy: slider to preview median {summary(latencies)['median']:.0f} ms")
+            browser.close()
+    finally:
+        busy.kill()
+        busy.wait()
