@@ -68,7 +68,8 @@ from studio.world import StepReport, World
 log = logging.getLogger(__name__)
 
 
-def _panda_urdf() -> yourdfpy.URDF:
+def _panda_urdf(collision: bool = False) -> yourdfpy.URDF:
+    """pybullet_data's Panda with its visual meshes, or only its (coarse) collision meshes."""
     import pybullet_data
 
     root = Path(pybullet_data.getDataPath()) / "franka_panda"
@@ -77,7 +78,12 @@ def _panda_urdf() -> yourdfpy.URDF:
         return str(root / fname.removeprefix("package://"))
 
     return yourdfpy.URDF.load(
-        str(root / "panda.urdf"), filename_handler=handler, load_meshes=True, build_scene_graph=True
+        str(root / "panda.urdf"),
+        filename_handler=handler,
+        load_meshes=not collision,
+        build_scene_graph=True,
+        load_collision_meshes=collision,
+        build_collision_scene_graph=collision,
     )
 
 
@@ -120,11 +126,15 @@ class StudioApp:
         self._fields = FieldCache()
         self.arm_spheres: SphereView | None = None  # the arm's collision spheres as it stands
         self.urdf = ViserUrdf(server, _panda_urdf(), root_node_name="/robot")
+        # The ghost is drawn with the URDF's collision meshes: with two visual Panda meshes a
+        # software-WebGL browser drew 0.85 frames a second (27 with one), with these 15.
         ghost = ViserUrdf(
             server,
-            _panda_urdf(),
+            _panda_urdf(collision=True),
             root_node_name="/ghost",
-            mesh_color_override=(0.6, 0.7, 1.0, 0.35),
+            collision_mesh_color_override=(0.6, 0.7, 1.0, 0.35),
+            load_meshes=False,
+            load_collision_meshes=True,
         )
         server.initial_camera.position = (1.45, -1.05, 0.95)
         server.initial_camera.look_at = (0.45, 0.0, 0.15)

@@ -39,7 +39,7 @@ class WatchPanel:
             self.step_slider = gui.add_slider("denoising step", 0, last, 1, last)
             self.play_button = gui.add_button("Play")
             self.ghost_slider = gui.add_slider("ghost at waypoint", 1, 16, 1, 16)
-            # A second Panda mesh costs a software-WebGL browser most of its frame rate.
+            # Hiding the ghost spares a software-WebGL browser a second arm to draw.
             self.ghost_toggle = gui.add_checkbox("Show ghost arm", True)
             self.energy_text = gui.add_markdown("Energies: —")
             self.preview_text = gui.add_markdown("Preview: —")  # its number and its cost
@@ -62,7 +62,7 @@ class WatchPanel:
             self.step_slider.value = steps - 1
 
     def show_ghost(self, visible: bool) -> None:
-        self.ghost.show_visual = visible
+        self.ghost.show_collision = visible  # the ghost is its collision meshes
         if self.ghost_toggle.value != visible:
             self.ghost_toggle.value = visible
 

@@ -151,7 +151,7 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         # viser sets the checkbox's value before it runs the callback that hides the meshes, so
         # wait for the meshes themselves.
         _wait(
-            lambda: not app.ghost_toggle.value and app.ghost.show_visual is False,
+            lambda: not app.ghost_toggle.value and app.ghost.show_collision is False,
             what="the ghost arm to hide",
         )
 
