@@ -46,12 +46,18 @@ _STAMPS = """(prefix) => {
 
 
 def slider_latencies(
-    page: Any, label: str, repeats: int, settle: Callable[[], None], timeout: float = 30.0
+    page: Any,
+    label: str,
+    repeats: int,
+    settle: Callable[[], None],
+    timeout: float = 30.0,
+    line: str = PREVIEW_LINE,
 ) -> list[float]:
     """Milliseconds from each of `repeats` ArrowRight presses on slider `label` to the next
-    preview line change; `settle()` waits (server side) until that preview is done."""
-    if page.evaluate(_STAMPS, PREVIEW_LINE) is None:
-        raise RuntimeError(f"the page shows no line starting {PREVIEW_LINE!r}")
+    change of the page's text starting `line`; `settle()` waits (server side) until the update
+    is done."""
+    if page.evaluate(_STAMPS, line) is None:
+        raise RuntimeError(f"the page shows no line starting {line!r}")
     field = page.get_by_text(label, exact=True)
     thumb = page.locator(f'[id="{field.evaluate("e => e.htmlFor")}"]').get_by_role("slider")
     thumb.focus()

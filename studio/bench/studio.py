@@ -21,7 +21,9 @@ from studio.bench import run_and_report
 
 
 def browser_measure(app: Any, repeats: int) -> dict[str, Any]:
-    """In-page latencies with the ghost arm shown (the studio's default), then hidden."""
+    """In-page latencies with the ghost arm shown (the studio's default), then hidden; and the
+    floor: a probe slider whose callback only rewrites a line of text (no preview), the round
+    trip through viser and the page alone."""
     from playwright.sync_api import sync_playwright
 
     from studio.bench.browser import CHROMIUM, CHROMIUM_FLAGS, slider_latencies, summary
@@ -45,6 +47,18 @@ def browser_measure(app: Any, repeats: int) -> dict[str, Any]:
                     page, "λ collision", repeats, lambda: app.worker.wait_idle(60)
                 )
                 results["ghost_shown" if ghost else "ghost_hidden"] = summary(lat)
+            echoes = [0]
+            probe = app.server.gui.add_slider("latency probe", 0, 1000, 1, 0)
+            echo = app.server.gui.add_markdown("Probe 0")
+
+            def answer(_: Any) -> None:
+                echoes[0] += 1
+                echo.content = f"Probe {echoes[0]}"
+
+            probe.on_update(answer)
+            page.get_by_text("Probe 0").wait_for()
+            lat = slider_latencies(page, "latency probe", repeats, lambda: None, line="Probe ")
+            results["gui_round_trip"] = summary(lat)
         finally:
             browser.close()
     return results
@@ -96,12 +110,18 @@ def show(report: dict[str, Any]) -> None:
         f"(min {lat['min']:.0f}, max {lat['max']:.0f}) over {report['repeats']} changes; "
         f"target <= {report['target_ms']:.0f} ms {verdict}\nlast preview: {parts} ms"
     )
-    for ghost, seen in (report.get("browser_slider_to_preview_ms") or {}).items():
+    for what, seen in (report.get("browser_slider_to_preview_ms") or {}).items():
+        figures = (
+            f"median {seen['median']:.0f} ms (p90 {seen['p90']:.0f}, min {seen['min']:.0f}, "
+            f"max {seen['max']:.0f}) over {report['repeats']} changes"
+        )
+        if what == "gui_round_trip":
+            print(f"in Chromium, a slider whose callback only rewrites a text line: {figures}")
+            continue
         verdict = "met" if seen["median"] <= report["target_ms"] else "missed"
         print(
-            f"in Chromium, {ghost.replace('_', ' ')}: key press -> preview in the page: median "
-            f"{seen['median']:.0f} ms (p90 {seen['p90']:.0f}, min {seen['min']:.0f}, max "
-            f"{seen['max']:.0f}) over {report['repeats']} changes; target {verdict}"
+            f"in Chromium, {what.replace('_', ' ')}: key press -> preview in the page: "
+            f"{figures}; target {verdict}"
         )
 
 
