@@ -258,6 +258,14 @@ class VoxelDistanceField:
             self._corners = torch.stack(corners, 1).reshape(32, cells).T.contiguous()
         return self._corners
 
+    def fused_query_table(self) -> Tensor | None:
+        """Counts one fused query and says how to interpolate it: the corner table once
+        CORNER_TABLE_AFTER queries have been made (and it fits), else None (the grids)."""
+        self._fused_queries += 1
+        if self._fused_queries <= CORNER_TABLE_AFTER:
+            return self._corners
+        return self.cell_corners()
+
     def bounded(self, points: Tensor) -> BoxQuery:
         """For points (3, P), coordinates first: what the fused step reads of them (BoxQuery),
         with a lower bound of the distance from cell_minimum()."""
@@ -276,10 +284,7 @@ class VoxelDistanceField:
         """Distance (P,) at the points of a bounded() query and, with `slope`, its gradient (3, P)
         as autograd takes it of __call__ with gradient="smooth"."""
         offset, length, position = query.packed[:3], query.packed[3], query.packed[4:7]
-        self._fused_queries += 1
-        corners = self._corners if self._fused_queries <= CORNER_TABLE_AFTER else None
-        if corners is None and self._fused_queries > CORNER_TABLE_AFTER:
-            corners = self.cell_corners()
+        corners = self.fused_query_table()
         if corners is None:  # grid_sample on the grids themselves
             grid = (position * self._voxels_to_grid[:, None] - 1.0).T
             value = _sample(self._values, grid)[:, 0] + (length - 1e-6)

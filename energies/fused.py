@@ -20,6 +20,11 @@ collision on voxel fields with the smooth gradient, sphere repellers, planes and
 attractor; orientation; all in the robot's dtype). Anything else (demo path, relative end-effector
 decoders, gradient="exact") is None there and the sampler keeps its autograd path, which stays the
 reference the tests compare against (tests/energies/test_fused.py).
+
+On the CPU, for up to HOST_MAX_CONFIGURATIONS configurations, the same numbers are computed in
+NumPy (energies/fused_numpy.py), where an operation costs a few µs instead of torch's ~20; the
+torch code below is the path for other devices and larger batches, and the reference that
+tests/energies/test_fused_numpy.py holds the NumPy path to.
 """
 
 from __future__ import annotations
@@ -28,11 +33,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from energies.decoders import JointPositionDecoder, Unnormalizer
 from energies.field import NO_OBSTACLE_DISTANCE, SphereRepeller, UnionField, VoxelDistanceField
+from energies.fused_numpy import HostDecoded, HostGradient, HostStep
 from energies.guidance import Guidance, GuidanceValue
 from energies.robot import FINGER_TRAVEL, Panda
 from energies.terms.attractor import AttractorEnergy, select_waypoints, target_tensor
@@ -43,6 +50,10 @@ from energies.trajectory import RobotTrajectory
 # Spheres whose distance bound lies within this much of their barrier are evaluated exactly; it
 # covers rounding in the bound (float32 interpolation weights), not geometry.
 BOUND_MARGIN = 1e-4  # metres
+# Up to this many configurations (B·H) a CPU step runs in NumPy (energies/fused_numpy.py), whose
+# operations cost 1-3 µs where torch's cost ~20; beyond it torch's two-thread kernels win (at
+# 512 the two take the same time, at 2048, initial-noise selection's size, NumPy 1.5x longer).
+HOST_MAX_CONFIGURATIONS = 384
 
 
 @dataclass(frozen=True)
@@ -235,11 +246,13 @@ class FusedGuidance:
         decoder: JointPositionDecoder,
         guidance: Guidance,
         handlers: list[Callable[[RobotTrajectory, bool], tuple[Tensor, TermGradient]]],
+        host: HostStep | None = None,
     ) -> None:
         self.decoder = decoder
         self.guidance = guidance
         self.robot: Panda = decoder.robot
         self.handlers = handlers
+        self.host = host  # the NumPy path (energies/fused_numpy.py), for CPU tensors
         unnormalize = decoder.unnormalize
         like = {"dtype": self.robot.dtype, "device": self.robot.device}
         self.low = self.high = self.scale = None
@@ -289,12 +302,59 @@ class FusedGuidance:
                 total = total + t.weight * energies[t.name]
         return FusedValue(trajectory, GuidanceValue(total, energies), cartesian)
 
+    def _host_evaluate(
+        self, actions: Tensor, grad: bool
+    ) -> tuple[HostDecoded, list[HostGradient], FusedValue]:
+        """_evaluate on the NumPy path: the same FusedValue, its tensors views of the arrays."""
+        host = self.host
+        assert host is not None
+        decoded = host.decode(actions)
+        ee_pos, ee_rot, energies, gradients = host.evaluate(decoded, grad)
+        b, h = decoded.ee_shape
+        view = torch.from_numpy
+        trajectory = RobotTrajectory(
+            ee_pos=view(ee_pos),
+            ee_rot=view(ee_rot),
+            sphere_centres=view(decoded.points.transpose(0, 2, 1).reshape(b, h, -1, 3)),
+            sphere_radii=self.radii,
+            gripper=view(decoded.gripper),
+        )
+        terms: dict[str, Tensor] = {}
+        cartesian: dict[str, TermGradient] = {}
+        total = np.zeros(b, dtype=host.dtype)
+        for term, energy, g in zip(self.guidance.terms, energies, gradients, strict=True):
+            terms[term.name] = view(energy)
+            centres = None
+            if g.centres is not None:
+                centres = view(g.centres.transpose(1, 2, 0).reshape(b, h, -1, 3))
+            cartesian[term.name] = TermGradient(
+                None if g.ee_pos is None else view(g.ee_pos),
+                None if g.ee_rot is None else view(g.ee_rot),
+                centres,
+            )
+            if term.weight != 0.0:  # as Guidance.__call__ sums them
+                total = total + term.weight * energy
+        value = GuidanceValue(view(total), terms)
+        return decoded, gradients, FusedValue(trajectory, value, cartesian)
+
+    def _on_host(self, actions: Tensor) -> bool:
+        small = actions.shape[0] * actions.shape[1] <= HOST_MAX_CONFIGURATIONS
+        return self.host is not None and small and actions.device.type == "cpu"
+
     def value(self, actions: Tensor) -> GuidanceValue:
         """guidance(decoder(actions)) without a gradient."""
+        if self._on_host(actions):
+            return self._host_evaluate(actions, grad=False)[2].value
         return self._evaluate(self._decode(actions), grad=False).value
 
     def gradient(self, actions: Tensor, weights: dict[str, float]) -> tuple[FusedValue, Tensor]:
         """The value at actions (B, H, D) and ∇_actions Σ weights[name] L_name (B, H, D)."""
+        if self._on_host(actions):
+            assert self.host is not None
+            decoded, parts, fused = self._host_evaluate(actions, grad=True)
+            per_term = [[weights.get(t.name, 0.0) for t in self.guidance.terms]]
+            grad = self.host.action_gradients(decoded, parts, per_term)[0]
+            return fused, torch.from_numpy(grad)
         decoded = self._decode(actions)
         fused = self._evaluate(decoded, grad=True)
         return fused, self._action_gradients(decoded, fused, [weights])[0]
@@ -302,6 +362,15 @@ class FusedGuidance:
     def term_gradients(self, actions: Tensor, names: list[str]) -> tuple[FusedValue, list[Tensor]]:
         """The value and each named term's own ∇_actions L_i (unweighted), from one pass back
         through the kinematics for all of them."""
+        if self._on_host(actions):
+            assert self.host is not None
+            host_decoded, parts, fused = self._host_evaluate(actions, grad=True)
+            if not names:
+                return fused, []
+            terms = self.guidance.terms
+            per_term = [[1.0 if t.name == name else 0.0 for t in terms] for name in names]
+            grads = self.host.action_gradients(host_decoded, parts, per_term)
+            return fused, [torch.from_numpy(g) for g in grads]
         decoded = self._decode(actions)
         fused = self._evaluate(decoded, grad=True)
         if not names:
@@ -373,9 +442,15 @@ class FusedGuidance:
 
 
 def fuse(
-    decoder: Any, guidance: Guidance | None, dtype: torch.dtype, device: torch.device | str
+    decoder: Any,
+    guidance: Guidance | None,
+    dtype: torch.dtype,
+    device: torch.device | str,
+    numpy: bool = True,
 ) -> FusedGuidance | None:
-    """A FusedGuidance when every part of decoder and guidance is covered, else None."""
+    """A FusedGuidance when every part of decoder and guidance is covered, else None.
+
+    numpy: on the CPU, compute in NumPy (energies/fused_numpy.py; False: the torch code)."""
     if guidance is None or type(decoder) is not JointPositionDecoder:
         return None
     robot = decoder.robot
@@ -387,6 +462,7 @@ def fuse(
     if decoder.unnormalize is not None and type(decoder.unnormalize) is not Unnormalizer:
         return None
     handlers: list[Callable[[RobotTrajectory, bool], tuple[Tensor, TermGradient]]] = []
+    field_parts: list[list[Any] | None] = []
     for term in guidance.terms:
         energy = term.energy
         if type(energy) is CollisionEnergy:
@@ -399,10 +475,16 @@ def fuse(
                 ):
                     return None
             handlers.append(_Collision(energy, parts, like))
+            field_parts.append(parts)
         elif type(energy) is AttractorEnergy:
             handlers.append(_Attractor(energy))
+            field_parts.append(None)
         elif type(energy) is ApproachOrientationEnergy:
             handlers.append(_Orientation(energy))
+            field_parts.append(None)
         else:
             return None
-    return FusedGuidance(decoder, guidance, handlers)
+    host = None
+    if numpy and like.device.type == "cpu":
+        host = HostStep(decoder, guidance, field_parts, BOUND_MARGIN)
+    return FusedGuidance(decoder, guidance, handlers, host)

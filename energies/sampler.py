@@ -325,10 +325,10 @@ def _fused_step(
                 torch.autograd.grad(clean_graph, leaf, own, retain_graph=i < len(grads) - 1)[0]
                 for i, own in enumerate(grads)
             ]
-        g = torch.zeros_like(actions)
         if settings.clip_placement == "sum":
             g = clip_gradient(grads[0], settings.clip, settings.clip_scope)
         else:
+            g = torch.zeros_like(actions)
             for weight, own in zip(term_weights, grads, strict=True):
                 g = g + weight * clip_gradient(own, settings.clip, settings.clip_scope)
         g = g.detach()

@@ -1,0 +1,130 @@
+"""The fused step's NumPy path (energies/fused_numpy.py, what a CPU step runs) against its torch
+path (energies/fused.py) on the same inputs: energies, Cartesian derivatives and action gradients
+to 1e-12 in float64 and 1e-5 in float32, for every term kind, both voxel lookups and all three
+entry points (value, gradient, per-term gradients)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from test_fused import KINDS, decoder, random_actions, term_kinds
+from torch import Tensor
+
+import energies.field
+from energies import (
+    AttractorEnergy,
+    CollisionEnergy,
+    Guidance,
+    JointPositionDecoder,
+    Panda,
+    Term,
+    Unnormalizer,
+    VoxelDistanceField,
+)
+from energies.fused import HOST_MAX_CONFIGURATIONS, FusedGuidance, FusedValue, fuse
+from energies.robot import READY_Q
+
+F64 = torch.float64
+
+
+def same(actual: Tensor | None, expected: Tensor | None, tolerance: float) -> None:
+    """Equal to `tolerance` relative to the largest entry (the barrier's steep gradient carries
+    float32 rounding of the clearance into a few large entries)."""
+    assert (actual is None) == (expected is None)
+    if actual is not None and expected is not None:
+        assert actual.dtype == expected.dtype
+        scale = max(1.0, float(expected.abs().max())) if expected.numel() else 1.0
+        torch.testing.assert_close(actual, expected, atol=tolerance * scale, rtol=tolerance)
+
+
+def same_values(a: FusedValue, b: FusedValue, tolerance: float) -> None:
+    same(a.value.total, b.value.total, tolerance)
+    assert a.value.terms.keys() == b.value.terms.keys()
+    for name in a.value.terms:
+        same(a.value.terms[name], b.value.terms[name], tolerance)
+        ca, cb = a.cartesian[name], b.cartesian[name]
+        same(ca.ee_pos, cb.ee_pos, tolerance)
+        same(ca.ee_rot, cb.ee_rot, tolerance)
+        same(ca.sphere_centres, cb.sphere_centres, tolerance)
+    ta, tb = a.trajectory, b.trajectory
+    for x, y in zip(
+        (ta.ee_pos, ta.ee_rot, ta.sphere_centres, ta.gripper),
+        (tb.ee_pos, tb.ee_rot, tb.sphere_centres, tb.gripper),
+        strict=True,
+    ):
+        same(x, y, tolerance)
+
+
+def both_paths(decode: JointPositionDecoder, guidance: Guidance, dtype: torch.dtype):
+    host = fuse(decode, guidance, dtype, "cpu")
+    torch_path = fuse(decode, guidance, dtype, "cpu", numpy=False)
+    assert host is not None and torch_path is not None
+    assert host.host is not None and torch_path.host is None
+    return host, torch_path
+
+
+def compare(host: FusedGuidance, reference: FusedGuidance, actions: Tensor, tolerance: float):
+    guidance = host.guidance
+    weights = {t.name: t.weight for t in guidance.terms}
+    a, ga = host.gradient(actions, weights)
+    b, gb = reference.gradient(actions, weights)
+    same_values(a, b, tolerance)
+    same(ga, gb, tolerance)
+    names = [t.name for t in guidance.terms]
+    a, per_a = host.term_gradients(actions, names)
+    b, per_b = reference.term_gradients(actions, names)
+    same_values(a, b, tolerance)
+    for x, y in zip(per_a, per_b, strict=True):
+        same(x, y, tolerance)
+    va, vb = host.value(actions), reference.value(actions)
+    same(va.total, vb.total, tolerance)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("lookup", ["grid", "corner_table"])
+def test_the_numpy_path_equals_the_torch_path_in_float64(kind, seed, lookup, monkeypatch):
+    monkeypatch.setattr(
+        energies.field, "CORNER_TABLE_AFTER", 0 if lookup == "corner_table" else 10**9
+    )
+    robot = Panda(dtype=F64)
+    decode = decoder(robot, ("mean_std", "min_max", "none")[seed])
+    host, reference = both_paths(decode, term_kinds(robot, seed)[kind], F64)
+    compare(host, reference, random_actions(seed, spread=0.3 if seed == 2 else 1.0), 1e-12)
+
+
+@pytest.mark.parametrize("lookup", ["grid", "corner_table"])
+def test_the_numpy_path_equals_the_torch_path_in_float32(lookup, monkeypatch):
+    monkeypatch.setattr(
+        energies.field, "CORNER_TABLE_AFTER", 0 if lookup == "corner_table" else 10**9
+    )
+    from test_fused import random_cloud
+
+    robot = Panda()
+    field = VoxelDistanceField.from_points(
+        random_cloud(4).float(), (-0.1, -0.6, -0.05), (1.0, 0.6, 0.9), 0.03
+    )
+    guidance = Guidance(
+        [
+            Term("collision", 0.02, CollisionEnergy(field, barrier=0.15)),
+            Term("attractor", 5.0, AttractorEnergy((0.55, 0.1, 0.2), sigma=0.1)),
+        ]
+    )
+    decode = JointPositionDecoder(
+        robot, Unnormalizer("mean_std", [*READY_Q, 0.02], [0.3] * 7 + [0.01])
+    )
+    host, reference = both_paths(decode, guidance, torch.float32)
+    compare(host, reference, random_actions(3, batch=8, horizon=16).float(), 1e-5)
+
+
+def test_a_batch_above_the_numpy_limit_takes_the_torch_path(monkeypatch):
+    robot = Panda(dtype=F64)
+    host, reference = both_paths(decoder(robot), term_kinds(robot, 0)["all_together"], F64)
+    actions = random_actions(0, batch=HOST_MAX_CONFIGURATIONS // 6 + 1)
+    assert host.host is not None
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the NumPy path ran above HOST_MAX_CONFIGURATIONS")
+
+    monkeypatch.setattr(host.host, "decode", refuse)
+    compare(host, reference, actions, 0.0)
