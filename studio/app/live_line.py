@@ -9,6 +9,8 @@ sends nothing.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import viser
 
@@ -26,6 +28,9 @@ class LiveLine:
         self.scene, self.root, self.piece = scene, root, piece
         self.points: list[np.ndarray] = []
         self._pieces = 0  # scene nodes sent: root/0 … root/(pieces − 1)
+        # the recording thread adds while a GUI callback may clear: one at a time, so a piece
+        # being sent is never left behind by a clear
+        self._lock = threading.Lock()
 
     def node(self, k: int) -> str:
         return f"{self.root}/{k}"
@@ -33,6 +38,10 @@ class LiveLine:
     def add(self, point: np.ndarray) -> bool:
         """Appends `point` (3,) unless it repeats the last one; returns whether it sent a piece."""
         point = np.asarray(point, dtype=float)
+        with self._lock:
+            return self._add(point)
+
+    def _add(self, point: np.ndarray) -> bool:
         if self.points and np.linalg.norm(point - self.points[-1]) <= STILL:
             return False
         self.points.append(point)
@@ -47,6 +56,7 @@ class LiveLine:
         return True
 
     def clear(self) -> None:
-        for k in range(self._pieces):
-            self.scene.remove_by_name(self.node(k))
-        self.points, self._pieces = [], 0
+        with self._lock:
+            for k in range(self._pieces):
+                self.scene.remove_by_name(self.node(k))
+            self.points, self._pieces = [], 0
