@@ -62,6 +62,7 @@ def _train(args: argparse.Namespace) -> int:
         args.overwrite,
         args.architecture,
         args.styles,
+        args.grasp_faces,
     )
 
 
@@ -173,6 +174,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw an approach style per demonstration (studio.expert.draw_style: transit "
         "height, via point, speed, hover, grasp face, drawer); off, the bundled checkpoint's "
         "data: one approach per task",
+    )
+    train.add_argument(
+        "--grasp-faces",
+        choices=("all", "nearest"),
+        default="all",
+        help="with --styles: grasp any of the cube's four equivalent faces, or only the one "
+        "nearest the hand's yaw (what an MLP does not blend)",
     )
     train.set_defaults(run=_train)
 

@@ -10,7 +10,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from studio.expert import Demonstration, InverseKinematics, demonstrate, draw_style
+from studio.expert import (
+    GRASP_FACES,
+    Demonstration,
+    InverseKinematics,
+    demonstrate,
+    draw_style,
+)
 from studio.policies.observation import observe
 from studio.scene import load_named
 from studio.world import World
@@ -33,12 +39,17 @@ START_JITTER = 0.15  # rad: demonstrations start near, not at, the scene's start
 PERTURBATION = 0.05  # rad: smooth offsets on the executed joint targets (see demonstrate)
 
 
-def _one(job: tuple[str, int] | tuple[str, int, bool]) -> Demonstration:
+Job = tuple[str, int] | tuple[str, int, bool] | tuple[str, int, bool, str]
+
+
+def _one(job: Job) -> Demonstration:
     """One demonstration from a start pose jittered per joint, so the data covers recoveries.
     With a third element True the episode's approach style is drawn (studio.expert.draw_style)
-    after the jitter; without it the draws are the shipped checkpoint's."""
+    after the jitter, its grasp face among GRASP_FACES[fourth element] ("all" when absent);
+    without it the draws are the shipped checkpoint's."""
     name, seed = job[0], job[1]
     styled = len(job) > 2 and bool(job[2])
+    faces = GRASP_FACES[job[3] if len(job) > 3 else "all"]
     ik = _worker_ik()
     rng = random.Random(seed)
     with World(load_named(name, seed)) as world:
@@ -47,7 +58,7 @@ def _one(job: tuple[str, int] | tuple[str, int, bool]) -> Demonstration:
         ]
         world.set_configuration(start, world.scene.start_gripper)
         perturbation = PERTURBATION if seed % 2 else 0.0  # half the episodes perturbed
-        style = draw_style(rng, world.scene.task) if styled else None
+        style = draw_style(rng, world.scene.task, faces=faces) if styled else None
         demo = demonstrate(world, rng, ik, observe, perturbation, style=style)
     demo.seed = seed
     return demo
@@ -79,14 +90,20 @@ def generate(
     workers: int = 2,
     progress: Callable[[int, int], object] | None = None,
     styles: bool = False,
+    grasp_faces: str = "all",
 ) -> ChunkDataset:
     """Runs the demonstrator `mix[name]` times per scene (seed * 100000 + k); keeps successes.
 
     `styles` (default off, so the defaults still make the shipped checkpoint's data): each
     episode draws an approach style (studio.expert.draw_style: transit height, via point, speed,
-    hover, grasp face, drawer), the breadth a population of teleoperators would show."""
-    jobs: list[tuple[str, int, bool]] = [
-        (name, seed * 100_000 + k, styles) for name, count in mix.items() for k in range(count)
+    hover, grasp face, drawer), the breadth a population of teleoperators would show;
+    `grasp_faces` ("all" or "nearest", studio.expert.GRASP_FACES) the faces it may grasp."""
+    if grasp_faces not in GRASP_FACES:
+        raise ValueError(f"grasp_faces must be one of {sorted(GRASP_FACES)}, got {grasp_faces!r}")
+    jobs: list[tuple[str, int, bool, str]] = [
+        (name, seed * 100_000 + k, styles, grasp_faces)
+        for name, count in mix.items()
+        for k in range(count)
     ]
     observations, chunks, failed = [], [], 0
     # fork: workers inherit the imported modules; each builds its own PyBullet clients.

@@ -152,9 +152,14 @@ LATERAL = 0.2  # m, via point offset bound
 SPEEDS = (0.7, 1.3)
 HOVERS = (0.0, 0.5)  # s
 YAW_FACES = (-1, 0, 1, 2)  # multiples of 90° from the nearest face-aligned yaw
+# The grasp faces a styled demonstration may use: all four equivalent ones (the default), or only
+# the nearest (an MLP blends the four; clutter_pick's safe grasp is the other face, see README).
+GRASP_FACES = {"all": YAW_FACES, "nearest": (0,)}
 
 
-def draw_style(rng: random.Random, task: Task, covered: bool = False) -> ApproachStyle:
+def draw_style(
+    rng: random.Random, task: Task, covered: bool = False, faces: tuple[int, ...] = YAW_FACES
+) -> ApproachStyle:
     """One teleoperator's way of doing `task`, drawn independently per episode:
 
     - transit_height ~ U(0.10, 0.45) m above the table;
@@ -163,7 +168,8 @@ def draw_style(rng: random.Random, task: Task, covered: bool = False) -> Approac
       whenever the target is `covered` (under a board, as in shelf_reach);
     - speed ~ U(0.7, 1.3) (segment durations divided by it);
     - hover ~ U(0, 0.5) s above the grasp;
-    - yaw_face uniform over {−1, 0, 1, 2} (quarter turns from the nearest face-aligned yaw);
+    - yaw_face uniform over `faces`, by default {−1, 0, 1, 2} (quarter turns from the nearest
+      face-aligned yaw);
     - drawer (drawer tasks): "top" or "bottom" with probability 1/2 each, so both are
       demonstrated in equal numbers in expectation.
     Every field is drawn on every call (the stream of draws does not depend on the task)."""
@@ -172,7 +178,7 @@ def draw_style(rng: random.Random, task: Task, covered: bool = False) -> Approac
     front = rng.random() < 0.5
     speed = rng.uniform(*SPEEDS)
     hover = rng.uniform(*HOVERS)
-    face = rng.choice(YAW_FACES)
+    face = rng.choice(faces)
     drawer = rng.choice(("top", "bottom"))
     if covered:
         approach = "front"

@@ -23,6 +23,7 @@ def main(
     overwrite: bool,
     architecture: Architecture = "mlp",
     styles: bool = False,
+    grasp_faces: str = "all",
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
@@ -34,7 +35,12 @@ def main(
     start = time.perf_counter()
     with tqdm(total=sum(mix.values()), desc="demonstrations", unit="episode") as bar:
         data = generate(
-            mix, seed=seed, workers=workers, styles=styles, progress=lambda *_: bar.update(1)
+            mix,
+            seed=seed,
+            workers=workers,
+            styles=styles,
+            grasp_faces=grasp_faces,
+            progress=lambda *_: bar.update(1),
         )
     demo_seconds = time.perf_counter() - start
     print(
@@ -53,6 +59,7 @@ def main(
     meta = {
         "architecture": architecture,
         "styles": styles,
+        "grasp_faces": grasp_faces if styles else None,
         "seed": seed,
         "mix": mix,
         "episodes": data.episodes,

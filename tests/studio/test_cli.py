@@ -235,6 +235,8 @@ def test_train_defaults_to_the_bundled_checkpoints_data() -> None:
     parse = build_parser().parse_args
     assert parse(["train"]).styles is False  # the bundled checkpoint was not trained on styles
     assert parse(["train", "--styles"]).styles is True
+    assert parse(["train"]).grasp_faces == "all"
+    assert parse(["train", "--grasp-faces", "nearest"]).grasp_faces == "nearest"
     assert parse(["train", "--iterations", "7"]).iterations == 7
 
 
@@ -247,11 +249,12 @@ def test_train_writes_a_loadable_checkpoint_that_records_its_data(tmp_path: Path
 
     out = tmp_path / "policy.pt"
     args = ["train", "--out", str(out), "--scale", "0.001", "--iterations", "100"]
-    command = [sys.executable, "-m", "studio.cli", *args, "--workers", "1", "--styles"]
+    styled = ["--styles", "--grasp-faces", "nearest"]
+    command = [sys.executable, "-m", "studio.cli", *args, "--workers", "1", *styled]
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     meta = checkpoint_meta(out)
-    assert meta["styles"] is True
+    assert meta["styles"] is True and meta["grasp_faces"] == "nearest"
     assert meta["mix"] == {"single_pick": 1, "multi_choice": 1, "drawer": 1}
     assert meta["iterations"] == 100 and meta["chunks"] > 0
     policy = load_policy(out)

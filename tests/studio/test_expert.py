@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from studio.expert import (
+    GRASP_FACES,
     HOVERS,
     LATERAL,
     SPEEDS,
@@ -89,3 +90,36 @@ def test_generate_with_styles_is_opt_in() -> None:
     # With start jitter and joint noise some episodes fail, styled or not (generate drops them).
     assert styled.episodes + styled.failed == 2 and styled.episodes >= 1
     assert plain.chunks.shape != styled.chunks.shape or not np.allclose(plain.chunks, styled.chunks)
+
+
+def test_nearest_grasp_faces_draw_only_the_nearest_face() -> None:
+    rng = random.Random(0)
+    task = load_named("single_pick").task
+    styles = [draw_style(rng, task, faces=GRASP_FACES["nearest"]) for _ in range(200)]
+    assert {s.yaw_face for s in styles} == {0}
+    assert GRASP_FACES["all"] == YAW_FACES
+
+
+def _wrist_turn(demo) -> float:
+    """Degrees the hand turns about z from the first action to the first closing one."""
+    import torch
+
+    from energies.robot import Panda
+
+    actions = torch.as_tensor(demo.actions, dtype=torch.float64)
+    closing = int(np.argmax(demo.actions[:, 7] < demo.actions[0, 7] - 1e-3))
+    rot = Panda(dtype=torch.float64).forward(actions[[0, closing], :7]).ee_rot
+    yaw = torch.atan2(rot[:, 1, 0], rot[:, 0, 0])
+    return abs(math.degrees(math.remainder(float(yaw[1] - yaw[0]), 2 * math.pi)))
+
+
+def test_generated_demonstrations_grasp_the_faces_they_are_given() -> None:
+    """Real physics: with the nearest face the wrist turns at most 45° (plus the cube's yaw and
+    the start jitter) before it grasps; with all four some episode turns a quarter or more."""
+    from studio.demos import _one
+
+    nearest = [_one(("single_pick", seed, True, "nearest")) for seed in range(3)]
+    assert all(d.success for d in nearest)
+    assert max(_wrist_turn(d) for d in nearest) < 60
+    every = [_one(("single_pick", seed, True, "all")) for seed in range(3, 9)]
+    assert max(_wrist_turn(d) for d in every if d.success) > 70
