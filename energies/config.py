@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
@@ -316,15 +317,17 @@ def build_field(
     cloud: np.ndarray | torch.Tensor | None,
     dtype: torch.dtype = torch.float32,
     device: torch.device | str = "cpu",
+    voxel_field: Callable[..., VoxelDistanceField] = VoxelDistanceField.from_points,
 ) -> UnionField:
-    """The scene's voxel field (if a cloud is given) joined with the config's repellers."""
+    """The scene's voxel field (if a cloud is given) joined with the config's repellers.
+
+    voxel_field(cloud, lower, upper, voxel_size, gradient, dtype, device) makes the voxel field:
+    by default a fresh build (energies.field_cache.FieldCache.field passes its reuse)."""
     fields: list[DistanceField] = []
     if cloud is not None:
         fc = config.field
         fields.append(
-            VoxelDistanceField.from_points(
-                cloud, fc.lower, fc.upper, fc.voxel_size, fc.gradient, dtype, device
-            )
+            voxel_field(cloud, fc.lower, fc.upper, fc.voxel_size, fc.gradient, dtype, device)
         )
     fields.extend(SphereRepeller(r.centre, r.radius) for r in config.repellers)
     return UnionField(tuple(fields))

@@ -17,14 +17,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from energies.config import GuidanceConfig
-from energies.field import (
-    DistanceField,
-    SphereRepeller,
-    UnionField,
-    VoxelDistanceField,
-    occupancy,
-)
+from energies.config import GuidanceConfig, build_field
+from energies.field import UnionField, VoxelDistanceField, occupancy
 
 
 class FieldCache:
@@ -91,11 +85,4 @@ class FieldCache:
         device: torch.device | str = "cpu",
     ) -> UnionField:
         """energies.config.build_field(config, cloud, dtype, device), its voxel field reused."""
-        fields: list[DistanceField] = []
-        if cloud is not None:
-            fc = config.field
-            fields.append(
-                self.field(cloud, fc.lower, fc.upper, fc.voxel_size, fc.gradient, dtype, device)
-            )
-        fields.extend(SphereRepeller(r.centre, r.radius) for r in config.repellers)
-        return UnionField(tuple(fields))
+        return build_field(config, cloud, dtype, device, voxel_field=self.field)
