@@ -148,20 +148,31 @@ def _gradient(energy: Tensor, leaf: Tensor, retain: bool) -> Tensor:
     return torch.zeros_like(leaf) if g is None else g
 
 
+def _clipped(
+    grads: list[Tensor], weights: list[float], settings: SamplerSettings, like: Tensor
+) -> Tensor:
+    """The gradient a step subtracts, from the placement's gradients: clip(g) of the one summed
+    gradient (placement "sum", already weighted), else Σ λ_i clip(g_i) over the terms'."""
+    if settings.clip_placement == "sum":
+        return clip_gradient(grads[0], settings.clip, settings.clip_scope)
+    g = torch.zeros_like(like)
+    for weight, own in zip(weights, grads, strict=True):
+        g = g + weight * clip_gradient(own, settings.clip, settings.clip_scope)
+    return g.detach()
+
+
 def _applied_gradient(
     guidance: Guidance, value: GuidanceValue, leaf: Tensor, settings: SamplerSettings
 ) -> Tensor:
     """The clipped gradient a step subtracts: clip(∇ Σ λ_i L_i) or Σ λ_i clip(∇L_i)."""
     if settings.clip_placement == "sum":
-        return clip_gradient(
-            _gradient(value.total, leaf, False), settings.clip, settings.clip_scope
-        )
+        return _clipped([_gradient(value.total, leaf, False)], [1.0], settings, leaf)
     active = [t for t in guidance.terms if t.weight != 0.0]
-    g = torch.zeros_like(leaf)
-    for i, term in enumerate(active):
-        own = _gradient(value.terms[term.name], leaf, retain=i < len(active) - 1)
-        g = g + term.weight * clip_gradient(own, settings.clip, settings.clip_scope)
-    return g.detach()
+    grads = [
+        _gradient(value.terms[term.name], leaf, retain=i < len(active) - 1)
+        for i, term in enumerate(active)
+    ]
+    return _clipped(grads, [t.weight for t in active], settings, leaf)
 
 
 def _velocity(policy: FlowPolicy, actions: Tensor, tau: float, context: Any) -> Tensor:
@@ -325,13 +336,7 @@ def _fused_step(
                 torch.autograd.grad(clean_graph, leaf, own, retain_graph=i < len(grads) - 1)[0]
                 for i, own in enumerate(grads)
             ]
-        if settings.clip_placement == "sum":
-            g = clip_gradient(grads[0], settings.clip, settings.clip_scope)
-        else:
-            g = torch.zeros_like(actions)
-            for weight, own in zip(term_weights, grads, strict=True):
-                g = g + weight * clip_gradient(own, settings.clip, settings.clip_scope)
-        g = g.detach()
+        g = _clipped(grads, term_weights, settings, actions).detach()
     new_actions = (actions + delta * (v.detach() - g)).detach()
     if not want_trace:
         return new_actions, None
