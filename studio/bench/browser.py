@@ -45,6 +45,12 @@ _STAMPS = """(prefix) => {
 }"""
 
 
+def gui_input(page: Any, label: str) -> Any:
+    """The element viser's GUI label `label` is for (a slider's root, a dropdown's input)."""
+    field = page.get_by_text(label, exact=True)
+    return page.locator(f'[id="{field.evaluate("e => e.htmlFor")}"]')
+
+
 def slider_latencies(
     page: Any,
     label: str,
@@ -58,8 +64,7 @@ def slider_latencies(
     is done."""
     if page.evaluate(_STAMPS, line) is None:
         raise RuntimeError(f"the page shows no line starting {line!r}")
-    field = page.get_by_text(label, exact=True)
-    thumb = page.locator(f'[id="{field.evaluate("e => e.htmlFor")}"]').get_by_role("slider")
+    thumb = gui_input(page, label).get_by_role("slider")
     thumb.focus()
     latencies = []
     for _ in range(repeats):

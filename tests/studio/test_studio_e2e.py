@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from studio_fixtures import running_studio
 
-from studio.bench.browser import CHROMIUM, slider_latencies, summary
+from studio.bench.browser import CHROMIUM, gui_input, slider_latencies, summary
 from studio.bench.browser import CHROMIUM_FLAGS as FLAGS
 
 
@@ -80,6 +80,12 @@ def _wait(predicate, timeout: float = 60.0, what: str = "") -> None:
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def _shown_value(tab, label: str) -> float:
+    """The number box beside slider `label`, as the tab shows it."""
+    box = gui_input(tab, label).locator("xpath=..").locator("input.mantine-NumberInput-input")
+    return float(box.input_value())
+
+
 @pytest.fixture()
 def studio(tmp_path):
     from studio.policies.checkpoint import load_policy
@@ -114,9 +120,7 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         assert np.abs(pull).max() > 0  # the attractor's arrows exist and are not zero
 
         weight = app.session.knobs.collision_weight
-        label = page.get_by_text("λ collision", exact=True)
-        slider = page.locator(f'[id="{label.evaluate("e => e.htmlFor")}"]')
-        thumb = slider.get_by_role("slider")
+        thumb = gui_input(page, "λ collision").get_by_role("slider")
         computed_before = app.worker.completed  # (counts since the app started)
         thumb.focus()
         for _ in range(30):  # drag by keyboard: 30 steps of 0.01
@@ -139,12 +143,6 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
 
         # A second tab, and a reload, show the same state: the slider's number box reads the
         # server's value.
-        def shown_weight(tab) -> float:
-            label = tab.get_by_text("λ collision", exact=True)
-            root = tab.locator(f'[id="{label.evaluate("e => e.htmlFor")}"]')
-            box = root.locator("xpath=..").locator("input.mantine-NumberInput-input")
-            return float(box.input_value())
-
         # The ghost arm's second Panda mesh costs software WebGL most of its frame rate; hiding
         # it from the browser leaves the CPU to the second tab's start.
         page.get_by_text("Show ghost arm", exact=True).click()
@@ -168,10 +166,12 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         other.set_default_timeout(120_000)
         other.goto(url)
         other.get_by_text("Connected").wait_for(timeout=120_000)
-        assert shown_weight(other) == pytest.approx(app.session.knobs.collision_weight)
+        now = app.session.knobs.collision_weight
+        assert _shown_value(other, "λ collision") == pytest.approx(now)
         other.reload()
         other.get_by_text("Connected").wait_for(timeout=120_000)
-        assert shown_weight(other) == pytest.approx(app.session.knobs.collision_weight)
+        now = app.session.knobs.collision_weight
+        assert _shown_value(other, "λ collision") == pytest.approx(now)
         other.close()
 
         q_before = app.world.joint_state()[0].copy()
@@ -197,8 +197,7 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         assert app.worker.wait_idle(60)
 
         # Click-to-drop: a click on the cloud puts an attractor on the clicked point.
-        label = page.get_by_text("Click on the cloud", exact=True)
-        page.locator(f'[id="{label.evaluate("e => e.htmlFor")}"]').click()
+        gui_input(page, "Click on the cloud").click()
         page.get_by_role("option", name="drops attractor").click()
         _wait(lambda: app.click_mode.value == "drops attractor", what="the click mode")
         count = len(app.session.attractors)
@@ -251,9 +250,7 @@ def test_three_tabs_and_200_slider_events(chromium, studio):
         # 200 events: 150 from the first tab as fast as keys go, the last 50 from the second
         thumbs = []
         for tab in tabs[:2]:
-            field = tab.get_by_text(label, exact=True)
-            root = tab.locator(f'[id="{field.evaluate("e => e.htmlFor")}"]')
-            thumbs.append(root.get_by_role("slider"))
+            thumbs.append(gui_input(tab, label).get_by_role("slider"))
         for k in range(200):
             thumb = thumbs[0] if k < 150 else thumbs[1]
             if k in (0, 150):
@@ -266,14 +263,11 @@ def test_three_tabs_and_200_slider_events(chromium, studio):
         )
         assert app.worker.wait_idle(60)
 
-        def shown(tab) -> float:
-            field = tab.get_by_text(label, exact=True)
-            root = tab.locator(f'[id="{field.evaluate("e => e.htmlFor")}"]')
-            box = root.locator("xpath=..").locator("input.mantine-NumberInput-input")
-            return float(box.input_value())
-
         for tab in tabs:
-            _wait(lambda tab=tab: shown(tab) == pytest.approx(last), what="every tab's value")
+            _wait(
+                lambda tab=tab: _shown_value(tab, label) == pytest.approx(last),
+                what="every tab's value",
+            )
         assert app.worker.completed - computed < 200  # stale previews were dropped
         grown = _resident_mb() - memory
         assert grown < 150, f"the server grew {grown:.0f} MB over 200 events"
