@@ -53,6 +53,7 @@ from studio.app.scene_panel import NONE, ScenePanel
 from studio.app.shell import ShellMesh, barrier_shell
 from studio.app.state import Session
 from studio.app.store import SessionStore
+from studio.app.tab_sync import TabSync
 from studio.app.views import SphereView, arm_sphere_view, energy_plot, field_slice
 from studio.app.views_panel import ViewsPanel
 from studio.app.watch_panel import WatchPanel
@@ -194,6 +195,10 @@ class StudioApp:
         self.config = ConfigPanel(gui, store, self.notify, self._show_import)
         self._wire_views()
         scene.on_click()(self._on_click)
+        self.tab_sync = TabSync()  # several tabs editing one slider end on the server's value
+        self.tab_sync.watch(
+            *self.guidance.inputs(), self.watch.step_slider, self.watch.ghost_slider
+        )
 
     def _refresh_gui(self) -> None:
         """Puts the session's values into the widgets (after an import or a restart)."""
@@ -635,6 +640,7 @@ class StudioApp:
         return self.fields.add_attractor(position, sigma)
 
     def close(self) -> None:
+        self.tab_sync.close()
         self.worker.stop()
         if self.world is not None:
             self.world.close()

@@ -47,6 +47,10 @@ class GuidancePanel:
             handle.on_update(self._knob_handler(name, boolean=True))
         self.samples_slider.on_update(lambda _: self._set_samples())
 
+    def inputs(self) -> list[Any]:
+        """Every slider and switch of the panel."""
+        return [*self.sliders.values(), *self.switches.values(), self.samples_slider]
+
     def _set_samples(self) -> None:
         self.store.update(samples=int(self.samples_slider.value))
 

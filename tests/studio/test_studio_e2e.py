@@ -14,6 +14,7 @@ import os
 import shutil
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -71,13 +72,14 @@ def test_missing_chromium_is_installed_as_root_and_skipped_otherwise(tmp_path, m
     ]
 
 
-def _wait(predicate, timeout: float = 60.0, what: str = "") -> None:
+def _wait(predicate, timeout: float = 60.0, what: str | Callable[[], str] = "") -> None:
+    """Polls `predicate`; `what` names what was awaited (a callable says what it saw at the end)."""
     end = time.perf_counter() + timeout
     while time.perf_counter() < end:
         if predicate():
             return
         time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
+    raise AssertionError(f"timed out waiting for {what() if callable(what) else what}")
 
 
 def _shown_value(tab, label: str) -> float:
@@ -266,7 +268,11 @@ def test_three_tabs_and_200_slider_events(chromium, studio):
         for tab in tabs:
             _wait(
                 lambda tab=tab: _shown_value(tab, label) == pytest.approx(last),
-                what="every tab's value",
+                what=lambda: (
+                    f"every tab's value: tabs show {[_shown_value(t, label) for t in tabs]}, the "
+                    f"last event sent {last}, the server holds "
+                    f"{app.session.knobs.collision_weight}"
+                ),
             )
         assert app.worker.completed - computed < 200  # stale previews were dropped
         grown = _resident_mb() - memory

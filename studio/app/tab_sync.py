@@ -1,0 +1,58 @@
+"""Every open tab ends showing the server's value of an input that several tabs edited.
+
+viser sends an edit to every tab but the one it came from. When two tabs edit one slider, a
+lagging tab can receive the other tab's earlier values after its own last edit and keep showing
+them, while the server holds its edit (seen in the three-tab browser test: the last tab to edit
+showed 2.56 while the server and the other tabs held 1.58). So once an input has had no edit for
+`quiet_s`, its value goes once more to every tab, the editing one included; during a drag nothing
+extra is sent, so the dragging tab's thumb is never pulled back.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from viser._messages import GuiUpdateMessage
+
+QUIET_S = 0.3
+
+
+class TabSync:
+    def __init__(self, quiet_s: float = QUIET_S) -> None:
+        self.quiet_s = quiet_s
+        self._lock = threading.Lock()
+        self._edited: dict[str, Any] = {}  # uuid -> handle, edited since the last send
+        self._timer: threading.Timer | None = None
+        self.sent = 0  # values re-sent so far (for tests)
+
+    def watch(self, *handles: Any) -> None:
+        for handle in handles:
+            handle.on_update(lambda _, handle=handle: self._edited_now(handle))
+
+    def _edited_now(self, handle: Any) -> None:
+        with self._lock:
+            self._edited[handle._impl.uuid] = handle
+            if self._timer is not None:
+                self._timer.cancel()
+            self._timer = threading.Timer(self.quiet_s, self._send)
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _send(self) -> None:
+        with self._lock:
+            handles, self._edited, self._timer = list(self._edited.values()), {}, None
+        for handle in handles:
+            # handle.value = v sends nothing when v is the server's value already, and an edit's
+            # broadcast skips its own tab: the message is queued by hand, for every tab.
+            impl = handle._impl
+            impl.gui_api._websock_interface.queue_message(
+                GuiUpdateMessage(impl.uuid, {"value": impl.value})
+            )
+            self.sent += 1
+
+    def close(self) -> None:
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+            self._timer = None
