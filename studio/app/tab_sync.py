@@ -6,6 +6,10 @@ them, while the server holds its edit (seen in the three-tab browser test: the l
 showed 2.56 while the server and the other tabs held 1.58). So once an input has had no edit for
 `quiet_s`, its value goes once more to every tab, the editing one included; during a drag nothing
 extra is sent, so the dragging tab's thumb is never pulled back.
+
+This is the studio's one use of viser's private parts (a GuiUpdateMessage queued on the handle's
+websocket interface): viser has no public call that sends a value a tab may already hold.
+tests/studio/test_tab_sync.py fails if that path changes.
 """
 
 from __future__ import annotations
