@@ -1,4 +1,5 @@
-"""Build step: copy the shipped scenes and recordings into the wheel as studio/data/.
+"""Build steps: copy the shipped scenes and recordings into the wheel as studio/data/, and
+compile the fused step's C loops (energies/fused_kernel.c) when a C compiler is there.
 
 The top-level scenes/ and recordings/ stay the sources (an editable install reads them there,
 see studio/paths.py); a built package carries copies under studio/data/scenes and
@@ -8,7 +9,7 @@ studio/data/recordings. Everything else is configured in pyproject.toml.
 import shutil
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import Extension, setup
 from setuptools.command.build_py import build_py
 
 ROOT = Path(__file__).resolve().parent
@@ -29,4 +30,15 @@ class BuildPyWithData(build_py):
                     self.copy_file(str(source), str(target / source.name))
 
 
-setup(cmdclass={"build_py": BuildPyWithData})
+# A plain shared library (no Python C API) that energies/fused_native.py loads with ctypes.
+# optional: without a compiler the install still succeeds and the
+# fused step runs its NumPy loops (energies/fused_numpy.py).
+KERNEL = Extension(
+    "energies._fused_kernel",
+    ["energies/fused_kernel.c"],
+    extra_compile_args=["-O2"],
+    libraries=["m"],
+    optional=True,
+)
+
+setup(cmdclass={"build_py": BuildPyWithData}, ext_modules=[KERNEL])

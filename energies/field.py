@@ -274,7 +274,8 @@ class VoxelDistanceField:
         offset = points - inside
         length = torch.sqrt((offset * offset).sum(0, keepdim=True) + 1e-12)  # _safe_norm
         position = (inside - first) / self.voxel_size  # voxels from the first centre
-        cell = torch.minimum(position.floor().clamp_(min=0.0), self._last_cell[:, None])
+        cell = position.floor().nan_to_num_(nan=0.0).clamp_(min=0.0)  # a NaN point: cell 0
+        cell = torch.minimum(cell, self._last_cell[:, None])
         index = self._cell_strides @ cell.to(self._cell_strides.dtype)
         bound = self.cell_minimum().index_select(0, index.long()) + (length[0] - 1e-6)
         packed = torch.cat([offset, length, position, index.to(points.dtype)[None]])

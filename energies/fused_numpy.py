@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from energies import fused_native
 from energies.decoders import JointPositionDecoder
 from energies.field import NO_OBSTACLE_DISTANCE, SphereRepeller, VoxelDistanceField
 from energies.guidance import Guidance
@@ -236,7 +237,7 @@ class _HostVoxels:
         offset = points - inside
         length = np.sqrt((offset * offset).sum(0) + 1e-12)
         position = (inside - self.first) / self.voxel_size
-        cell = np.minimum(np.maximum(np.floor(position), 0.0), self.last_cell)
+        cell = np.fmin(np.fmax(np.floor(position), 0.0), self.last_cell)  # NaN: cell 0
         index = cell.astype(np.intp)
         flat = index[0] * self.cell_strides[0] + index[1] * self.cell_strides[1] + index[2]
         bound = np.take(self.cell_minimum, flat) + (length - 1e-6)
@@ -302,10 +303,16 @@ class _HostCollision:
         self.weights = None if weights is None else weights.detach().cpu().numpy().astype(dtype)
         self.radii = radii
         self.reach = self.barrier + radii + margin  # beyond it a sphere is inactive
+        self.native = _NativeCollision(self) if fused_native.available() else None
 
     def __call__(self, decoded: HostDecoded, grad: bool) -> tuple[Array, HostGradient]:
         n, _, spheres = decoded.points.shape
         points = decoded.points.transpose(1, 0, 2).reshape(3, -1)  # (3, P), p = n·S + s
+        if self.native is not None:
+            energy, slope = self.native(points, spheres, decoded.batch, grad)
+            if slope is None:
+                return energy, HostGradient()
+            return energy, HostGradient(centres=slope.reshape(3, n, spheres))
         dtype = points.dtype
         queries = [(v, *v.bounded(points)) for v in self.voxels]
         analytic = [_analytic(f, points) for f in self.analytic]
@@ -361,6 +368,37 @@ class _HostCollision:
         return energy, HostGradient(centres=slope_out.reshape(3, n, spheres))
 
 
+class _NativeCollision:
+    """_HostCollision.__call__'s loops in C (energies/fused_native.py), from its tables."""
+
+    def __init__(self, host: _HostCollision) -> None:
+        double = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        views = [fused_native.voxels(v) for v in host.voxels]
+        self.keep = [arrays for _, arrays in views]  # the grids the C views point into
+        self.grids = (fused_native.Voxels * len(views))(*[view for view, _ in views])
+        spheres = [f for f in host.analytic if isinstance(f, SphereRepeller)]
+        self.spheres = double([[*f.centre, f.radius] for f in spheres]).reshape(-1, 4)
+        self.planes = double([f.height for f in host.analytic if isinstance(f, PlaneField)])
+        weights = None if host.weights is None else double(host.weights)
+        self.constants = (
+            double(host.radii),
+            double(host.barrier),
+            weights,
+            double(host.reach),
+            float(host.floor),
+            NO_OBSTACLE_DISTANCE,
+        )
+
+    def __call__(
+        self, points: Array, spheres: int, batch: int, grad: bool
+    ) -> tuple[Array, Array | None]:
+        per_batch = points.shape[1] // batch
+        return fused_native.collision(
+            points, spheres, per_batch, batch, self.grids, self.spheres, self.planes,
+            self.constants, grad,
+        )  # fmt: skip
+
+
 class _HostAttractor:
     def __init__(self, energy: AttractorEnergy) -> None:
         self.energy = energy
@@ -412,7 +450,9 @@ class HostStep:
         """parts: each term's covered fields (collision terms) or None; margin: fused.py's
         BOUND_MARGIN."""
         robot = decoder.robot
-        self.kinematics = HostKinematics(robot.kinematics)
+        kinematics = HostKinematics(robot.kinematics)
+        native = fused_native.available() and fused_native.NativeKinematics.supports(kinematics)
+        self.kinematics = fused_native.NativeKinematics(kinematics) if native else kinematics
         self.ee = robot.ee_index
         self.radii = robot.sphere_radii.detach().numpy()
         self.dtype = self.radii.dtype

@@ -1,9 +1,12 @@
 """The fused step's NumPy path (energies/fused_numpy.py, what a CPU step runs) against its torch
 path (energies/fused.py) on the same inputs: energies, Cartesian derivatives and action gradients
 to 1e-12 in float64 and 1e-5 in float32, for every term kind, both voxel lookups and all three
-entry points (value, gradient, per-term gradients)."""
+entry points (value, gradient, per-term gradients); each with its kinematics and collision loops
+in C (energies/fused_native.py) and in NumPy."""
 
 from __future__ import annotations
+
+import os
 
 import pytest
 import torch
@@ -20,6 +23,7 @@ from energies import (
     Term,
     Unnormalizer,
     VoxelDistanceField,
+    fused_native,
 )
 from energies.fused import HOST_MAX_CONFIGURATIONS, FusedGuidance, FusedValue, fuse
 from energies.robot import READY_Q
@@ -53,6 +57,19 @@ def same_values(a: FusedValue, b: FusedValue, tolerance: float) -> None:
         strict=True,
     ):
         same(x, y, tolerance)
+
+
+@pytest.fixture(params=["c_loops", "numpy_loops"], autouse=True)
+def loops(request, monkeypatch):
+    """Every test here runs with the C loops and with the NumPy ones."""
+    if request.param == "numpy_loops":
+        monkeypatch.setattr(fused_native, "_LIBRARY", None)
+    elif not fused_native.available():
+        message = "the C loops are not built (no C compiler at install?)"
+        if os.environ.get("OMNIGUIDE_NATIVE") == "0":
+            pytest.skip(message + "; OMNIGUIDE_NATIVE=0 switches them off")
+        pytest.fail(message + "; OMNIGUIDE_NATIVE=0 runs without them")
+    return request.param
 
 
 def both_paths(decode: JointPositionDecoder, guidance: Guidance, dtype: torch.dtype):
@@ -128,3 +145,33 @@ def test_a_batch_above_the_numpy_limit_takes_the_torch_path(monkeypatch):
 
     monkeypatch.setattr(host.host, "decode", refuse)
     compare(host, reference, actions, 0.0)
+
+
+def test_the_c_loops_run_when_built(loops):
+    robot = Panda(dtype=F64)
+    host, _ = both_paths(decoder(robot), term_kinds(robot, 0)["all_together"], F64)
+    assert host.host is not None
+    native = isinstance(host.host.kinematics, fused_native.NativeKinematics)
+    collisions = [h for h in host.host.handlers if hasattr(h, "native")]
+    assert collisions
+    assert native == (loops == "c_loops")
+    assert all((h.native is not None) == (loops == "c_loops") for h in collisions)
+
+
+def test_a_nan_or_infinite_action_gives_the_same_values_on_every_path(loops):
+    """A NaN or infinite action (a diverged policy) makes its chunk's energies NaN alike on the
+    C, NumPy and torch paths; the other chunks keep their values; nothing raises or reads
+    outside a grid."""
+    robot = Panda(dtype=F64)
+    host, reference = both_paths(decoder(robot), term_kinds(robot, 0)["all_together"], F64)
+    actions = random_actions(0)
+    actions[0, 3, 2] = float("nan")
+    actions[1, 5, 0] = 1e30
+    actions[3, 2, 4] = float("inf")
+    weights = {t.name: t.weight for t in host.guidance.terms}
+    a, ga = host.gradient(actions, weights)
+    b, gb = reference.gradient(actions, weights)
+    assert torch.isnan(a.value.total).tolist() == torch.isnan(b.value.total).tolist()
+    assert torch.isnan(a.value.total).any() and not torch.isnan(a.value.total).all()
+    torch.testing.assert_close(a.value.total, b.value.total, equal_nan=True)
+    torch.testing.assert_close(ga, gb, equal_nan=True)

@@ -1,0 +1,215 @@
+"""The fused step's CPU loops in C (energies/fused_kernel.c), called through ctypes.
+
+At the step's size the NumPy path (energies/fused_numpy.py) is ~100 array operations of a few
+microseconds each; the arithmetic itself is tens of microseconds. The kinematics (forward and
+vector-Jacobian product) and the collision barrier are the bulk of those operations, so they run
+here, one configuration and sphere at a time in double precision; the rest of the NumPy path
+(the decoder, attractor and orientation terms, the weighted sums) stays as it is.
+
+The library is built by `pip install` (setup.py) when a C compiler is there. Without it, or with
+OMNIGUIDE_NATIVE=0 in the environment, `available()` is False and the NumPy loops run.
+tests/energies/test_fused_numpy.py checks both against the torch path.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.machinery
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+Array = np.ndarray
+_long, _double, _pointer = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
+
+
+class Voxels(ctypes.Structure):
+    """The C side's view of one VoxelDistanceField (see fused_kernel.c)."""
+
+    _fields_ = [
+        ("first", _double * 3),
+        ("last", _double * 3),
+        ("last_cell", _double * 3),
+        ("voxel_size", _double),
+        ("dims", _long * 3),
+        ("cell_minimum", _pointer),
+        ("values", _pointer),
+        ("gradients", _pointer),
+        ("is_double", ctypes.c_int),
+    ]
+
+
+def _find_library() -> Path | None:
+    here = Path(__file__).resolve().parent
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        candidate = here / f"_fused_kernel{suffix}"
+        if candidate.exists():
+            return candidate
+    return None
+
+
+def _load() -> Any:
+    if os.environ.get("OMNIGUIDE_NATIVE", "1") == "0":
+        return None
+    path = _find_library()
+    if path is None:
+        return None
+    library = ctypes.CDLL(str(path))
+    library.fk_evaluate.argtypes = [_long] * 4 + [_pointer] * 10
+    library.fk_vjp.argtypes = [_long] * 6 + [_pointer] * 12
+    library.collision.argtypes = (
+        [_long] * 3 + [_pointer, _long, _pointer, _long, _pointer, _long] + [_pointer] * 5
+    ) + [_double, _double, _pointer, _pointer]
+    for function in (library.fk_evaluate, library.fk_vjp, library.collision):
+        function.restype = None
+    return library
+
+
+_LIBRARY = _load()
+
+
+def available() -> bool:
+    """True when the C loops are built and not switched off."""
+    return _LIBRARY is not None
+
+
+def _double_array(a: Array) -> Array:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _address(a: Array | None) -> int | None:
+    return None if a is None else a.ctypes.data
+
+
+class NativeKinematics:
+    """HostKinematics.evaluate and .vjp (same arguments and results) in C; built from one."""
+
+    def __init__(self, host: Any) -> None:
+        """host: a fused_numpy.HostKinematics (its tables are read once here)."""
+        self.host = host
+        self.axis = host.axis  # HostStep reads the joint count from it
+        frames = host.terms.shape[0]
+        anchor = np.full(frames, -1, dtype=np.int64)
+        sequence = [f for _, group in host.groups for f in group]
+        for parent, group in host.groups:
+            anchor[list(group)] = parent
+        self.frames = frames
+        self.anchor = anchor
+        self.sequence = np.asarray(sequence, dtype=np.int64)
+        self.frame_slot = host.frame_slot.astype(np.int64)
+        self.terms = _double_array(host.terms)
+        matrix = host.point_matrix.reshape(frames, 4, -1)  # (F, 4, P)
+        self.point_frame = np.abs(matrix).sum(1).argmax(0).astype(np.int64)
+        points = matrix.shape[2]
+        self.local_points = _double_array(matrix[self.point_frame, :, np.arange(points)])
+        self.moving = host.moving.astype(np.int64)
+        self.joint_axis = _double_array(host.axis)
+        self.revolute = _double_array(host.revolute_j)
+        self.points_below = np.ascontiguousarray(host.points_below != 0, dtype=np.uint8)
+        self.frame_below = np.ascontiguousarray(host.frame_below != 0, dtype=np.uint8)
+
+    @staticmethod
+    def supports(host: Any) -> bool:
+        """The C loops' assumptions: each point on one frame, every local transform's bottom row
+        (0, 0, 0, 1), at most 64 frames and joints."""
+        terms = host.terms.reshape(host.terms.shape[0], 4, 4, 4)  # (F, term, row, column)
+        bottom = terms[:, :, 3, :]
+        unit = np.zeros_like(bottom)
+        unit[:, 0, 3] = 1.0
+        frames = terms.shape[0]
+        matrix = host.point_matrix.reshape(frames, 4, -1)
+        one_frame = ((np.abs(matrix).sum(1) != 0).sum(0) <= 1).all()
+        small = frames <= 64 and host.axis.shape[0] <= 64
+        return bool(np.array_equal(bottom, unit) and one_frame and small)
+
+    def evaluate(self, q: Array) -> tuple[Array, Array, Array]:
+        dtype = q.dtype
+        q = _double_array(q)
+        n, joints = q.shape
+        points = self.local_points.shape[0]
+        rot = np.empty((n, self.frames, 3, 3))
+        pos = np.empty((n, self.frames, 3))
+        out = np.empty((n, 3, points))
+        _LIBRARY.fk_evaluate(
+            n, joints, self.frames, points, _address(q),
+            *map(_address, (self.frame_slot, self.anchor, self.sequence, self.terms)),
+            _address(self.point_frame), _address(self.local_points),
+            _address(rot), _address(pos), _address(out),
+        )  # fmt: skip
+        return rot.astype(dtype, copy=False), pos.astype(dtype, copy=False), out.astype(dtype)
+
+    def vjp(
+        self,
+        rot: Array,
+        pos: Array,
+        points: Array,
+        frame: int,
+        grad_rot: Array | None,
+        grad_pos: Array | None,
+        grad_points: Array | None,
+    ) -> Array:
+        dtype = pos.dtype
+        given = [g for g in (grad_rot, grad_pos, grad_points) if g is not None]
+        count = given[0].shape[0]
+        n = pos.shape[0]
+        joints = self.moving.shape[0]
+        rot, pos, points = _double_array(rot), _double_array(pos), _double_array(points)
+        grads = [None if g is None else _double_array(g) for g in (grad_rot, grad_pos, grad_points)]
+        out = np.empty((count, n, joints))
+        _LIBRARY.fk_vjp(
+            count, n, joints, self.frames, points.shape[2], frame,
+            _address(rot), _address(pos), _address(points), *map(_address, grads),
+            _address(self.moving), _address(self.joint_axis), _address(self.revolute),
+            _address(self.points_below), _address(self.frame_below), _address(out),
+        )  # fmt: skip
+        return out.astype(dtype, copy=False)
+
+
+def voxels(field: Any) -> tuple[Voxels, list[Array]]:
+    """The C view of a fused_numpy._HostVoxels, and the arrays it points into (keep them)."""
+    arrays = [np.ascontiguousarray(a) for a in (field.cell_minimum, field.values, field.gradients)]
+    is_double = int(arrays[1].dtype == np.float64)
+    arrays = [a.astype(arrays[1].dtype, copy=False) for a in arrays]
+    x, y, z = field.field.shape
+    view = Voxels(
+        (_double * 3)(*field.first[:, 0]),
+        (_double * 3)(*field.last[:, 0]),
+        (_double * 3)(*field.last_cell[:, 0]),
+        float(field.voxel_size),
+        (_long * 3)(x, y, z),
+        *map(_address, arrays),
+        is_double,
+    )
+    return view, arrays
+
+
+def collision(
+    points: Array,
+    spheres: int,
+    per_batch: int,
+    batch: int,
+    grids: Any,
+    sphere_fields: Array,
+    planes: Array,
+    constants: tuple[Array, Array, Array | None, Array, float, float],
+    grad: bool,
+) -> tuple[Array, Array | None]:
+    """_HostCollision's energy (B,) and slope (3, P) at points (3, P) in C. grids: a ctypes
+    array of Voxels; sphere_fields (K, 4), planes (L,); constants: radii, barrier, weights,
+    reach (S,), floor, and the distance where no field is."""
+    radii, barrier, weights, reach, floor, no_obstacle = constants
+    dtype = points.dtype
+    points = _double_array(points)
+    total = points.shape[1]
+    energy = np.zeros(batch)
+    slope = np.empty((3, total)) if grad else None
+    _LIBRARY.collision(
+        total, spheres, per_batch, _address(points),
+        len(grids), ctypes.addressof(grids) if len(grids) else None,
+        sphere_fields.shape[0], _address(sphere_fields), planes.shape[0], _address(planes),
+        _address(radii), _address(barrier), _address(weights), _address(reach),
+        floor, no_obstacle, _address(energy), _address(slope),
+    )  # fmt: skip
+    return energy.astype(dtype, copy=False), None if slope is None else slope.astype(dtype)
