@@ -419,6 +419,8 @@ def sample(
 
     noise: (B, H, D), or (B, N, H, D) candidates for selection; drawn from `generator` if None.
     With guidance None (or both guidance switches off) this is the plain flow sampler.
+    device: where the chunks are computed (the policy, the decoder's robot and the field live
+    there); a CPU generator draws the noise on the CPU, so it is the same noise on any device.
     fused: take the guidance gradient in closed form (energies/fused.py) where the decoder and
     every term are covered, else (or with False) by autograd; the two agree to rounding.
     """
@@ -431,7 +433,10 @@ def sample(
     if noise is None:
         count = settings.init_candidates if select else 1
         shape = (batch, count, spec.horizon, spec.action_dim)
-        noise = torch.randn(shape, generator=generator, dtype=dtype, device=device)
+        # Drawn where the generator lives, then moved: a CPU generator gives the same noise on
+        # every device (a CUDA generator draws on its own device, as before).
+        source = device if generator is None else generator.device
+        noise = torch.randn(shape, generator=generator, dtype=dtype, device=source).to(device)
         if not select:
             noise = noise[:, 0]
     init_energies = None

@@ -28,6 +28,12 @@ def version() -> str:
         return "unknown (not installed)"
 
 
+def cuda_available() -> bool:
+    import torch  # here, not at the top: the other commands' start stays quick
+
+    return torch.cuda.is_available()
+
+
 def _bench(args: argparse.Namespace) -> int:
     if args.target == "guidance":
         from studio.bench import guidance
@@ -84,7 +90,14 @@ def _studio(args: argparse.Namespace) -> int:
     from studio.app import command
 
     return command.main(
-        args.host, args.port, args.scene, args.seed, args.cloud, args.policy, args.session
+        args.host,
+        args.port,
+        args.scene,
+        args.seed,
+        args.cloud,
+        args.policy,
+        args.session,
+        args.device,
     )
 
 
@@ -216,6 +229,13 @@ def build_parser() -> argparse.ArgumentParser:
     studio.add_argument(
         "--session", metavar="FILE", help="session file (default DATA_DIR/studio_session.json)"
     )
+    studio.add_argument(
+        "--device",
+        choices=["cpu", "cuda"],
+        default="cpu",
+        help="where the preview and the rollout run the policy, the field, the robot model and "
+        "the sampler",
+    )
     studio.set_defaults(run=_studio)
 
     from studio.eval.command import add_arguments, epilog
@@ -241,6 +261,13 @@ def main(argv: list[str] | None = None) -> int:
         os.environ[HOME_ENV] = str(args.data_dir.expanduser().resolve())
     if getattr(args, "repeats", 1) < 1:
         print("omniguide: --repeats must be >= 1", file=sys.stderr)
+        return 2
+    if getattr(args, "device", "cpu") == "cuda" and not cuda_available():
+        print(
+            f"omniguide {args.command}: --device cuda: no CUDA device "
+            "(torch.cuda.is_available() is False)",
+            file=sys.stderr,
+        )
         return 2
     try:
         return args.run(args)

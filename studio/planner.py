@@ -35,7 +35,7 @@ from studio.eval.perceive import Perception, perceive
 from studio.perception.cameras import DEFAULT_RENDERER, Renderer
 from studio.perception.cloud import Region
 from studio.policies.network import BasePolicy
-from studio.rollout import BasePlanner, Plan, robot_model
+from studio.rollout import BasePlanner, Plan, robot_model, to_numpy
 from studio.world import World
 from studio.wrist_path import WristPath
 
@@ -171,8 +171,10 @@ class GuidedPlanner:
                 self.records.append({"step": world.step_count, "frozen": True})
             return plan
         start = time.perf_counter()
+        device = decoder.robot.device  # run_episode's: the field and the sampler go beside it
         cloud = self._obstacles(world, seen) if "collision" in self.kinds else None
-        field = self.fields.build(self.config, cloud if cloud is not None and len(cloud) else None)
+        obstacles = cloud if cloud is not None and len(cloud) else None
+        field = self.fields.build(self.config, obstacles, device=device)
         field_ms = (time.perf_counter() - start) * 1e3
         guidance = build_guidance(
             replace(self.config, terms=self._terms(world, seen)), field, table_top(world)
@@ -187,11 +189,12 @@ class GuidedPlanner:
             self.config.sampler,
             generator,
             trace=tracing,
+            device=device,
         )
         timings = {**seen.timings, "field": field_ms, **result.timings}
         if self.records is not None:
             self.records.append(_replan_record(world, seen, field, decoder, result, False))
-        return Plan(self.policy.to_robot(result.actions[0], context).numpy(), timings)
+        return Plan(to_numpy(self.policy.to_robot(result.actions[0], context)), timings)
 
     def executed(self, world: World, actions: np.ndarray) -> None:
         if self.path is None or len(actions) == 0:

@@ -64,8 +64,13 @@ def robot_base(scene: Scene) -> np.ndarray:
     return base
 
 
-def robot_model(scene: Scene) -> Panda:
-    return Panda(T_world_base=torch.from_numpy(robot_base(scene)))
+def robot_model(scene: Scene, device: torch.device | str = "cpu") -> Panda:
+    return Panda(T_world_base=torch.from_numpy(robot_base(scene)), device=device)
+
+
+def to_numpy(tensor: torch.Tensor) -> np.ndarray:
+    """A chunk computed on any device, as the simulator takes it (NumPy, on the CPU)."""
+    return tensor.detach().cpu().numpy()
 
 
 @dataclass
@@ -75,6 +80,9 @@ class Plan:
 
 
 class Planner(Protocol):
+    """plan() computes where its decoder's robot lives (`decoder.robot.device`: run_episode's
+    device, the policy's too) and returns the chunk as NumPy on the CPU."""
+
     def plan(
         self,
         world: World,
@@ -97,8 +105,11 @@ class BasePlanner:
 
     def plan(self, world, context, decoder, generator) -> Plan:
         with torch.no_grad():
-            result = sample(self.policy, decoder, None, context, 1, self.settings, generator)
-        return Plan(self.policy.to_robot(result.actions[0], context).numpy(), result.timings)
+            result = sample(
+                self.policy, decoder, None, context, 1, self.settings, generator,
+                device=decoder.robot.device,
+            )  # fmt: skip
+        return Plan(to_numpy(self.policy.to_robot(result.actions[0], context)), result.timings)
 
     def executed(self, world: World, actions: np.ndarray) -> None:
         pass
@@ -129,14 +140,21 @@ def run_episode(
     on_action: Callable[[StepReport], None] | None = None,
     max_replans: int | None = None,
     noise_seed: int | None = None,
+    device: str = "cpu",
 ) -> EpisodeResult:
     """One closed-loop episode of `scene` (already randomised), sampling seeded by `seed`.
 
     The studio passes its own `world`, reset to the scene's start state (it is not closed here),
     an `on_action` callback that animates each executed action, and `max_replans` (its rollout's
-    chunk count)."""
+    chunk count).
+
+    `device` ("cpu" or "cuda"): where each re-plan runs, the planning step's one setting: the
+    decoder's robot model goes there, and the planner puts its field and sampler beside it. The
+    policy must already be there (BasePolicy.to); the noise is drawn from a CPU generator, so it
+    is the same on every device, and the actions come back to the CPU as NumPy."""
     planner = planner or BasePlanner(policy)
-    robot = robot_model(scene)
+    robot = robot_model(scene)  # for the aims, on the CPU with the simulator
+    planning_robot = robot if torch.device(device).type == "cpu" else robot_model(scene, device)
     generator = torch.Generator().manual_seed(seed if noise_seed is None else noise_seed)
     limit = round(EPISODE_SECONDS[scene.task.kind] * CONTROL_HZ)
     intended = scene.task.drawer if scene.task.kind == "drawer" else scene.task.target
@@ -152,7 +170,7 @@ def run_episode(
                 break
             start = time.perf_counter()
             context = policy.prepare(observe(world))
-            decoder = JointPositionDecoder(robot, policy.unnormalizer(context))
+            decoder = JointPositionDecoder(planning_robot, policy.unnormalizer(context))
             plan = planner.plan(world, context, decoder, generator)
             replans.append((time.perf_counter() - start) * 1e3)
             aim = _aim(world, robot, plan.actions[-1])

@@ -97,12 +97,14 @@ class StudioApp:
         seed: int | None = None,
         cloud_path: str | None = None,
         session_path: str | Path | None = None,
+        device: str = "cpu",
     ) -> None:
         # The studio's batches are small: one intra-op thread beats two here (bench studio:
         # 63 ms vs 105 ms from a slider change to the update sent, on this 2-core machine).
         torch.set_num_threads(1)
         self.server = server
-        self.policy = policy
+        self.policy = policy  # already on `device` (studio.app.command.on_device)
+        self.device = device  # where the preview and the rollout compute
         # an unreadable file is set aside and out-of-range values clamped: the studio always starts
         self.store = SessionStore.open(session_path, shipped_scenes(), scene, seed)
         self.store.subscribe(self._on_session_change)
@@ -336,12 +338,22 @@ class StudioApp:
             if names:
                 self.mark_relevant(names[0])
 
+    def _cached_field(self) -> Any:
+        """The last preview's field as the views query it: CPU points in, CPU distances out,
+        wherever (--device) the field lives; None before the first field."""
+        if self._field_cache is None:
+            return None
+        field, device = self._field_cache[1], self.device
+        if device == "cpu":
+            return field
+        return lambda points: field(points.to(device)).cpu()
+
     def shell_mesh(self, spacing: float = 0.02) -> ShellMesh | None:
         """The barrier shell: the faces between grid samples nearer to the field's obstacles than
         the barrier d and those farther (studio.app.shell); None before the first field."""
-        if self._field_cache is None:
+        field = self._cached_field()
+        if field is None:
             return None
-        field = self._field_cache[1]
         lo, hi = np.array(self.session.field.lower), np.array(self.session.field.upper)
         axes = [np.arange(lo[i], hi[i], spacing) for i in range(3)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).astype(np.float32)
@@ -400,12 +412,14 @@ class StudioApp:
         config = session.guidance_config()
         robot = robot_model(self.world.scene)
         self.arm_spheres = arm_sphere_view(robot, *self.world.joint_state())
+        if self.device != "cpu":
+            robot = robot_model(self.world.scene, self.device)
         context = self.policy.prepare(observe(self.world))
         self.field_cloud = self._field_points(session)
         # Rebuilt only when the field's cloud (its occupancy) or box changed: a slider, a weight or
         # a repeller leaves the distance transform as it was.
         cloud = self.field_cloud if len(self.field_cloud) else None
-        field = self._fields.build(config, cloud)
+        field = self._fields.build(config, cloud, device=self.device)
         self._field_cache = (None, field)
         preview = compute_preview(
             self.policy,
@@ -496,13 +510,13 @@ class StudioApp:
 
     def _draw_slice(self) -> None:
         view = None
-        cache = self._field_cache
+        field = self._cached_field()
         box = self.session.field
         self.views.set_box(box.lower, box.upper)  # an import may have changed it; fits the slider
-        if self.views.show_slice.value and cache is not None:
+        if self.views.show_slice.value and field is not None:
             top = 2.0 * self.session.knobs.barrier
             position = float(self.views.slice_position.value)
-            view = field_slice(cache[1], box.lower, box.upper, self.views.axis, position, top)
+            view = field_slice(field, box.lower, box.upper, self.views.axis, position, top)
         with self.painter.lock:
             self.views.draw_slice(self.server.scene, view)
 
@@ -577,6 +591,7 @@ class StudioApp:
                 world=world,
                 on_action=on_action,
                 max_replans=chunks,
+                device=self.device,
             )
             self.last_rollout = (result, np.array(executed).reshape(-1, 8))
             self.report = episode_report(result, clearance[0])

@@ -31,6 +31,16 @@ def load_any_policy(spec: str | None) -> Any:
     return load_policy(spec)
 
 
+def on_device(policy: Any, spec: str | None, device: str) -> Any:
+    """The policy moved to `device` (BasePolicy.to); a CPU run leaves it as it is."""
+    if device == "cpu":
+        return policy
+    move = getattr(policy, "to", None)
+    if move is None:
+        raise ValueError(f"--policy {spec}: --device {device} needs a policy with .to(device)")
+    return move(device)
+
+
 def main(
     host: str,
     port: int,
@@ -39,6 +49,7 @@ def main(
     cloud: str | None,
     policy: str | None,
     session: str | None,
+    device: str = "cpu",
 ) -> int:
     import viser
 
@@ -50,9 +61,9 @@ def main(
             "anyone who can reach this address can drive it",
             file=sys.stderr,
         )
-    chosen = load_any_policy(policy)
+    chosen = on_device(load_any_policy(policy), policy, device)
     server = viser.ViserServer(host=host, port=port, label="OmniGuide Studio")
-    app = StudioApp(server, chosen, scene, seed, cloud, session or paths.session_file())
+    app = StudioApp(server, chosen, scene, seed, cloud, session or paths.session_file(), device)
     print(f"OmniGuide Studio on http://{host}:{server.get_port()} (Ctrl+C stops it)")
     try:
         server.sleep_forever()

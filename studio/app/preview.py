@@ -68,10 +68,14 @@ def compute_preview(
 ) -> Preview:
     """`field_value`: a field already built from this cloud and config (the studio caches it).
     `support_height`: the table top's z for a support term whose height is null (as the planner).
+    Everything runs where `robot` lives (the studio's --device; the policy and `field_value`
+    must be there too), from the same CPU-drawn noise on any device; the Preview is NumPy.
     """
+    device = robot.device
     start = time.perf_counter()
     if field_value is None:
-        field_value = build_field(config, cloud if cloud is not None and len(cloud) else None)
+        obstacles = cloud if cloud is not None and len(cloud) else None
+        field_value = build_field(config, obstacles, device=device)
     field_ms = (time.perf_counter() - start) * 1e3
     guidance = build_guidance(config, field_value, support_height)
     decoder = decoder_for(policy, robot, context)
@@ -79,7 +83,8 @@ def compute_preview(
     generator = torch.Generator().manual_seed(config.seed)
     settings: SamplerSettings = config.sampler
     count = settings.init_candidates if settings.init_selection else 1
-    noise = torch.randn((samples, count, spec.horizon, spec.action_dim), generator=generator)
+    shape = (samples, count, spec.horizon, spec.action_dim)
+    noise = torch.randn(shape, generator=generator).to(device)
     start = time.perf_counter()
     guided = sample(policy, decoder, guidance, context, samples, settings, noise=noise, trace=True)
     plain = sample(
@@ -96,7 +101,7 @@ def compute_preview(
             if g is None:
                 per_step.append(np.zeros((samples, spec.horizon, 3)))
                 continue
-            per_step.append((g.ee_pos + g.sphere_centres.sum(dim=2)).numpy())
+            per_step.append((g.ee_pos + g.sphere_centres.sum(dim=2)).cpu().numpy())
         gradients[name] = np.stack(per_step)
     energies = {
         name: np.array([float(s.term_energies[name][chosen]) for s in guided.trace])
@@ -104,25 +109,25 @@ def compute_preview(
     }
     with torch.no_grad():
         decoded = decoder(guided.actions)
-        chunks = _robot_units(policy, guided.actions, context).numpy()
+        chunks = _robot_units(policy, guided.actions, context).cpu().numpy()
     candidates = candidate_energies = None
     if guided.init_energies is not None:
         candidates = _candidate_paths(policy, decoder, noise, settings.init_steps, context)
-        candidate_energies = guided.init_energies.numpy()
+        candidate_energies = guided.init_energies.cpu().numpy()
     return Preview(
         weights={t.name: t.weight for t in guidance.terms},
         taus=np.array([s.tau for s in guided.trace]),
-        guided_paths=np.stack([s.trajectory.ee_pos.numpy() for s in guided.trace]),
-        unguided_paths=np.stack([s.trajectory.ee_pos.numpy() for s in plain.trace]),
+        guided_paths=np.stack([s.trajectory.ee_pos.cpu().numpy() for s in guided.trace]),
+        unguided_paths=np.stack([s.trajectory.ee_pos.cpu().numpy() for s in plain.trace]),
         gradients=gradients,
         energies=energies,
-        final_paths=decoded.ee_pos.numpy(),
-        final_energy=guided.energy.numpy(),
+        final_paths=decoded.ee_pos.cpu().numpy(),
+        final_energy=guided.energy.cpu().numpy(),
         chosen=chosen,
         chunks=chunks,
         timings={"field": field_ms, "sampling": sample_ms, **guided.timings},
-        final_spheres=decoded.sphere_centres.numpy(),
-        sphere_radii=decoded.sphere_radii.numpy(),
+        final_spheres=decoded.sphere_centres.cpu().numpy(),
+        sphere_radii=decoded.sphere_radii.cpu().numpy(),
         sphere_links=tuple(robot.sphere_links),
         candidate_paths=candidates,
         candidate_energies=candidate_energies,
@@ -138,4 +143,4 @@ def _candidate_paths(
     clean = integrate(policy, noise.reshape(batch * count, *noise.shape[2:]), steps, context)
     with torch.no_grad():
         paths = decoder(clean).ee_pos
-    return paths.reshape(batch, count, *paths.shape[1:]).numpy()
+    return paths.reshape(batch, count, *paths.shape[1:]).cpu().numpy()

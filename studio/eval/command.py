@@ -112,6 +112,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="continue a stopped run in --out: its finished episodes (episodes.jsonl) are kept",
     )
     parser.add_argument(
+        "--device",
+        choices=["cpu", "cuda"],
+        default="cpu",
+        help="where the policy, the distance field, the robot model and the sampler run "
+        "(the simulator stays on the CPU)",
+    )
+    parser.add_argument(
         "--trace",
         type=int,
         metavar="SEED",
@@ -131,7 +138,7 @@ def _trials(
     if sweep:
         configs = [(f"{w:.3g}", _with_collision_weight(config, w)) for w in sweep]
     return [
-        Trial(task, condition, seed, cfg.to_json(), label, args.policy)
+        Trial(task, condition, seed, cfg.to_json(), label, args.policy, device=args.device)
         for task in tasks
         for condition in conditions
         for label, cfg in configs
@@ -177,7 +184,7 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         seeds = range(args.seed, args.seed + args.trials)
         coverage.run(
             tuple(args.coverage), seeds, args.samples, out, args.workers, args.ray,
-            args.policy, args.overwrite, command,
+            args.policy, args.overwrite, command, args.device,
         )  # fmt: skip
         return 0
     sweep: tuple[float, ...] = ()
@@ -202,8 +209,9 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         from studio.eval import trace
 
         return trace.main(
-            tasks[0], conditions[0], args.trace, config, args.policy, out, args.overwrite
-        )
+            tasks[0], conditions[0], args.trace, config, args.policy, out, args.overwrite,
+            args.device,
+        )  # fmt: skip
     journal = out / JOURNAL
     finished: list[dict[str, Any]] = []
     if args.resume:
@@ -231,6 +239,7 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         "trials_per_minute": 60.0 * (len(trials) - len(finished)) / max(seconds, 1e-9),
         "workers": 0 if args.ray else args.workers,
         "ray": args.ray,
+        "device": args.device,
         "guidance": config.to_json(),
         "sweep": list(sweep),
         "rows": summarise(episodes),

@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from energies import SamplerSettings
+from energies import Panda, SamplerSettings
 from energies.config import GuidanceConfig
 from energies.field_cache import FieldCache
 from studio.eval.demodiffusion import DemoDiffusion
@@ -27,7 +27,7 @@ from studio.eval.posthoc import PosthocSettings, posthoc_optimise
 from studio.perception.cloud import Region
 from studio.planner import SEMANTIC, GuidedPlanner
 from studio.policies.network import BasePolicy
-from studio.rollout import BasePlanner, Plan, Planner
+from studio.rollout import BasePlanner, Plan, Planner, robot_model
 from studio.world import World
 from studio.wrist_path import WristPath
 
@@ -60,7 +60,9 @@ def _bounds(config: GuidanceConfig) -> Region:
 
 
 class PosthocPlanner:
-    """The base chunk, its executed part optimised after sampling (studio.eval.posthoc)."""
+    """The base chunk, its executed part optimised after sampling (studio.eval.posthoc).
+
+    The base chunk is sampled on run_episode's device; the optimisation runs on the CPU."""
 
     def __init__(
         self,
@@ -74,6 +76,7 @@ class PosthocPlanner:
         self.settings = settings or PosthocSettings()
         self.semantic = any(t.kind in SEMANTIC for t in config.terms)
         self.fields = FieldCache()  # rebuilt only when the cloud's occupancy changed
+        self.cpu_robot: Panda | None = None  # the optimisation's robot beside a CUDA policy
 
     def plan(self, world, context, decoder, generator) -> Plan:
         plan = self.base.plan(world, context, decoder, generator)
@@ -84,6 +87,10 @@ class PosthocPlanner:
         field_ms = (time.perf_counter() - start) * 1e3
         start = time.perf_counter()
         robot = decoder.robot
+        if robot.device.type != "cpu":
+            if self.cpu_robot is None:
+                self.cpu_robot = robot_model(world.scene)
+            robot = self.cpu_robot
         q_now = torch.as_tensor(world.joint_state()[0], dtype=torch.float32)
         head = torch.as_tensor(plan.actions[: self.execute, :7], dtype=torch.float32)
         goal = None if seen.target is None else torch.as_tensor(seen.target, dtype=torch.float32)

@@ -21,11 +21,15 @@ NOISE_STRIDE = 100_000
 
 
 def coverage_trials(
-    tasks: tuple[str, ...], seeds: range, samples: int, checkpoint: str | None = None
+    tasks: tuple[str, ...],
+    seeds: range,
+    samples: int,
+    checkpoint: str | None = None,
+    device: str = "cpu",
 ) -> list[Trial]:
     config = GuidanceConfig().to_json()  # base episodes use no guidance
     return [
-        Trial(task, "base", seed, config, "", checkpoint, seed + NOISE_STRIDE * k)
+        Trial(task, "base", seed, config, "", checkpoint, seed + NOISE_STRIDE * k, device)
         for task in tasks
         for seed in seeds
         for k in range(samples)
@@ -76,16 +80,23 @@ def run(
     checkpoint: str | None,
     overwrite: bool,
     command: str,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     target = out / "coverage.json"
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
-    trials = coverage_trials(tasks, seeds, samples, checkpoint)
+    trials = coverage_trials(tasks, seeds, samples, checkpoint, device)
     progress = Progress(len(trials))
     episodes = run_trials(trials, workers, ray, progress)
     seconds = progress.close()
     summary = summarise_coverage(episodes)
-    report = {"command": command, "seconds": seconds, "tasks": summary, "episodes": episodes}
+    report = {
+        "command": command,
+        "device": device,
+        "seconds": seconds,
+        "tasks": summary,
+        "episodes": episodes,
+    }
     write_atomically(target, json.dumps(report, indent=1) + "\n", overwrite=True)
     print(markdown(summary))
     print(f"wrote {target}")

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from studio.expert import InverseKinematics
 from studio.policies.network import BasePolicy
-from studio.rollout import Plan, robot_base
+from studio.rollout import Plan, robot_base, to_numpy
 from studio.world import CONTROL_HZ, World
 from studio.wrist_path import WristPath
 
@@ -81,16 +81,18 @@ class DemoDiffusion:
         finger = world.joint_state()[1]
         demo = np.concatenate([self.joints[rows], np.full((horizon, 1), finger)], axis=1)
         proprio = self.policy.proprioception(context)
-        robot = torch.as_tensor(demo, dtype=torch.float32)
+        device = context.device  # the policy's (run_episode's device)
+        robot = torch.as_tensor(demo, dtype=torch.float32, device=device)
         normalised = (robot - self.policy.action_mean - proprio) / self.policy.action_std
-        noise = torch.randn(normalised.shape, generator=generator)
+        # drawn on the generator's device (the CPU), then moved: the same noise on any device
+        noise = torch.randn(normalised.shape, generator=generator).to(device)
         actions = (self.start_tau * normalised + (1.0 - self.start_tau) * noise)[None]
         first = round(self.start_tau * self.steps)
         with torch.no_grad():
             for k in range(first, self.steps):
-                tau = torch.full((1,), k / self.steps)
+                tau = torch.full((1,), k / self.steps, device=device)
                 actions = actions + self.policy.velocity(actions, tau, context) / self.steps
-        chunk = self.policy.to_robot(actions[0], context).numpy()
+        chunk = to_numpy(self.policy.to_robot(actions[0], context))
         timings = {"retarget": retarget_ms, "policy": (time.perf_counter() - start) * 1e3}
         return Plan(chunk, timings)
 

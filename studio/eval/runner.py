@@ -38,24 +38,28 @@ class Trial:
     label: str = ""
     checkpoint: str | None = None
     noise_seed: int | None = None  # the sampling's seed, if not the scene's (support coverage)
+    device: str = "cpu"  # where the policy, the field, the robot model and the sampler run
 
 
-_POLICIES: dict[str | None, Any] = {}
+_POLICIES: dict[tuple[str | None, str], Any] = {}
 
 
 def run_trial(trial: Trial) -> dict[str, Any]:
-    """One episode; the policy is loaded once per process."""
-    if trial.checkpoint not in _POLICIES:
+    """One episode; the policy is loaded once per process (and device)."""
+    key = (trial.checkpoint, trial.device)
+    if key not in _POLICIES:
         torch.set_num_threads(1)  # one trial per core
-        _POLICIES[trial.checkpoint] = load_policy(trial.checkpoint)
-    policy = _POLICIES[trial.checkpoint]
+        _POLICIES[key] = load_policy(trial.checkpoint).to(trial.device)
+    policy = _POLICIES[key]
     scene = load_named(trial.task, trial.seed)
     config = from_json(trial.config, f"<config of {trial.task}/{trial.condition}>")
     drawer = scene.task.drawer if scene.task.kind == "drawer" else None
     recording = recording_path(trial.task, drawer)
     path = load_wrist_path(recording) if recording is not None else None
     planner = make_planner(trial.condition, policy, config, path, EXECUTE)
-    result = run_episode(scene, trial.seed, policy, planner, noise_seed=trial.noise_seed)
+    result = run_episode(
+        scene, trial.seed, policy, planner, noise_seed=trial.noise_seed, device=trial.device
+    )
     episode = result.as_dict()
     episode.update(
         condition=trial.condition, task=trial.task, label=trial.label, noise_seed=trial.noise_seed
@@ -91,7 +95,9 @@ def _local(trials: list[Trial], workers: int) -> Iterator[dict[str, Any]]:
     if workers <= 1:
         yield from map(run_trial_or_error, trials)
         return
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
+    # CUDA does not survive a fork of a process that touched it: CUDA trials start fresh ones.
+    start = "spawn" if any(t.device != "cpu" for t in trials) else "fork"
+    with multiprocessing.get_context(start).Pool(workers) as pool:
         yield from pool.imap_unordered(run_trial_or_error, trials)
 
 

@@ -26,9 +26,14 @@ from studio.wrist_path import load as load_wrist_path
 
 
 def trace_episode(
-    task: str, condition: str, seed: int, config: GuidanceConfig, checkpoint: str | None
+    task: str,
+    condition: str,
+    seed: int,
+    config: GuidanceConfig,
+    checkpoint: str | None,
+    device: str = "cpu",
 ) -> dict[str, Any]:
-    policy = load_policy(checkpoint)
+    policy = load_policy(checkpoint).to(device)
     scene = load_named(task, seed)
     drawer = scene.task.drawer if scene.task.kind == "drawer" else None
     recording = recording_path(task, drawer)
@@ -37,7 +42,7 @@ def trace_episode(
     if not isinstance(planner, GuidedPlanner):
         raise ValueError(f"--trace follows a guided condition, not {condition!r}")
     planner.records = []
-    result = run_episode(scene, seed, policy, planner).as_dict()
+    result = run_episode(scene, seed, policy, planner, device=device).as_dict()
     return {"task": task, "condition": condition, "episode": result, "replans": planner.records}
 
 
@@ -69,11 +74,12 @@ def main(
     checkpoint: str | None,
     out: Path,
     overwrite: bool,
+    device: str = "cpu",
 ) -> int:
     target = out / "trace.json"
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
-    trace = trace_episode(task, condition, seed, config, checkpoint)
+    trace = trace_episode(task, condition, seed, config, checkpoint, device)
     show(trace)
     write_atomically(target, json.dumps(trace, indent=1) + "\n", overwrite=overwrite)
     print(f"wrote {target}")

@@ -28,7 +28,7 @@ class NaNPolicy:
 
 
 def test_a_policy_returning_nan_fails_its_trial_only(tmp_path):
-    runner._POLICIES["nan-policy"] = NaNPolicy()
+    runner._POLICIES["nan-policy", "cpu"] = NaNPolicy()
     config = GuidanceConfig().to_json()
     trials = [
         Trial("single_pick", "base", 0, config),
