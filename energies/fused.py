@@ -21,8 +21,9 @@ attractor; orientation; all in the robot's dtype). Anything else (demo path, rel
 decoders, gradient="exact") is None there and the sampler keeps its autograd path, which stays the
 reference the tests compare against (tests/energies/test_fused.py).
 
-On the CPU, for up to HOST_MAX_CONFIGURATIONS configurations, the same numbers are computed in
-NumPy (energies/fused_numpy.py), where an operation costs a few µs instead of torch's ~20; the
+On the CPU the same numbers are computed in NumPy (energies/fused_numpy.py), where an operation
+costs a few µs instead of torch's ~20, with the kinematics and collision loops in C when they are
+built (energies/fused_native.py; then at any batch size, else up to HOST_MAX_CONFIGURATIONS); the
 torch code below is the path for other devices and larger batches, and the reference that
 tests/energies/test_fused_numpy.py holds the NumPy path to.
 """
@@ -53,6 +54,8 @@ BOUND_MARGIN = 1e-4  # metres
 # Up to this many configurations (B·H) a CPU step runs in NumPy (energies/fused_numpy.py), whose
 # operations cost 1-3 µs where torch's cost ~20; beyond it torch's two-thread kernels win (at
 # 512 the two take the same time, at 2048, initial-noise selection's size, NumPy 1.5x longer).
+# With its loops in C (energies/fused_native.py) the host path is faster at every size measured
+# (384 to 8192 configurations: value 1.1-1.8x, gradient 1.2-2.0x on 2 cores) and takes them all.
 HOST_MAX_CONFIGURATIONS = 384
 
 
@@ -338,8 +341,10 @@ class FusedGuidance:
         return decoded, gradients, FusedValue(trajectory, value, cartesian)
 
     def _on_host(self, actions: Tensor) -> bool:
+        if self.host is None or actions.device.type != "cpu":
+            return False
         small = actions.shape[0] * actions.shape[1] <= HOST_MAX_CONFIGURATIONS
-        return self.host is not None and small and actions.device.type == "cpu"
+        return small or self.host.native
 
     def value(self, actions: Tensor) -> GuidanceValue:
         """guidance(decoder(actions)) without a gradient."""

@@ -190,13 +190,13 @@ typedef struct {
     long cell[3];
 } Located;
 
-static void locate(const Voxels *v, const double *x, Located *at) {
+static void locate(const Voxels *v, double inverse_size, const double *x, Located *at) {
     for (int a = 0; a < 3; a++) {
         /* comparisons, not fmin/fmax (library calls here); a NaN coordinate stays NaN */
         double inside = x[a] < v->first[a] ? v->first[a] : x[a];
         inside = inside > v->last[a] ? v->last[a] : inside;
         at->offset[a] = x[a] - inside;
-        at->position[a] = (inside - v->first[a]) / v->voxel_size;
+        at->position[a] = (inside - v->first[a]) * inverse_size;
         /* position >= 0, so truncation is floor; NaN goes to cell 0 before the cast */
         double cell = at->position[a] >= 0.0 ? at->position[a] : 0.0;
         cell = cell > v->last_cell[a] ? v->last_cell[a] : cell;
@@ -236,9 +236,12 @@ static double voxel_distance(const Voxels *v, const Located *at, double *slope) 
                     for (int k = 0; k < 3; k++)
                         gradient[k] += w * read(v->gradients, k * points + corner, v->is_double);
             }
-    if (slope != NULL)
+    if (slope != NULL) {
+        double inverse_length = 1.0 / at->length;
         for (int k = 0; k < 3; k++)
-            slope[k] = gradient[k] * (at->offset[k] == 0.0 ? 1.0 : 0.0) + at->offset[k] / at->length;
+            slope[k] = gradient[k] * (at->offset[k] == 0.0 ? 1.0 : 0.0) +
+                       at->offset[k] * inverse_length;
+    }
     return value + (at->length - 1e-6);
 }
 
@@ -255,13 +258,15 @@ void collision(long total, long spheres, long per_batch, const double *pts, long
                double no_obstacle, double *energy, double *slope) {
     double values[16], slopes[16][3];
     Located at[16];
+    double inverse_size[16];
     if (voxel_count + sphere_count + plane_count > 16) return;
+    for (long k = 0; k < voxel_count; k++) inverse_size[k] = 1.0 / voxels[k].voxel_size;
     for (long p = 0, s = 0; p < total; p++, s = s + 1 == spheres ? 0 : s + 1) {
         double x[3] = {pts[p], pts[total + p], pts[2 * total + p]};
         double bound = no_obstacle;
         int fields = (int)(voxel_count + sphere_count + plane_count);
         for (long k = 0; k < voxel_count; k++) {
-            locate(&voxels[k], x, &at[k]);
+            locate(&voxels[k], inverse_size[k], x, &at[k]);
             double b = voxel_bound(&voxels[k], &at[k]);
             bound = k == 0 || b < bound ? b : bound;
         }
@@ -287,8 +292,8 @@ void collision(long total, long spheres, long per_batch, const double *pts, long
         double least = values[0];
         for (int k = 1; k < fields; k++) least = values[k] < least ? values[k] : least;
         double clearance = least - radii[s];
-        double d = barrier[s];
-        double ratio = clearance / d;
+        double inverse_d = 1.0 / barrier[s];
+        double ratio = clearance * inverse_d;
         double clipped = ratio < floor_ ? floor_ : ratio > 1.0 ? 1.0 : ratio;
         double point = -log(clipped) + (ratio < floor_ ? (floor_ - ratio) / floor_ : 0.0);
         double w = weights != NULL ? weights[s] : 1.0;
@@ -297,7 +302,7 @@ void collision(long total, long spheres, long per_batch, const double *pts, long
         double d_ratio = (ratio >= floor_ && ratio <= 1.0) ? -1.0 / ratio
                          : ratio < floor_                  ? -1.0 / floor_
                                                            : 0.0;
-        double d_clear = d_ratio * w / d;
+        double d_clear = d_ratio * w * inverse_d;
         double sum[3] = {0.0, 0.0, 0.0};
         int ties = 0;
         for (int k = 0; k < fields; k++) {

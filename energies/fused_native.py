@@ -109,6 +109,11 @@ class NativeKinematics:
         self.revolute = _double_array(host.revolute_j)
         self.points_below = np.ascontiguousarray(host.points_below != 0, dtype=np.uint8)
         self.frame_below = np.ascontiguousarray(host.frame_below != 0, dtype=np.uint8)
+        # the tables' addresses, once (reading .ctypes.data costs ~1.5 µs a time)
+        tables = (self.frame_slot, self.anchor, self.sequence, self.terms, self.point_frame)
+        self.evaluate_tables = [_address(a) for a in (*tables, self.local_points)]
+        tables = (self.moving, self.joint_axis, self.revolute, self.points_below, self.frame_below)
+        self.vjp_tables = [_address(a) for a in tables]
 
     @staticmethod
     def supports(host: Any) -> bool:
@@ -133,9 +138,7 @@ class NativeKinematics:
         pos = np.empty((n, self.frames, 3))
         out = np.empty((n, 3, points))
         _LIBRARY.fk_evaluate(
-            n, joints, self.frames, points, _address(q),
-            *map(_address, (self.frame_slot, self.anchor, self.sequence, self.terms)),
-            _address(self.point_frame), _address(self.local_points),
+            n, joints, self.frames, points, _address(q), *self.evaluate_tables,
             _address(rot), _address(pos), _address(out),
         )  # fmt: skip
         return rot.astype(dtype, copy=False), pos.astype(dtype, copy=False), out.astype(dtype)
@@ -161,10 +164,28 @@ class NativeKinematics:
         _LIBRARY.fk_vjp(
             count, n, joints, self.frames, points.shape[2], frame,
             _address(rot), _address(pos), _address(points), *map(_address, grads),
-            _address(self.moving), _address(self.joint_axis), _address(self.revolute),
-            _address(self.points_below), _address(self.frame_below), _address(out),
+            *self.vjp_tables, _address(out),
         )  # fmt: skip
         return out.astype(dtype, copy=False)
+
+
+class CollisionConstants:
+    """Per sphere (S,): radii, barrier, weights (None: 1) and reach, in float64; the barrier's
+    floor and the distance where no field is."""
+
+    def __init__(
+        self,
+        radii: Array,
+        barrier: Array,
+        weights: Array | None,
+        reach: Array,
+        floor: float,
+        no_obstacle: float,
+    ) -> None:
+        self.arrays = [None if a is None else _double_array(a) for a in (radii, barrier, weights)]
+        self.arrays.append(_double_array(reach))
+        self.addresses = [_address(a) for a in self.arrays]
+        self.floor, self.no_obstacle = float(floor), float(no_obstacle)
 
 
 def voxels(field: Any) -> tuple[Voxels, list[Array]]:
@@ -193,13 +214,11 @@ def collision(
     grids: Any,
     sphere_fields: Array,
     planes: Array,
-    constants: tuple[Array, Array, Array | None, Array, float, float],
+    constants: CollisionConstants,
     grad: bool,
 ) -> tuple[Array, Array | None]:
     """_HostCollision's energy (B,) and slope (3, P) at points (3, P) in C. grids: a ctypes
-    array of Voxels; sphere_fields (K, 4), planes (L,); constants: radii, barrier, weights,
-    reach (S,), floor, and the distance where no field is."""
-    radii, barrier, weights, reach, floor, no_obstacle = constants
+    array of Voxels; sphere_fields (K, 4), planes (L,)."""
     dtype = points.dtype
     points = _double_array(points)
     total = points.shape[1]
@@ -209,7 +228,7 @@ def collision(
         total, spheres, per_batch, _address(points),
         len(grids), ctypes.addressof(grids) if len(grids) else None,
         sphere_fields.shape[0], _address(sphere_fields), planes.shape[0], _address(planes),
-        _address(radii), _address(barrier), _address(weights), _address(reach),
-        floor, no_obstacle, _address(energy), _address(slope),
+        *constants.addresses, constants.floor, constants.no_obstacle,
+        _address(energy), _address(slope),
     )  # fmt: skip
     return energy.astype(dtype, copy=False), None if slope is None else slope.astype(dtype)

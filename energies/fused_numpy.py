@@ -379,14 +379,8 @@ class _NativeCollision:
         spheres = [f for f in host.analytic if isinstance(f, SphereRepeller)]
         self.spheres = double([[*f.centre, f.radius] for f in spheres]).reshape(-1, 4)
         self.planes = double([f.height for f in host.analytic if isinstance(f, PlaneField)])
-        weights = None if host.weights is None else double(host.weights)
-        self.constants = (
-            double(host.radii),
-            double(host.barrier),
-            weights,
-            double(host.reach),
-            float(host.floor),
-            NO_OBSTACLE_DISTANCE,
+        self.constants = fused_native.CollisionConstants(
+            host.radii, host.barrier, host.weights, host.reach, host.floor, NO_OBSTACLE_DISTANCE
         )
 
     def __call__(
@@ -453,6 +447,7 @@ class HostStep:
         kinematics = HostKinematics(robot.kinematics)
         native = fused_native.available() and fused_native.NativeKinematics.supports(kinematics)
         self.kinematics = fused_native.NativeKinematics(kinematics) if native else kinematics
+        self.native = native  # the loops run in C (collision too: its tables need no check)
         self.ee = robot.ee_index
         self.radii = robot.sphere_radii.detach().numpy()
         self.dtype = self.radii.dtype

@@ -134,11 +134,20 @@ def test_the_numpy_path_equals_the_torch_path_in_float32(lookup, monkeypatch):
     compare(host, reference, random_actions(3, batch=8, horizon=16).float(), 1e-5)
 
 
-def test_a_batch_above_the_numpy_limit_takes_the_torch_path(monkeypatch):
+def test_a_batch_above_the_numpy_limit_takes_the_torch_path_unless_the_loops_are_in_c(
+    loops, monkeypatch
+):
     robot = Panda(dtype=F64)
     host, reference = both_paths(decoder(robot), term_kinds(robot, 0)["all_together"], F64)
     actions = random_actions(0, batch=HOST_MAX_CONFIGURATIONS // 6 + 1)
     assert host.host is not None
+    if loops == "c_loops":
+        calls = []
+        decode = host.host.decode
+        monkeypatch.setattr(host.host, "decode", lambda a: calls.append(1) or decode(a))
+        compare(host, reference, actions, 1e-12)
+        assert len(calls) == 3  # gradient, term_gradients and value: all on the host
+        return
 
     def refuse(*args, **kwargs):
         raise AssertionError("the NumPy path ran above HOST_MAX_CONFIGURATIONS")

@@ -1,4 +1,4 @@
-"""TabSync re-sends an input's value once, after the edits stop (the browser test checks the tabs)."""
+"""TabSync re-sends an input's value once, after the edits stop (the browser test checks tabs)."""
 
 from __future__ import annotations
 
