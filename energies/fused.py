@@ -452,10 +452,13 @@ def fuse(
     dtype: torch.dtype,
     device: torch.device | str,
     numpy: bool = True,
+    native: bool | None = None,
 ) -> FusedGuidance | None:
     """A FusedGuidance when every part of decoder and guidance is covered, else None.
 
-    numpy: on the CPU, compute in NumPy (energies/fused_numpy.py; False: the torch code)."""
+    numpy: on the CPU, compute in NumPy (energies/fused_numpy.py; False: the torch code).
+    native: its kinematics and collision loops in C (energies/fused_native.py); None: when they
+    are built."""
     if guidance is None or type(decoder) is not JointPositionDecoder:
         return None
     robot = decoder.robot
@@ -491,5 +494,5 @@ def fuse(
             return None
     host = None
     if numpy and like.device.type == "cpu":
-        host = HostStep(decoder, guidance, field_parts, BOUND_MARGIN)
+        host = HostStep(decoder, guidance, field_parts, BOUND_MARGIN, native)
     return FusedGuidance(decoder, guidance, handlers, host)

@@ -291,7 +291,13 @@ def _analytic(field: SphereRepeller | PlaneField, points: Array) -> tuple[Array,
 
 class _HostCollision:
     def __init__(
-        self, energy: CollisionEnergy, parts: list[Any], dtype: Any, radii: Array, margin: float
+        self,
+        energy: CollisionEnergy,
+        parts: list[Any],
+        dtype: Any,
+        radii: Array,
+        margin: float,
+        native: bool,
     ) -> None:
         self.floor = energy.floor
         self.voxels = [_HostVoxels(f) for f in parts if isinstance(f, VoxelDistanceField)]
@@ -303,7 +309,7 @@ class _HostCollision:
         self.weights = None if weights is None else weights.detach().cpu().numpy().astype(dtype)
         self.radii = radii
         self.reach = self.barrier + radii + margin  # beyond it a sphere is inactive
-        self.native = _NativeCollision(self) if fused_native.available() else None
+        self.native = _NativeCollision(self) if native else None
 
     def __call__(self, decoded: HostDecoded, grad: bool) -> tuple[Array, HostGradient]:
         n, _, spheres = decoded.points.shape
@@ -440,12 +446,18 @@ class HostStep:
         guidance: Guidance,
         parts: list[list[Any] | None],
         margin: float,
+        native: bool | None = None,
     ) -> None:
         """parts: each term's covered fields (collision terms) or None; margin: fused.py's
-        BOUND_MARGIN."""
+        BOUND_MARGIN; native: the loops in C (None: when they are built; True without them
+        raises)."""
         robot = decoder.robot
         kinematics = HostKinematics(robot.kinematics)
-        native = fused_native.available() and fused_native.NativeKinematics.supports(kinematics)
+        if native and not fused_native.available():
+            raise RuntimeError("the fused step's C loops are not built (energies/fused_kernel.c)")
+        if native is None:
+            native = fused_native.available()
+        native = native and fused_native.NativeKinematics.supports(kinematics)
         self.kinematics = fused_native.NativeKinematics(kinematics) if native else kinematics
         self.native = native  # the loops run in C (collision too: its tables need no check)
         self.ee = robot.ee_index
@@ -466,7 +478,7 @@ class HostStep:
             if isinstance(energy, CollisionEnergy):
                 assert field_parts is not None
                 self.handlers.append(
-                    _HostCollision(energy, field_parts, self.dtype, self.radii, margin)
+                    _HostCollision(energy, field_parts, self.dtype, self.radii, margin, native)
                 )
             elif isinstance(energy, AttractorEnergy):
                 self.handlers.append(_HostAttractor(energy))

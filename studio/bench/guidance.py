@@ -64,6 +64,7 @@ RATIOS = {
     "guided_policy_eager_over_unguided": ("guided_chunk_policy_eager", "unguided_chunk"),
     "chunk_eager_over_fused": ("guided_chunk_identity_eager", "guided_chunk_identity"),
     "field_build_over_reuse": ("field_build_2cm", "field_reuse_2cm"),
+    "step_numpy_loops_over_c_loops": ("guidance_step_fused_numpy_loops", "guidance_step_fused"),
 }
 
 
@@ -262,13 +263,17 @@ def run(
     def fused_step() -> torch.Tensor:
         return fast.gradient(clean, weights)[1]
 
-    steps = timed_together(
-        {
-            "guidance_step_overhead": synced(backward, where),
-            "guidance_step_fused": synced(fused_step, where),
-        },
-        step_repeats,
-    )
+    contenders = {
+        "guidance_step_overhead": synced(backward, where),
+        "guidance_step_fused": synced(fused_step, where),
+    }
+    if fast.host is not None and fast.host.native:  # the same step with its loops in NumPy
+        numpy_loops = fuse(decoder, guidance, torch.float32, where, native=False)
+        assert numpy_loops is not None
+        contenders["guidance_step_fused_numpy_loops"] = lambda: numpy_loops.gradient(
+            clean, weights
+        )[1]
+    steps = timed_together(contenders, step_repeats)
     whole = steps["guidance_step_overhead"]
     results.update(steps)
     results["step_backward"] = {
@@ -309,7 +314,9 @@ def run(
         for name, target in TARGETS_MS.items()
     }
     ratios = {
-        name: results[a]["median_ms"] / results[b]["median_ms"] for name, (a, b) in RATIOS.items()
+        name: results[a]["median_ms"] / results[b]["median_ms"]
+        for name, (a, b) in RATIOS.items()
+        if a in results and b in results  # no NumPy-loop figure where the C loops are not built
     }
     ratio_targets = {
         name: {

@@ -184,3 +184,10 @@ def test_a_nan_or_infinite_action_gives_the_same_values_on_every_path(loops):
     assert torch.isnan(a.value.total).any() and not torch.isnan(a.value.total).all()
     torch.testing.assert_close(a.value.total, b.value.total, equal_nan=True)
     torch.testing.assert_close(ga, gb, equal_nan=True)
+
+
+def test_asking_for_the_c_loops_where_they_are_not_built_says_so(monkeypatch):
+    monkeypatch.setattr(fused_native, "_LIBRARY", None)
+    robot = Panda(dtype=F64)
+    with pytest.raises(RuntimeError, match="C loops are not built"):
+        fuse(decoder(robot), term_kinds(robot, 0)["collision"], F64, "cpu", native=True)
