@@ -10,6 +10,11 @@
 #include <math.h>
 #include <stddef.h>
 
+/* The largest tree and union the fixed-size scratch arrays hold; a call beyond them does nothing
+ * and returns -1 (the caller checks first, see fused_native.py). */
+#define MAX_FRAMES 64
+#define MAX_FIELDS 16
+
 static inline double read(const void *array, long i, int is_double) {
     return is_double ? ((const double *)array)[i] : (double)((const float *)array)[i];
 }
@@ -20,20 +25,20 @@ static inline double read(const void *array, long i, int is_double) {
  * which every anchor comes before its frames; local_points (P, 4): each point in its frame's
  * homogeneous coordinates. Every local transform's bottom row is (0, 0, 0, 1) (checked by the
  * caller), so a world transform is kept as its 3 x 4 top. */
-void fk_evaluate(long n, long joints, long frames, long points, const double *q,
+int fk_evaluate(long n, long joints, long frames, long points, const double *q,
                  const long *frame_slot, const long *anchor, const long *sequence,
                  const double *terms, const long *point_frame, const double *local_points,
                  double *rot, double *pos, double *out_points) {
-    double world[64][12];
-    unsigned char moves[64];
-    if (frames > 64 || joints > 64) return;
+    double world[MAX_FRAMES][12];
+    unsigned char moves[MAX_FRAMES];
+    if (frames > MAX_FRAMES || joints > MAX_FRAMES) return -1;
     for (long f = 0; f < frames; f++) {
         moves[f] = 0;
         for (int e = 16; e < 64; e++) moves[f] |= terms[f * 64 + e] != 0.0;
     }
     for (long i = 0; i < n; i++) {
         const double *qi = q + i * joints;
-        double sines[64], versines[64]; /* sin q and 1 - cos q, once per joint */
+        double sines[MAX_FRAMES], versines[MAX_FRAMES]; /* sin q and 1 - cos q, once per joint */
         for (long j = 0; j < joints; j++) {
             sines[j] = sin(qi[j]);
             versines[j] = 1.0 - cos(qi[j]);
@@ -79,6 +84,7 @@ void fk_evaluate(long n, long joints, long frames, long points, const double *q,
                                       w[a * 4 + 2] * x[2] + w[a * 4 + 3] * x[3];
         }
     }
+    return 0;
 }
 
 static inline void cross(const double *a, const double *b, double *out) {
@@ -92,13 +98,13 @@ static inline void cross(const double *a, const double *b, double *out) {
  * joint above it the force g and the moment p x g; a joint's effort is the moment about its
  * axis (revolute) or the force along it (prismatic). points_below (P, J) and frame_below (F, J):
  * 1 where the point or frame lies below the frame joint j drives. */
-void fk_vjp(long count, long n, long joints, long frames, long points, long frame,
+int fk_vjp(long count, long n, long joints, long frames, long points, long frame,
             const double *rot, const double *pos, const double *pts, const double *grad_rot,
             const double *grad_pos, const double *grad_points, const long *moving,
             const double *axis, const double *revolute, const unsigned char *points_below,
             const unsigned char *frame_below, double *out) {
-    double force[64][3], moment[64][3];
-    if (joints > 64) return;
+    double force[MAX_FRAMES][3], moment[MAX_FRAMES][3];
+    if (joints > MAX_FRAMES) return -1;
     for (long t = 0; t < count; t++) {
         for (long i = 0; i < n; i++) {
             for (long j = 0; j < joints; j++)
@@ -171,6 +177,7 @@ void fk_vjp(long count, long n, long joints, long frames, long points, long fram
             }
         }
     }
+    return 0;
 }
 
 /* A voxel distance field as _HostVoxels reads it: grid centres from `first` to `last`, spacing
@@ -251,15 +258,15 @@ static double voxel_distance(const Voxels *v, const Located *at, double *slope) 
  * field distance minus the sphere's radius), times its weight; summed per batch entry (each
  * holds `per_batch` points) into energy (B,). With slope != NULL, dE/dpoint (3, P) too. A
  * point whose lower bound exceeds reach[s] (barrier + radius + margin) adds nothing. */
-void collision(long total, long spheres, long per_batch, const double *pts, long voxel_count,
+int collision(long total, long spheres, long per_batch, const double *pts, long voxel_count,
                const Voxels *voxels, long sphere_count, const double *sphere_fields,
                long plane_count, const double *planes, const double *radii,
                const double *barrier, const double *weights, const double *reach, double floor_,
                double no_obstacle, double *energy, double *slope) {
-    double values[16], slopes[16][3];
-    Located at[16];
-    double inverse_size[16];
-    if (voxel_count + sphere_count + plane_count > 16) return;
+    double values[MAX_FIELDS], slopes[MAX_FIELDS][3];
+    Located at[MAX_FIELDS];
+    double inverse_size[MAX_FIELDS];
+    if (voxel_count + sphere_count + plane_count > MAX_FIELDS) return -1;
     for (long k = 0; k < voxel_count; k++) inverse_size[k] = 1.0 / voxels[k].voxel_size;
     for (long p = 0, s = 0; p < total; p++, s = s + 1 == spheres ? 0 : s + 1) {
         double x[3] = {pts[p], pts[total + p], pts[2 * total + p]};
@@ -312,4 +319,5 @@ void collision(long total, long spheres, long per_batch, const double *pts, long
         }
         for (int a = 0; a < 3; a++) slope[a * total + p] = d_clear * sum[a] / ties;
     }
+    return 0;
 }

@@ -23,6 +23,9 @@ import numpy as np
 
 Array = np.ndarray
 _long, _double, _pointer = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
+# fused_kernel.c's scratch sizes: frames (and joints) of a tree, fields of one collision term
+MAX_FRAMES = 64
+MAX_FIELDS = 16
 
 
 class Voxels(ctypes.Structure):
@@ -63,8 +66,13 @@ def _load() -> Any:
         [_long] * 3 + [_pointer, _long, _pointer, _long, _pointer, _long] + [_pointer] * 5
     ) + [_double, _double, _pointer, _pointer]
     for function in (library.fk_evaluate, library.fk_vjp, library.collision):
-        function.restype = None
+        function.restype = ctypes.c_int
     return library
+
+
+def _check(status: int) -> None:
+    if status != 0:  # the callers keep to MAX_FRAMES and MAX_FIELDS, so this is a bug
+        raise RuntimeError(f"energies/fused_kernel.c refused its input (status {status})")
 
 
 _LIBRARY = _load()
@@ -126,7 +134,7 @@ class NativeKinematics:
         frames = terms.shape[0]
         matrix = host.point_matrix.reshape(frames, 4, -1)
         one_frame = ((np.abs(matrix).sum(1) != 0).sum(0) <= 1).all()
-        small = frames <= 64 and host.axis.shape[0] <= 64
+        small = frames <= MAX_FRAMES and host.axis.shape[0] <= MAX_FRAMES
         return bool(np.array_equal(bottom, unit) and one_frame and small)
 
     def evaluate(self, q: Array) -> tuple[Array, Array, Array]:
@@ -137,10 +145,11 @@ class NativeKinematics:
         rot = np.empty((n, self.frames, 3, 3))
         pos = np.empty((n, self.frames, 3))
         out = np.empty((n, 3, points))
-        _LIBRARY.fk_evaluate(
+        status = _LIBRARY.fk_evaluate(
             n, joints, self.frames, points, _address(q), *self.evaluate_tables,
             _address(rot), _address(pos), _address(out),
         )  # fmt: skip
+        _check(status)
         return rot.astype(dtype, copy=False), pos.astype(dtype, copy=False), out.astype(dtype)
 
     def vjp(
@@ -161,11 +170,12 @@ class NativeKinematics:
         rot, pos, points = _double_array(rot), _double_array(pos), _double_array(points)
         grads = [None if g is None else _double_array(g) for g in (grad_rot, grad_pos, grad_points)]
         out = np.empty((count, n, joints))
-        _LIBRARY.fk_vjp(
+        status = _LIBRARY.fk_vjp(
             count, n, joints, self.frames, points.shape[2], frame,
             _address(rot), _address(pos), _address(points), *map(_address, grads),
             *self.vjp_tables, _address(out),
         )  # fmt: skip
+        _check(status)
         return out.astype(dtype, copy=False)
 
 
@@ -224,11 +234,12 @@ def collision(
     total = points.shape[1]
     energy = np.zeros(batch)
     slope = np.empty((3, total)) if grad else None
-    _LIBRARY.collision(
+    status = _LIBRARY.collision(
         total, spheres, per_batch, _address(points),
         len(grids), ctypes.addressof(grids) if len(grids) else None,
         sphere_fields.shape[0], _address(sphere_fields), planes.shape[0], _address(planes),
         *constants.addresses, constants.floor, constants.no_obstacle,
         _address(energy), _address(slope),
     )  # fmt: skip
+    _check(status)
     return energy.astype(dtype, copy=False), None if slope is None else slope.astype(dtype)

@@ -309,7 +309,9 @@ class _HostCollision:
         self.weights = None if weights is None else weights.detach().cpu().numpy().astype(dtype)
         self.radii = radii
         self.reach = self.barrier + radii + margin  # beyond it a sphere is inactive
-        self.native = _NativeCollision(self) if native else None
+        # a union of more fields than the C loops hold (many user repellers) keeps NumPy's
+        fits = len(parts) <= fused_native.MAX_FIELDS
+        self.native = _NativeCollision(self) if native and fits else None
 
     def __call__(self, decoded: HostDecoded, grad: bool) -> tuple[Array, HostGradient]:
         n, _, spheres = decoded.points.shape

@@ -191,3 +191,27 @@ def test_asking_for_the_c_loops_where_they_are_not_built_says_so(monkeypatch):
     robot = Panda(dtype=F64)
     with pytest.raises(RuntimeError, match="C loops are not built"):
         fuse(decoder(robot), term_kinds(robot, 0)["collision"], F64, "cpu", native=True)
+
+
+@pytest.mark.parametrize("repellers", [fused_native.MAX_FIELDS - 1, fused_native.MAX_FIELDS + 4])
+def test_a_union_of_many_repellers_gives_the_torch_path_s_numbers(loops, repellers):
+    """The C loops hold up to MAX_FIELDS fields in one collision term; a larger union (a user's
+    many repellers) runs that term's NumPy loops, with the same numbers either way."""
+    from pathlib import Path
+
+    from test_fused import voxel_field
+
+    from energies import SphereRepeller, UnionField
+
+    source = (Path(fused_native.__file__).parent / "fused_kernel.c").read_text()
+    assert f"#define MAX_FIELDS {fused_native.MAX_FIELDS}\n" in source
+    robot = Panda(dtype=F64)
+    g = torch.Generator().manual_seed(repellers)
+    centres = torch.rand(repellers, 3, generator=g, dtype=F64) * 0.6 + torch.tensor([0.2, -0.3, 0])
+    parts = (voxel_field(0), *(SphereRepeller(tuple(c.tolist()), 0.05) for c in centres))
+    guidance = Guidance([Term("collision", 0.03, CollisionEnergy(UnionField(parts), 0.15))])
+    host, reference = both_paths(decoder(robot), guidance, F64)
+    assert host.host is not None
+    in_c = host.host.handlers[0].native is not None
+    assert in_c == (loops == "c_loops" and repellers + 1 <= fused_native.MAX_FIELDS)
+    compare(host, reference, random_actions(5), 1e-12)
