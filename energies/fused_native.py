@@ -26,6 +26,7 @@ _long, _double, _pointer = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 # fused_kernel.c's scratch sizes: frames (and joints) of a tree, fields of one collision term
 MAX_FRAMES = 64
 MAX_FIELDS = 16
+_LONG = np.dtype(f"i{ctypes.sizeof(_long)}")  # the C side's `long` (8 bytes on Linux and macOS)
 
 
 class Voxels(ctypes.Structure):
@@ -99,20 +100,20 @@ class NativeKinematics:
         self.host = host
         self.axis = host.axis  # HostStep reads the joint count from it
         frames = host.terms.shape[0]
-        anchor = np.full(frames, -1, dtype=np.int64)
+        anchor = np.full(frames, -1, dtype=_LONG)
         sequence = [f for _, group in host.groups for f in group]
         for parent, group in host.groups:
             anchor[list(group)] = parent
         self.frames = frames
         self.anchor = anchor
-        self.sequence = np.asarray(sequence, dtype=np.int64)
-        self.frame_slot = host.frame_slot.astype(np.int64)
+        self.sequence = np.asarray(sequence, dtype=_LONG)
+        self.frame_slot = host.frame_slot.astype(_LONG)
         self.terms = _double_array(host.terms)
         matrix = host.point_matrix.reshape(frames, 4, -1)  # (F, 4, P)
-        self.point_frame = np.abs(matrix).sum(1).argmax(0).astype(np.int64)
+        self.point_frame = np.abs(matrix).sum(1).argmax(0).astype(_LONG)
         points = matrix.shape[2]
         self.local_points = _double_array(matrix[self.point_frame, :, np.arange(points)])
-        self.moving = host.moving.astype(np.int64)
+        self.moving = host.moving.astype(_LONG)
         self.joint_axis = _double_array(host.axis)
         self.revolute = _double_array(host.revolute_j)
         self.points_below = np.ascontiguousarray(host.points_below != 0, dtype=np.uint8)
@@ -126,7 +127,7 @@ class NativeKinematics:
     @staticmethod
     def supports(host: Any) -> bool:
         """The C loops' assumptions: each point on one frame, every local transform's bottom row
-        (0, 0, 0, 1), at most 64 frames and joints."""
+        (0, 0, 0, 1), at most MAX_FRAMES frames and joints."""
         terms = host.terms.reshape(host.terms.shape[0], 4, 4, 4)  # (F, term, row, column)
         bottom = terms[:, :, 3, :]
         unit = np.zeros_like(bottom)
