@@ -6,7 +6,12 @@ what the safety check sees. Points within the table's top layer are left to the 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
+
+from studio.scene import Scene
+from studio.world import World
 
 # The 8 corners of a unit cube and its 12 outward triangles.
 CORNERS = np.array(
@@ -33,3 +38,15 @@ def voxel_mesh(points: np.ndarray, voxel: float = 0.02) -> tuple[np.ndarray, np.
 def cloud_obstacles(points: np.ndarray, table_top: float, voxel: float = 0.02) -> np.ndarray:
     """The points that stand above the table top (the table is in the world already)."""
     return points[points[:, 2] > table_top + voxel]
+
+
+def cloud_world(scene: Scene, points: np.ndarray) -> World:
+    """The scene's table and robot only, and the cloud rebuilt as voxel boxes so that contacts
+    with what the cloud shows are still detected."""
+    bare = replace(scene, objects=(), placements=(), target_from=(), drawer_from=(), dynamic=None)
+    world = World(bare)
+    top = scene.table_centre[2] + scene.table_size[2] / 2.0
+    solid = cloud_obstacles(points, top)
+    if len(solid):
+        world.add_static_mesh("cloud", *voxel_mesh(solid))
+    return world

@@ -9,9 +9,11 @@ it lets the cloud and the arm be seen through it.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 # the square face perpendicular to each axis: its corners as offsets along the other two axes
 _CORNERS = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64) / 2
@@ -52,3 +54,20 @@ def barrier_shell(
     first = 4 * np.arange(len(centre))[:, None]
     faces = np.concatenate([first + [0, 1, 2], first + [0, 2, 3]], axis=1).reshape(-1, 3)
     return ShellMesh(vertices.astype(np.float32), faces.astype(np.int32), centre.astype(np.float32))
+
+
+def field_shell(
+    field: Callable[[torch.Tensor], torch.Tensor],
+    lower: Sequence[float],
+    upper: Sequence[float],
+    spacing: float,
+    barrier: float,
+) -> ShellMesh:
+    """The barrier shell of `field` (CPU points (P, 3) in, CPU distances (P,) out) sampled on the
+    grid of `spacing` over the box [lower, upper)."""
+    lo, hi = np.array(lower), np.array(upper)
+    axes = [np.arange(lo[i], hi[i], spacing) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).astype(np.float32)
+    with torch.no_grad():
+        distance = field(torch.from_numpy(grid.reshape(-1, 3))).numpy()
+    return barrier_shell(distance.reshape(grid.shape[:3]), lo, spacing, barrier)
