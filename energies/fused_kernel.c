@@ -93,6 +93,19 @@ static inline void cross(const double *a, const double *b, double *out) {
     out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
+/* Adds the force f and moment m to every joint j with below[j] (the joints above a point or
+ * frame). */
+static inline void add_below(const unsigned char *below, long joints, const double *f,
+                             const double *m, double force[][3], double moment[][3]) {
+    for (long j = 0; j < joints; j++) {
+        if (!below[j]) continue;
+        for (int a = 0; a < 3; a++) {
+            force[j][a] += f[a];
+            moment[j][a] += m[a];
+        }
+    }
+}
+
 /* (T, N, J) joint gradients of T stacked gradients on frame `frame`'s rotation (T, N, 3, 3) and
  * origin (T, N, 3) and on the points (T, N, 3, P); a NULL gradient is zero. A point passes each
  * joint above it the force g and the moment p x g; a joint's effort is the moment about its
@@ -119,14 +132,7 @@ int fk_vjp(long count, long n, long joints, long frames, long points, long frame
                     double pk[3] = {p[k], p[points + k], p[2 * points + k]};
                     double m[3];
                     cross(pk, gk, m);
-                    const unsigned char *below = points_below + k * joints;
-                    for (long j = 0; j < joints; j++) {
-                        if (!below[j]) continue;
-                        for (int a = 0; a < 3; a++) {
-                            force[j][a] += gk[a];
-                            moment[j][a] += m[a];
-                        }
-                    }
+                    add_below(points_below + k * joints, joints, gk, m, force, moment);
                 }
             }
             if (grad_rot != NULL || grad_pos != NULL) {
@@ -151,14 +157,7 @@ int fk_vjp(long count, long n, long joints, long frames, long points, long frame
                         gp[a] = g[a];
                     }
                 }
-                const unsigned char *below = frame_below + frame * joints;
-                for (long j = 0; j < joints; j++) {
-                    if (!below[j]) continue;
-                    for (int a = 0; a < 3; a++) {
-                        force[j][a] += gp[a];
-                        moment[j][a] += direct[a];
-                    }
-                }
+                add_below(frame_below + frame * joints, joints, gp, direct, force, moment);
             }
             double *o_t = out + (t * n + i) * joints;
             for (long j = 0; j < joints; j++) {

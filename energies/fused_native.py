@@ -97,7 +97,6 @@ class NativeKinematics:
 
     def __init__(self, host: Any) -> None:
         """host: a fused_numpy.HostKinematics (its tables are read once here)."""
-        self.host = host
         self.axis = host.axis  # HostStep reads the joint count from it
         frames = host.terms.shape[0]
         anchor = np.full(frames, -1, dtype=_LONG)
@@ -109,10 +108,9 @@ class NativeKinematics:
         self.sequence = np.asarray(sequence, dtype=_LONG)
         self.frame_slot = host.frame_slot.astype(_LONG)
         self.terms = _double_array(host.terms)
-        matrix = host.point_matrix.reshape(frames, 4, -1)  # (F, 4, P)
-        self.point_frame = np.abs(matrix).sum(1).argmax(0).astype(_LONG)
-        points = matrix.shape[2]
-        self.local_points = _double_array(matrix[self.point_frame, :, np.arange(points)])
+        self.point_frame = host.point_frame.astype(_LONG)
+        local = host.point_local
+        self.local_points = _double_array(np.concatenate([local, np.ones_like(local[:, :1])], 1))
         self.moving = host.moving.astype(_LONG)
         self.joint_axis = _double_array(host.axis)
         self.revolute = _double_array(host.revolute_j)
@@ -126,17 +124,14 @@ class NativeKinematics:
 
     @staticmethod
     def supports(host: Any) -> bool:
-        """The C loops' assumptions: each point on one frame, every local transform's bottom row
-        (0, 0, 0, 1), at most MAX_FRAMES frames and joints."""
+        """The C loops' assumptions: every local transform's bottom row (0, 0, 0, 1), at most
+        MAX_FRAMES frames and joints (each point lies on one frame, as TreeKinematics holds it)."""
         terms = host.terms.reshape(host.terms.shape[0], 4, 4, 4)  # (F, term, row, column)
         bottom = terms[:, :, 3, :]
         unit = np.zeros_like(bottom)
         unit[:, 0, 3] = 1.0
-        frames = terms.shape[0]
-        matrix = host.point_matrix.reshape(frames, 4, -1)
-        one_frame = ((np.abs(matrix).sum(1) != 0).sum(0) <= 1).all()
-        small = frames <= MAX_FRAMES and host.axis.shape[0] <= MAX_FRAMES
-        return bool(np.array_equal(bottom, unit) and one_frame and small)
+        small = terms.shape[0] <= MAX_FRAMES and host.axis.shape[0] <= MAX_FRAMES
+        return bool(np.array_equal(bottom, unit) and small)
 
     def evaluate(self, q: Array) -> tuple[Array, Array, Array]:
         dtype = q.dtype

@@ -94,8 +94,10 @@ class HostKinematics:
         self.revolute_j = host(plan.revolute)[moving]  # (J,)
         # (F, J): 1 where frame f lies below (or is) the frame joint j drives
         self.frame_below = np.ascontiguousarray(self.below.T)
+        self.point_frame = host(kinematics.point_frame)  # (P,)
+        self.point_local = host(kinematics.point_local)  # (P, 3), in the point's frame
         # (P, J): the same for each point's frame
-        self.points_below = np.ascontiguousarray(self.frame_below[host(kinematics.point_frame)])
+        self.points_below = np.ascontiguousarray(self.frame_below[self.point_frame])
 
     def evaluate(self, q: Array) -> tuple[Array, Array, Array]:
         """q (N, J) -> rotations (N, F, 3, 3), origins (N, F, 3), points (N, 3, P)."""
