@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 import platform
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -479,8 +478,5 @@ def print_report(report: dict[str, Any]) -> None:
 
 
 def main(json_path: str | None, repeats: int, overwrite: bool, device: str = "cpu") -> int:
-    if device == "cuda" and not torch.cuda.is_available():
-        message = "--device cuda: no CUDA device here (torch.cuda.is_available() is False)"
-        print(message, file=sys.stderr)
-        return 2
+    """`omniguide bench guidance` (studio.cli refuses --device cuda without CUDA before this)."""
     return run_and_report(lambda: run(repeats, device=device), print_report, json_path, overwrite)
