@@ -69,6 +69,7 @@ def _train(args: argparse.Namespace) -> int:
         args.architecture,
         args.styles,
         args.grasp_faces,
+        args.modes,
     )
 
 
@@ -194,6 +195,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="all",
         help="with --styles: grasp any of the cube's four equivalent faces, or only the one "
         "nearest the hand's yaw (what an MLP does not blend)",
+    )
+    train.add_argument(
+        "--modes",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="with --styles: condition the network on each episode's mode (the object and the "
+        "grasp face; studio.policies.modes) and fit p(mode | observation) beside it",
     )
     train.set_defaults(run=_train)
 

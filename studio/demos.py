@@ -12,6 +12,7 @@ import torch
 
 from studio.expert import (
     GRASP_FACES,
+    YAW_FACES,
     Demonstration,
     InverseKinematics,
     demonstrate,
@@ -33,6 +34,9 @@ class ChunkDataset:
     chunks: np.ndarray  # (N, H, 8) absolute joint targets and finger openings
     episodes: int
     failed: int
+    # (N, 2) each chunk's episode mode: the choice's slot (candidate index, or drawer top 0 /
+    # bottom 1) and the grasp face's index in YAW_FACES; None for data made before modes
+    modes: np.ndarray | None = None
 
 
 START_JITTER = 0.15  # rad: demonstrations start near, not at, the scene's start pose
@@ -105,7 +109,7 @@ def generate(
         for name, count in mix.items()
         for k in range(count)
     ]
-    observations, chunks, failed = [], [], 0
+    observations, chunks, modes, failed = [], [], [], 0
     # fork: workers inherit the imported modules; each builds its own PyBullet clients.
     with multiprocessing.get_context("fork").Pool(workers) if workers > 1 else _Serial() as pool:
         for done, demo in enumerate(pool.imap(_one, jobs, chunksize=4), start=1):
@@ -113,12 +117,17 @@ def generate(
                 obs, windows = chunks_of(demo)
                 observations.append(obs)
                 chunks.append(windows)
+                modes.append(np.tile([demo.slot, YAW_FACES.index(demo.face)], (len(obs), 1)))
             else:
                 failed += 1
             if progress is not None:
                 progress(done, len(jobs))
     return ChunkDataset(
-        np.concatenate(observations), np.concatenate(chunks), len(jobs) - failed, failed
+        np.concatenate(observations),
+        np.concatenate(chunks),
+        len(jobs) - failed,
+        failed,
+        np.concatenate(modes),
     )
 
 

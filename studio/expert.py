@@ -452,6 +452,8 @@ class Demonstration:
     observations: np.ndarray  # (T, O) before each action
     actions: np.ndarray  # (T, 8)
     success: bool
+    face: int = 0  # the grasp face drawn (ApproachStyle.yaw_face; 0 for unstyled and drawers)
+    slot: int = 0  # the choice's index: among the scene's candidates, or top 0 / bottom 1
 
 
 def demonstrate(
@@ -508,6 +510,11 @@ def demonstrate(
         succeeded = bool(np.linalg.norm(ee - world.object_position(choice)) <= task.tolerance)
     else:
         succeeded = world.lifted(choice) >= task.lift
+    face = style.yaw_face if style is not None and task.kind != "drawer" else 0
+    if task.kind == "drawer":
+        slot = ("top", "bottom").index(choice)
+    else:
+        slot = [o.name for o in world.scene.candidates()].index(choice)
     return Demonstration(
-        world.scene.name, -1, choice, np.array(observations), actions, bool(succeeded)
+        world.scene.name, -1, choice, np.array(observations), actions, bool(succeeded), face, slot
     )

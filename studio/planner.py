@@ -32,6 +32,7 @@ from energies.field_cache import FieldCache
 from energies.terms.demo_path import advance_progress
 from energies.zones import FreezeZone, box_distance, neutral_mask
 from studio.eval.perceive import Perception, perceive
+from studio.mode_choice import LOOKAHEAD, LookaheadSettings, ModeChooser
 from studio.perception.cameras import DEFAULT_RENDERER, Renderer
 from studio.perception.cloud import Region
 from studio.policies.network import BasePolicy
@@ -91,6 +92,7 @@ class GuidedPlanner:
         config: GuidanceConfig,
         path: WristPath | None = None,
         renderer: Renderer = DEFAULT_RENDERER,
+        lookahead: LookaheadSettings | None = LOOKAHEAD,
     ) -> None:
         self.policy, self.config, self.wrist = policy, config, path
         self.renderer: Renderer = renderer  # of the scene's cameras (studio.perception.cameras)
@@ -102,6 +104,10 @@ class GuidedPlanner:
         self.robot = None
         self.freeze = None if config.freeze is None else FreezeZone(**vars(config.freeze))
         self.base = BasePlanner(policy, replace(config.sampler, init_selection=False))
+        # A mode-conditioned policy's mode: chosen by the look-ahead's guidance energy (None: drawn
+        # as unguided); the frozen re-plans keep it.
+        self.lookahead = lookahead
+        self.modes = self.base.modes = ModeChooser(lookahead or LOOKAHEAD)
         self.records: list[dict[str, Any]] | None = None  # per re-plan details when tracing
         # The field is rebuilt only when the obstacle cloud's occupancy changed (static scenes).
         self.fields = FieldCache()
@@ -179,6 +185,14 @@ class GuidedPlanner:
         guidance = build_guidance(
             replace(self.config, terms=self._terms(world, seen)), field, table_top(world)
         )
+        if self.policy.conditioned:
+            if self.lookahead is None:
+                mode = self.modes.drawn(world, generator)
+            else:
+                mode = self.modes.chosen(
+                    self.policy, world, context, decoder.robot, guidance, generator
+                )
+            context = self.policy.with_mode(context, mode)
         tracing = self.records is not None
         result = sample(
             self.policy,
@@ -194,6 +208,12 @@ class GuidedPlanner:
         timings = {**seen.timings, "field": field_ms, **result.timings}
         if self.records is not None:
             self.records.append(_replan_record(world, seen, field, decoder, result, False))
+            if self.policy.conditioned:
+                self.records[-1]["mode"] = list(self.modes.mode or ())
+                if self.modes.history:
+                    scores = self.modes.history[-1][1]
+                    named = {f"{s},{f}": e for (s, f), e in scores.items()}
+                    self.records[-1]["mode_energies"] = named
         return Plan(to_numpy(self.policy.to_robot(result.actions[0], context)), timings)
 
     def executed(self, world: World, actions: np.ndarray) -> None:

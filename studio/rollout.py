@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from energies import JointPositionDecoder, Panda, SamplerSettings, sample
+from studio.mode_choice import ModeChooser
 from studio.policies.network import BasePolicy
 from studio.policies.observation import observe
 from studio.scene import Scene
@@ -97,13 +98,18 @@ class Planner(Protocol):
 
 
 class BasePlanner:
-    """The base policy unguided: one chunk from the flow sampler."""
+    """The base policy unguided: one chunk from the flow sampler. A mode-conditioned policy
+    (studio.policies.modes) commits to a mode drawn at the first re-plan (studio.mode_choice)."""
 
     def __init__(self, policy: BasePolicy, settings: SamplerSettings | None = None) -> None:
         self.policy = policy
         self.settings = settings or SamplerSettings(steps=policy.spec.default_steps)
+        self.modes = ModeChooser()
 
     def plan(self, world, context, decoder, generator) -> Plan:
+        if self.policy.conditioned:
+            mode = self.modes.drawn(world, generator)
+            context = self.policy.with_mode(context, mode)
         with torch.no_grad():
             result = sample(
                 self.policy, decoder, None, context, 1, self.settings, generator,

@@ -24,11 +24,16 @@ def main(
     architecture: Architecture = "mlp",
     styles: bool = False,
     grasp_faces: str = "all",
+    modes: bool = False,
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
     target = Path(out) if out else default
-    settings = TrainSettings(iterations=iterations, seed=seed, architecture=architecture)
+    if modes and not styles:
+        raise ValueError("--modes needs --styles (the unstyled demonstrations have one mode each)")
+    settings = TrainSettings(
+        iterations=iterations, seed=seed, architecture=architecture, modes=modes
+    )
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
     mix = {name: max(1, round(count * scale)) for name, count in DEFAULT_MIX.items()}
@@ -60,6 +65,7 @@ def main(
         "architecture": architecture,
         "styles": styles,
         "grasp_faces": grasp_faces if styles else None,
+        "modes": modes,
         "seed": seed,
         "mix": mix,
         "episodes": data.episodes,

@@ -24,6 +24,7 @@ from energies.field_cache import FieldCache
 from studio.eval.demodiffusion import DemoDiffusion
 from studio.eval.perceive import perceive
 from studio.eval.posthoc import PosthocSettings, posthoc_optimise
+from studio.mode_choice import LOOKAHEAD
 from studio.perception.cloud import Region
 from studio.planner import SEMANTIC, GuidedPlanner
 from studio.policies.network import BasePolicy
@@ -126,4 +127,6 @@ def make_planner(
         return DemoDiffusion(policy, path, config.sampler.steps)
     if condition not in GUIDED:
         raise ValueError(f"unknown condition {condition!r}; conditions are {CONDITIONS}")
-    return GuidedPlanner(policy, condition_config(config, condition), path)
+    # a mode-conditioned policy imagines its look-ahead executing what eval executes
+    lookahead = replace(LOOKAHEAD, execute=min(max(execute, 2), policy.spec.horizon))
+    return GuidedPlanner(policy, condition_config(config, condition), path, lookahead=lookahead)

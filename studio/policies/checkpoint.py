@@ -2,7 +2,8 @@
 
 The payload names its network's architecture ("mlp" or "transformer", see
 studio.policies.network.ARCHITECTURES) beside the shape, so load_policy rebuilds the right one; a
-checkpoint written before the field existed is an MLP.
+checkpoint written before the field existed is an MLP. A mode-conditioned policy's checkpoint says
+so (`modes`; studio.policies.modes).
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ def save_policy(
         "steps": policy.spec.default_steps,
         "meta": meta,
     }
+    if policy.conditioned:  # a mode-conditioned policy (studio.policies.modes)
+        payload["modes"] = True
     buffer = io.BytesIO()
     torch.save(payload, buffer)  # in memory first: a failure here leaves the target as it was
     write_atomically(path, buffer.getvalue(), overwrite)
@@ -82,6 +85,7 @@ def load_policy(path: str | os.PathLike[str] | None = None) -> BasePolicy:
         payload["action_mean"],
         payload["action_std"],
         steps=int(payload["steps"]),
+        modes=bool(payload.get("modes", False)),
     )
 
 

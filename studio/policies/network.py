@@ -22,6 +22,7 @@ from torch import Tensor, nn
 
 from energies.decoders import Unnormalizer
 from energies.policy import PolicySpec
+from studio.policies.modes import MODE_SIZE, Mode, mode_vector
 
 
 @dataclass(frozen=True)
@@ -212,6 +213,10 @@ class BasePolicy:
     with p the observed (q, finger); so the sampled values are absolute targets once mapped back,
     and the network spends its precision on the motion, not on copying the current pose.
     `unnormalizer(context)` gives the decoder's map to radians and metres, `to_robot` applies it.
+
+    With `modes` the network is mode-conditioned (studio.policies.modes): its input is the
+    normalised observation followed by a mode one-hot; prepare(observation, mode) appends it (no
+    mode: zeros, the unconditioned mixture).
     """
 
     def __init__(
@@ -222,23 +227,30 @@ class BasePolicy:
         action_mean: Tensor | None = None,
         action_std: Tensor | None = None,
         steps: int = 10,
+        modes: bool = False,
     ) -> None:
         shape = network.shape
         self.network = network.eval()
         self.spec = PolicySpec(shape.horizon, shape.action_dim, "joint_position", steps)
+        self.conditioned = modes  # whether the network takes a mode (studio.policies.modes)
+        raw_dim = shape.observation_dim - (MODE_SIZE if modes else 0)
 
         def given(value: Tensor | None, fill: float, size: int) -> Tensor:
             return torch.full((size,), fill) if value is None else value.float()
 
-        self.observation_mean = given(observation_mean, 0.0, shape.observation_dim)
-        self.observation_std = given(observation_std, 1.0, shape.observation_dim)
+        self.observation_mean = given(observation_mean, 0.0, raw_dim)
+        self.observation_std = given(observation_std, 1.0, raw_dim)
         self.action_mean = given(action_mean, 0.0, shape.action_dim)  # of A − p
         self.action_std = given(action_std, 1.0, shape.action_dim)
 
     def proprioception(self, context: Tensor) -> Tensor:
         """The observed (q, finger) (8,) behind a context from prepare."""
-        raw = context[0] * self.observation_std + self.observation_mean
-        return raw[PROPRIOCEPTION]
+        return self.raw_observation(context)[0, PROPRIOCEPTION]
+
+    def raw_observation(self, context: Tensor) -> Tensor:
+        """The raw observations (N, O) behind contexts (N, ·) from prepare (any mode dropped)."""
+        normalised = context[:, : self.observation_mean.shape[0]]
+        return normalised * self.observation_std + self.observation_mean
 
     def unnormalizer(self, context: Tensor) -> Unnormalizer:
         offset = self.proprioception(context) + self.action_mean
@@ -257,15 +269,32 @@ class BasePolicy:
         self.action_std = self.action_std.to(device)
         return self
 
-    def prepare(self, observation: Tensor | np.ndarray) -> Tensor:
+    def prepare(self, observation: Tensor | np.ndarray, mode: Mode | None = None) -> Tensor:
+        """The context (1, O) of one raw observation, with `mode`'s one-hot appended for a
+        mode-conditioned policy (None: the unconditioned zeros)."""
         device = self.observation_mean.device
         observation = torch.as_tensor(observation, dtype=torch.float32, device=device).reshape(
             1, -1
         )
-        expected = self.network.shape.observation_dim
+        expected = self.observation_mean.shape[0]
         if observation.shape[1] != expected:
             raise ValueError(f"observation must have {expected} values, got {observation.shape[1]}")
-        return (observation - self.observation_mean) / self.observation_std
+        context = (observation - self.observation_mean) / self.observation_std
+        if not self.conditioned:
+            if mode is not None:
+                raise ValueError("this policy takes no mode (it was trained without modes)")
+            return context
+        return torch.cat([context, mode_vector(mode, device)], -1)
+
+    def with_mode(self, context: Tensor, mode: Mode | None) -> Tensor:
+        """`context` (from prepare) conditioned on `mode` instead of the one it has."""
+        if not self.conditioned:
+            raise ValueError("this policy takes no mode (it was trained without modes)")
+        raw = context[:, : self.observation_mean.shape[0]]
+        return torch.cat([raw, mode_vector(mode, context.device).expand(len(raw), -1)], -1)
 
     def velocity(self, actions: Tensor, tau: Tensor, context: Tensor) -> Tensor:
-        return self.network(actions, tau, context.expand(actions.shape[0], -1))
+        """One context (1, ·) for every chunk, or one per chunk (B, ·)."""
+        if context.shape[0] != actions.shape[0]:
+            context = context.expand(actions.shape[0], -1)
+        return self.network(actions, tau, context)

@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 import pybullet as pb
+from torch import Tensor
 
 from studio.world import World
 
@@ -46,3 +47,21 @@ def observe(world: World) -> np.ndarray:
     kind = np.array([0.0, 1.0]) if world.scene.task.kind == "drawer" else np.array([1.0, 0.0])
     parts = [q, [finger], ee, velocity, slots.ravel(), drawers, kind]
     return np.concatenate(parts).astype(np.float32)
+
+
+def imagined(
+    observation: Tensor, q: Tensor, finger: Tensor, ee: Tensor, velocity: Tensor
+) -> Tensor:
+    """Observations (N, 65) as they would read with the arm moved to joints q (N, 7), finger
+    opening (N,), grasp frame at ee (N, 3) heading at velocity (N, 3); the objects where they
+    are (a look-ahead before anything is grasped). Offsets from the end effector follow ee."""
+    out = observation.clone()
+    out[:, 0:7], out[:, 7], out[:, 8:11], out[:, 11:14] = q, finger, ee, velocity
+    for i in range(CANDIDATE_SLOTS):
+        base = 14 + 9 * i
+        present = out[:, base + 8 : base + 9]
+        out[:, base + 3 : base + 6] = (out[:, base : base + 3] - ee) * present
+    cabinet = out[:, 62:63]
+    for base in (50, 56):  # the top and the bottom handle
+        out[:, base + 3 : base + 6] = (out[:, base : base + 3] - ee) * cabinet
+    return out

@@ -33,7 +33,7 @@ def measure(architecture: str, batch: int, repeats: int) -> tuple[int, float, fl
     """(parameters, velocity ms, velocity + VJP ms) for one batch size."""
     torch.manual_seed(0)
     policy = BasePolicy(build_network(architecture))
-    context = policy.prepare(torch.zeros(policy.network.shape.observation_dim))
+    context = policy.prepare(torch.zeros(policy.observation_mean.shape[0]))
     generator = torch.Generator().manual_seed(0)
     actions = torch.randn(batch, policy.spec.horizon, policy.spec.action_dim, generator=generator)
     tau = torch.full((batch,), 0.4)

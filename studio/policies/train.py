@@ -6,7 +6,8 @@ in normalised units: observations by their per-dimension mean and std, chunks re
 observed (q, finger) and then by the mean and std of those offsets (see BasePolicy).
 Either architecture (TrainSettings.architecture: "mlp", the bundled one, or "transformer") trains
 on the same data with the same loss, optimiser (AdamW, lr 1e-3, weight decay 1e-4, cosine decay,
-gradient-norm clip 1) and batch.
+gradient-norm clip 1) and batch. With TrainSettings.modes the network also sees each chunk's
+episode mode (studio.policies.modes), dropped in a fifth of the samples.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 
 from studio.demos import ChunkDataset
+from studio.policies.modes import MODE_DROPOUT, MODE_SIZE, one_hot
 from studio.policies.network import (
     ARCHITECTURES,
     PROPRIOCEPTION,
@@ -39,6 +41,9 @@ class TrainSettings:
     learning_rate: float = 1e-3
     seed: int = 0
     architecture: Architecture = "mlp"
+    # condition the network on each chunk's episode mode (studio.policies.modes; the data must
+    # carry modes)
+    modes: bool = False
 
     def __post_init__(self) -> None:
         if self.architecture not in ARCHITECTURES:
@@ -80,10 +85,16 @@ def train(
     act_mean, act_std = flat.mean(0), flat.std(0).clamp(min=STD_FLOOR)
     observations = (observations - obs_mean) / obs_std
     chunks = (chunks - act_mean) / act_std
+    mode_inputs = None
+    if settings.modes:
+        if data.modes is None:
+            raise ValueError("TrainSettings.modes needs data with modes (studio.demos.generate)")
+        modes = torch.as_tensor(data.modes, dtype=torch.long)
+        mode_inputs = one_hot(modes)
     sizes = {
         "horizon": chunks.shape[1],
         "action_dim": chunks.shape[2],
-        "observation_dim": observations.shape[1],
+        "observation_dim": observations.shape[1] + (MODE_SIZE if settings.modes else 0),
     }
     network = build_network(settings.architecture, shape, **({} if shape is not None else sizes))
     optimiser = torch.optim.AdamW(
@@ -97,7 +108,11 @@ def train(
     running = 0.0
     for i in range(settings.iterations):
         pick = torch.randint(0, chunks.shape[0], (settings.batch,), generator=generator)
-        loss = flow_matching_loss(network, chunks[pick], observations[pick], generator)
+        observed = observations[pick]
+        if mode_inputs is not None:  # the mode, dropped in MODE_DROPOUT of the samples
+            kept = torch.rand(settings.batch, 1, generator=generator) >= MODE_DROPOUT
+            observed = torch.cat([observed, mode_inputs[pick] * kept], -1)
+        loss = flow_matching_loss(network, chunks[pick], observed, generator)
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(network.parameters(), 1.0)
@@ -110,7 +125,7 @@ def train(
             if progress is not None:
                 progress(i + 1, losses[-1])
     network.eval()
-    policy = BasePolicy(network, obs_mean, obs_std, act_mean, act_std)
+    policy = BasePolicy(network, obs_mean, obs_std, act_mean, act_std, modes=settings.modes)
     return policy, losses
 
 

@@ -1,0 +1,151 @@
+"""Which mode a mode-conditioned base policy commits to in an episode (studio.policies.modes).
+
+Unguided, the mode is drawn once, at the first re-plan, from the demonstrators' distribution
+(uniform over the task's modes, studio.policies.modes.task_modes) and kept: the prior's own
+hierarchical sample. Guided, every re-plan scores all the task's modes by the guidance energy of
+a look-ahead: each mode's policy is rolled
+out in imagination for a few chunks (executing `execute` actions of each, as eval does, the next
+observation read off the chunk: joints, finger, grasp frame by forward kinematics, objects where
+they are), the same noise for every mode, and each imagined chunk is scored by the re-plan's
+guidance. A mode is kept until another one's look-ahead energy falls below `switch_ratio` of its
+own, so an episode does not flip between near-equal modes; ties (say, every energy 0 before any
+obstacle is near) go to a uniform draw among the tied modes.
+
+This is initial-noise selection one level up: the paper's best-of-N picks a noise sample by its
+energy, this picks the behaviour the noise is decoded into, by the energy of where it leads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from energies import JointPositionDecoder, Panda
+from energies.decoders import Unnormalizer
+from energies.guidance import Guidance
+from energies.sampler import integrate
+from studio.policies.modes import Mode, one_hot, task_modes
+from studio.policies.network import BasePolicy
+from studio.policies.observation import CANDIDATE_SLOTS, imagined
+from studio.world import CONTROL_HZ, World
+
+TIE = 1e-6  # look-ahead energies this close count as equal
+
+
+@dataclass(frozen=True)
+class LookaheadSettings:
+    chunks: int = 6  # imagined chunks per mode
+    execute: int = 8  # of each imagined chunk, as eval executes (studio.rollout.EXECUTE)
+    switch_ratio: float = 0.5  # another mode must score below this fraction of the current one
+
+    def __post_init__(self) -> None:
+        if self.chunks < 1 or not 2 <= self.execute <= 16:
+            raise ValueError("LookaheadSettings: chunks ≥ 1 and 2 ≤ execute ≤ 16")
+        if not 0.0 < self.switch_ratio <= 1.0:
+            raise ValueError("LookaheadSettings.switch_ratio must be in (0, 1]")
+
+
+LOOKAHEAD = LookaheadSettings()
+
+
+def slot_count(world: World) -> int:
+    """How many slots hold something to choose: the two drawers, or the scene's candidates."""
+    if world.scene.task.kind == "drawer":
+        return 2
+    return min(len(world.scene.candidates()), CANDIDATE_SLOTS)
+
+
+def modes_of(world: World) -> list[Mode]:
+    return task_modes(world.scene.task.kind, slot_count(world))
+
+
+def draw_mode(modes: list[Mode], generator: torch.Generator) -> Mode:
+    """One of `modes`, uniformly (the demonstrators draw object and face uniformly)."""
+    return modes[int(torch.randint(len(modes), (1,), generator=generator))]
+
+
+def imagine(
+    policy: BasePolicy,
+    robot: Panda,
+    context: Tensor,
+    modes: list[Mode],
+    generator: torch.Generator,
+    settings: LookaheadSettings = LOOKAHEAD,
+) -> Tensor:
+    """Imagined chunks (chunks, M, H, 8) in robot units, one row per mode, from `context`."""
+    spec = policy.spec
+    raw = policy.raw_observation(context).expand(len(modes), -1)
+    conditioning = one_hot(torch.tensor(modes)).to(context.device)
+    out = []
+    for _ in range(settings.chunks):
+        normalised = (raw - policy.observation_mean) / policy.observation_std
+        noise = torch.randn((1, spec.horizon, spec.action_dim), generator=generator)
+        noise = noise.to(context.device).expand(len(modes), -1, -1)  # the same for every mode
+        inputs = torch.cat([normalised, conditioning], -1)
+        clean = integrate(policy, noise, spec.default_steps, inputs)
+        chunk = clean * policy.action_std + policy.action_mean + raw[:, None, :8]
+        out.append(chunk)
+        last = chunk[:, settings.execute - 2 : settings.execute]  # the last two executed targets
+        with torch.no_grad():
+            ee = robot.forward(last[..., :7].reshape(-1, 7)).ee_pos.reshape(len(modes), 2, 3)
+        velocity = (ee[:, 1] - ee[:, 0]) * CONTROL_HZ
+        raw = imagined(raw, last[:, 1, :7], last[:, 1, 7], ee[:, 1], velocity)
+    return torch.stack(out)
+
+
+def lookahead_energies(chunks: Tensor, robot: Panda, guidance: Guidance) -> Tensor:
+    """(chunks, M, H, 8) robot-unit chunks -> (M,) their guidance energy summed over the chunks
+    (NaN counts as +inf)."""
+    count, modes, horizon, dim = chunks.shape
+    decoder = JointPositionDecoder(robot, Unnormalizer("mean_std", [0.0] * dim, [1.0] * dim))
+    with torch.no_grad():
+        value = guidance(decoder(chunks.reshape(count * modes, horizon, dim).to(robot.dtype)))
+    energy = torch.nan_to_num(value.total, nan=float("inf")).reshape(count, modes)
+    return energy.sum(0)
+
+
+def switch_to(current: Mode | None, scores: dict[Mode, float], ratio: float) -> list[Mode] | None:
+    """The modes to draw the next one from (those tied for the lowest look-ahead energy), or None
+    to keep `current`: kept unless the lowest energy is below `ratio` of the current mode's."""
+    best = min(scores.values())
+    tied = [m for m, e in scores.items() if e <= best + TIE]
+    if current is None:
+        return tied
+    if current in tied or not best < ratio * scores.get(current, float("inf")):
+        return None
+    return tied
+
+
+class ModeChooser:
+    """Holds an episode's mode; `drawn` for the unguided policy, `chosen` under guidance."""
+
+    def __init__(self, settings: LookaheadSettings = LOOKAHEAD) -> None:
+        self.settings = settings
+        self.mode: Mode | None = None
+        self.history: list[tuple[Mode, dict[Mode, float]]] = []  # per guided choice
+
+    def drawn(self, world: World, generator: torch.Generator) -> Mode:
+        if self.mode is None:
+            self.mode = draw_mode(modes_of(world), generator)
+        return self.mode
+
+    def chosen(
+        self,
+        policy: BasePolicy,
+        world: World,
+        context: Tensor,
+        robot: Panda,
+        guidance: Guidance,
+        generator: torch.Generator,
+    ) -> Mode:
+        options = modes_of(world)
+        chunks = imagine(policy, robot, context, options, generator, self.settings)
+        energy = lookahead_energies(chunks, robot, guidance)
+        scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
+        among = switch_to(self.mode, scores, self.settings.switch_ratio)
+        if among is not None:
+            self.mode = draw_mode(among, generator)
+        self.history.append((self.mode, scores))
+        return self.mode

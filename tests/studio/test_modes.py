@@ -1,0 +1,160 @@
+"""Mode-conditioned policies (studio.policies.modes) and the choice of an episode's mode
+(studio.mode_choice): one-hot layout, the task's modes, the checkpoint round trip, the imagined
+observation against the simulator's own, the look-ahead energy against the guidance evaluated
+chunk by chunk, the switching rule and the unguided draw."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from energies import JointPositionDecoder, SamplerSettings, sample
+from energies.config import build_field, build_guidance
+from energies.config import load as load_config
+from energies.decoders import Unnormalizer
+from studio.demos import ChunkDataset
+from studio.mode_choice import (
+    LookaheadSettings,
+    ModeChooser,
+    draw_mode,
+    imagine,
+    lookahead_energies,
+    switch_to,
+)
+from studio.planner import table_top
+from studio.policies.checkpoint import load_policy, save_policy
+from studio.policies.modes import DRAWER_FACE, MODE_SIZE, one_hot, task_modes
+from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
+from studio.policies.observation import OBSERVATION_DIM, imagined, observe
+from studio.policies.train import TrainSettings, train
+from studio.rollout import robot_model
+from studio.scene import load_named
+from studio.world import World
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+CONFIGS = Path(__file__).resolve().parents[2] / "studio" / "eval" / "configs"
+
+
+def tiny_conditioned_policy(seed: int = 0) -> BasePolicy:
+    """A mode-conditioned policy trained for a few iterations on random data (its weights are
+    arbitrary; what is tested is the plumbing and the arithmetic around them)."""
+    rng = np.random.default_rng(seed)
+    count = 400
+    observations = rng.normal(size=(count, OBSERVATION_DIM)).astype(np.float32)
+    chunks = rng.normal(scale=0.1, size=(count, 16, 8)).astype(np.float32)
+    modes = np.stack([rng.integers(0, 3, count), rng.integers(0, 4, count)], 1)
+    data = ChunkDataset(observations, chunks, 4, 0, modes)
+    policy, _ = train(data, TrainSettings(iterations=20, batch=32, modes=True, seed=seed))
+    return policy
+
+
+def test_one_hot_puts_slot_then_face_and_zeros_for_no_mode() -> None:
+    hot = one_hot(torch.tensor([[2, 1], [-1, 0]]))
+    expected = torch.zeros(2, MODE_SIZE)
+    expected[0, 2] = expected[0, 4 + 1] = 1.0
+    assert torch.equal(hot, expected)
+
+
+def test_task_modes_are_the_demonstrators_draws() -> None:
+    """Picks: every candidate with every face; the drawer: each drawer with its one face."""
+    assert task_modes("pick", 3) == [(s, f) for s in range(3) for f in range(4)]
+    assert task_modes("drawer", 2) == [(0, DRAWER_FACE), (1, DRAWER_FACE)]
+
+
+def test_conditioned_checkpoint_round_trip_and_seeded_sampling(tmp_path: Path) -> None:
+    """save → load keeps the network and its modes exactly; the mode changes the chunk; the same
+    seed and mode give the same chunk; an unconditioned policy refuses a mode."""
+    policy = tiny_conditioned_policy()
+    path = tmp_path / "modes.pt"
+    save_policy(policy, path, {"modes": True})
+    again = load_policy(path)
+    assert again.conditioned
+    observation = np.random.default_rng(1).normal(size=OBSERVATION_DIM)
+    chunks = []
+    for mode in [(0, 1), (0, 1), (2, 3)]:
+        for model in (policy, again):
+            context = model.prepare(observation, mode)
+            generator = torch.Generator().manual_seed(5)
+            chunks.append(
+                sample(model, None, None, context, 2, SamplerSettings(), generator).actions
+            )
+    assert torch.equal(chunks[0], chunks[1]) and torch.equal(chunks[0], chunks[2])
+    assert not torch.allclose(chunks[0], chunks[4], atol=1e-4)
+    context = again.prepare(observation)
+    assert torch.equal(context[0, -MODE_SIZE:], torch.zeros(MODE_SIZE))
+    assert torch.equal(again.with_mode(context, (2, 3)), again.prepare(observation, (2, 3)))
+    plain = BasePolicy(FlowMatchingMLP(NetworkShape()))
+    with pytest.raises(ValueError, match="takes no mode"):
+        plain.prepare(np.zeros(OBSERVATION_DIM), (0, 0))
+
+
+def test_imagined_observation_matches_the_simulators_own() -> None:
+    """Set the arm to q in the simulator and observe: imagined() from the start observation gives
+    the same joints, finger, grasp frame and object offsets (velocity is given, not read)."""
+    robot = robot_model(load_named("multi_choice", 0))
+    with World(load_named("multi_choice", 0)) as world:
+        start = torch.as_tensor(observe(world))[None]
+        q = np.asarray(world.scene.start_q) + [0.3, -0.2, 0.1, 0.25, -0.1, 0.2, 0.4]
+        world.set_configuration(q, 0.02)
+        after = torch.as_tensor(observe(world))
+    ee = robot.forward(torch.as_tensor(q[None], dtype=torch.float32)).ee_pos
+    guess = imagined(
+        start,
+        torch.as_tensor(q[None], dtype=torch.float32),
+        torch.tensor([0.02]),
+        ee,
+        after[None, 11:14],
+    )
+    assert torch.allclose(guess[0], after, atol=2e-4), (guess[0] - after).abs().max()
+
+
+def test_lookahead_energy_is_the_guidance_summed_over_the_imagined_chunks() -> None:
+    """The imagined chunks chain (each starts where the last executed target left the arm) and
+    their look-ahead energy equals the guidance evaluated on each chunk and summed."""
+    policy = tiny_conditioned_policy(2)
+    scene = load_named("clutter_pick", 0)
+    robot = robot_model(scene)
+    with World(scene) as world:
+        context = policy.prepare(observe(world))
+        settings = LookaheadSettings(chunks=3, execute=8)
+        modes = [(0, 0), (0, 2)]
+        chunks = imagine(policy, robot, context, modes, torch.Generator().manual_seed(0), settings)
+        config = load_config(CONFIGS / "collision.json")
+        points = np.stack(
+            [world.object_position(o.name) for o in scene.objects if o.role == "obstacle"]
+        )
+        guidance = build_guidance(config, build_field(config, points), table_top(world))
+    assert chunks.shape == (3, 2, 16, 8)
+    decoder = JointPositionDecoder(robot, Unnormalizer("mean_std", [0.0] * 8, [1.0] * 8))
+    by_chunk = torch.stack([guidance(decoder(chunks[j])).total for j in range(3)]).sum(0)
+    assert torch.allclose(lookahead_energies(chunks, robot, guidance), by_chunk, rtol=1e-5)
+    assert by_chunk.min() > 0  # the obstacles are within the barriers of some imagined waypoint
+
+
+def test_switching_rule_keeps_the_mode_unless_another_is_much_lower() -> None:
+    a, b, c = (0, 0), (0, 1), (1, 0)
+    assert sorted(switch_to(None, {a: 0.0, b: 0.0, c: 3.0}, 0.5)) == [a, b]  # first: the tied best
+    assert switch_to(a, {a: 1.0, b: 0.6}, 0.5) is None  # not below half of the current
+    assert switch_to(a, {a: 1.0, b: 0.4}, 0.5) == [b]
+    assert switch_to(a, {a: 0.0, b: 0.0}, 0.5) is None  # a tie keeps the current mode
+    assert switch_to(a, {a: float("inf"), b: 5.0}, 0.5) == [b]
+    assert switch_to(c, {a: 1.0, b: 1.0}, 0.5) == [a, b]  # the current one is no longer scored
+
+
+def test_unguided_mode_is_drawn_uniformly_once_and_kept() -> None:
+    """The drawn mode is uniform over the task's modes (chi-square, 12 modes, 1200 draws) and a
+    chooser keeps its first draw."""
+    generator = torch.Generator().manual_seed(0)
+    modes = task_modes("pick", 3)
+    drawn = [draw_mode(modes, generator) for _ in range(1200)]
+    counts = np.array([drawn.count(m) for m in modes])
+    chi2 = ((counts - 100) ** 2 / 100).sum()
+    assert chi2 < 31.3, chi2  # the 99.9% point of chi-square with 11 degrees of freedom
+    with World(load_named("multi_choice", 0)) as world:
+        chooser = ModeChooser()
+        first = chooser.drawn(world, generator)
+        assert all(chooser.drawn(world, generator) == first for _ in range(5))
+        assert first in task_modes("pick", 3)
