@@ -37,12 +37,13 @@ TIE = 1e-6  # look-ahead energies this close count as equal
 @dataclass(frozen=True)
 class LookaheadSettings:
     chunks: int = 6  # imagined chunks per mode
+    samples: int = 4  # imagined rollouts per mode, their energies averaged
     execute: int = 8  # of each imagined chunk, as eval executes (studio.rollout.EXECUTE)
     switch_ratio: float = 0.5  # another mode must score below this fraction of the current one
 
     def __post_init__(self) -> None:
-        if self.chunks < 1 or not 2 <= self.execute <= 16:
-            raise ValueError("LookaheadSettings: chunks ≥ 1 and 2 ≤ execute ≤ 16")
+        if self.chunks < 1 or self.samples < 1 or not 2 <= self.execute <= 16:
+            raise ValueError("LookaheadSettings: chunks ≥ 1, samples ≥ 1 and 2 ≤ execute ≤ 16")
         if not 0.0 < self.switch_ratio <= 1.0:
             raise ValueError("LookaheadSettings.switch_ratio must be in (0, 1]")
 
@@ -74,36 +75,42 @@ def imagine(
     generator: torch.Generator,
     settings: LookaheadSettings = LOOKAHEAD,
 ) -> Tensor:
-    """Imagined chunks (chunks, M, H, 8) in robot units, one row per mode, from `context`."""
+    """Imagined chunks (chunks, M·S, H, 8) in robot units from `context`: S = settings.samples
+    rollouts of each of the M modes, row m·S + k the k-th of mode m; the k-th rollouts of all
+    modes share their noise (common random numbers, so modes differ by the mode, not the draw)."""
     spec = policy.spec
-    raw = policy.raw_observation(context).expand(len(modes), -1)
-    conditioning = one_hot(torch.tensor(modes)).to(context.device)
+    count = settings.samples
+    rows = len(modes) * count
+    raw = policy.raw_observation(context).expand(rows, -1)
+    conditioning = one_hot(torch.tensor(modes)).repeat_interleave(count, 0).to(context.device)
     out = []
     for _ in range(settings.chunks):
         normalised = (raw - policy.observation_mean) / policy.observation_std
-        noise = torch.randn((1, spec.horizon, spec.action_dim), generator=generator)
-        noise = noise.to(context.device).expand(len(modes), -1, -1)  # the same for every mode
+        noise = torch.randn((count, spec.horizon, spec.action_dim), generator=generator)
+        noise = noise.to(context.device).repeat(len(modes), 1, 1)  # the same for every mode
         inputs = torch.cat([normalised, conditioning], -1)
         clean = integrate(policy, noise, spec.default_steps, inputs)
         chunk = clean * policy.action_std + policy.action_mean + raw[:, None, :8]
         out.append(chunk)
         last = chunk[:, settings.execute - 2 : settings.execute]  # the last two executed targets
         with torch.no_grad():
-            ee = robot.forward(last[..., :7].reshape(-1, 7)).ee_pos.reshape(len(modes), 2, 3)
+            ee = robot.forward(last[..., :7].reshape(-1, 7)).ee_pos.reshape(rows, 2, 3)
         velocity = (ee[:, 1] - ee[:, 0]) * CONTROL_HZ
         raw = imagined(raw, last[:, 1, :7], last[:, 1, 7], ee[:, 1], velocity)
     return torch.stack(out)
 
 
-def lookahead_energies(chunks: Tensor, robot: Panda, guidance: Guidance) -> Tensor:
-    """(chunks, M, H, 8) robot-unit chunks -> (M,) their guidance energy summed over the chunks
-    (NaN counts as +inf)."""
+def lookahead_energies(
+    chunks: Tensor, robot: Panda, guidance: Guidance, samples: int = 1
+) -> Tensor:
+    """(chunks, M·S, H, 8) robot-unit chunks -> (M,) each mode's guidance energy summed over
+    the chunks and averaged over its S = `samples` rollouts (NaN counts as +inf)."""
     count, modes, horizon, dim = chunks.shape
     decoder = JointPositionDecoder(robot, Unnormalizer("mean_std", [0.0] * dim, [1.0] * dim))
     with torch.no_grad():
         value = guidance(decoder(chunks.reshape(count * modes, horizon, dim).to(robot.dtype)))
     energy = torch.nan_to_num(value.total, nan=float("inf")).reshape(count, modes)
-    return energy.sum(0)
+    return energy.sum(0).reshape(-1, samples).mean(1)
 
 
 def switch_to(current: Mode | None, scores: dict[Mode, float], ratio: float) -> list[Mode] | None:
@@ -142,7 +149,7 @@ class ModeChooser:
     ) -> Mode:
         options = modes_of(world)
         chunks = imagine(policy, robot, context, options, generator, self.settings)
-        energy = lookahead_energies(chunks, robot, guidance)
+        energy = lookahead_energies(chunks, robot, guidance, self.settings.samples)
         scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
         among = switch_to(self.mode, scores, self.settings.switch_ratio)
         if among is not None:

@@ -54,12 +54,17 @@ def show(trace: dict[str, Any]) -> None:
     )
     print("step  hand (m)               energy    terms                    max |g|  min clearance")
     for r in trace["replans"]:
+        if r.get("frozen"):  # in the freeze zone: the base policy's own chunk, nothing to show
+            print(f"{r['step']:4d}  frozen (the base policy's chunk)")
+            continue
         terms = ", ".join(f"{k} {v:.3g}" for k, v in r["term_energies"].items())
         grad = max(r["step_gradient_norms"], default=0.0)
         clear = min(r["min_clearance_per_waypoint"][:EXECUTE])
         hand = np.round(r["ee"], 3).tolist()
+        mode = f"  mode {tuple(r['mode'])}" if "mode" in r else ""
         print(
             f"{r['step']:4d}  {hand!s:22} {r['energy']:8.3g}  {terms:24} {grad:7.3g}  {clear:.3f}"
+            f"{mode}"
         )
     for c in e["contacts"]:
         print(f"contact at step {c['step']}: {c['robot_link']} with {c['body']} at "

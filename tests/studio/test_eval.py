@@ -221,3 +221,19 @@ def test_trace_of_one_episode(tmp_path, capsys):
     assert main([*argv, "--out", str(tmp_path)]) == 1  # no silent overwrite
     assert main(["eval", "--task", "clutter_pick", "--condition", "base", "--trace", "0",
                  "--out", str(tmp_path / "b")]) == 1  # fmt: skip
+
+
+def test_trace_shows_frozen_replans(capsys):
+    """A re-plan in the freeze zone has no energies; the printout names it instead of failing."""
+    from studio.eval.trace import show
+
+    guided = {"step": 0, "ee": [0.4, 0.0, 0.3], "energy": 1.5, "term_energies": {"collision": 1.5},
+              "step_gradient_norms": [0.2], "min_clearance_per_waypoint": [0.05] * 16,
+              "mode": [0, 2]}  # fmt: skip
+    episode = {"seed": 3, "success": True, "safe": True, "achieved": "red_cube", "steps": 16,
+               "contacts": []}  # fmt: skip
+    trace = {"task": "clutter_pick", "condition": "full", "episode": episode,
+             "replans": [guided, {"step": 8, "frozen": True}]}  # fmt: skip
+    show(trace)
+    printed = capsys.readouterr().out
+    assert "   8  frozen" in printed and "collision 1.5" in printed and "mode (0, 2)" in printed

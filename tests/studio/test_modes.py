@@ -15,6 +15,7 @@ from energies import JointPositionDecoder, SamplerSettings, sample
 from energies.config import build_field, build_guidance
 from energies.config import load as load_config
 from energies.decoders import Unnormalizer
+from energies.sampler import integrate
 from studio.demos import ChunkDataset
 from studio.mode_choice import (
     LookaheadSettings,
@@ -32,7 +33,7 @@ from studio.policies.observation import OBSERVATION_DIM, imagined, observe
 from studio.policies.train import TrainSettings, train
 from studio.rollout import robot_model
 from studio.scene import load_named
-from studio.world import World
+from studio.world import CONTROL_HZ, World
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 CONFIGS = Path(__file__).resolve().parents[2] / "studio" / "eval" / "configs"
@@ -112,26 +113,44 @@ def test_imagined_observation_matches_the_simulators_own() -> None:
 
 
 def test_lookahead_energy_is_the_guidance_summed_over_the_imagined_chunks() -> None:
-    """The imagined chunks chain (each starts where the last executed target left the arm) and
-    their look-ahead energy equals the guidance evaluated on each chunk and summed."""
+    """The imagined chunks chain (each starts where the last executed target left the arm); one
+    mode listed twice gets the same rollouts (shared noise); a mode's look-ahead energy is the
+    guidance evaluated on each of its chunks, summed, averaged over its rollouts."""
     policy = tiny_conditioned_policy(2)
     scene = load_named("clutter_pick", 0)
     robot = robot_model(scene)
     with World(scene) as world:
         context = policy.prepare(observe(world))
-        settings = LookaheadSettings(chunks=3, execute=8)
-        modes = [(0, 0), (0, 2)]
-        chunks = imagine(policy, robot, context, modes, torch.Generator().manual_seed(0), settings)
+        settings = LookaheadSettings(chunks=3, execute=8, samples=2)
+        modes = [(0, 0), (0, 2), (0, 0)]
+        generator = torch.Generator().manual_seed(0)
+        chunks = imagine(policy, robot, context, modes, generator, settings)
         config = load_config(CONFIGS / "collision.json")
-        points = np.stack(
-            [world.object_position(o.name) for o in scene.objects if o.role == "obstacle"]
-        )
+        obstacles = [o for o in scene.objects if o.role == "obstacle"]
+        points = np.stack([world.object_position(o.name) for o in obstacles])
         guidance = build_guidance(config, build_field(config, points), table_top(world))
-    assert chunks.shape == (3, 2, 16, 8)
+    assert chunks.shape == (3, 6, 16, 8)
+    assert torch.equal(chunks[:, 0:2], chunks[:, 4:6])  # the same mode, the same noise
+    assert not torch.allclose(chunks[:, 0:2], chunks[:, 2:4])  # another mode, another chunk
+    # chunk 2 of mode (0, 2), rollout 1, recomputed by hand: the observation after the 8
+    # executed targets of chunk 1, the second noise draw of the second chunk
+    replay = torch.Generator().manual_seed(0)
+    torch.randn((2, 16, 8), generator=replay)
+    noise = torch.randn((2, 16, 8), generator=replay)[1:2]
+    last = chunks[0, 3, 6:8]
+    ee = robot.forward(last[:, :7]).ee_pos
+    after = imagined(policy.raw_observation(context), last[1:, :7], last[1:, 7], ee[1:],
+                     (ee[1:] - ee[:1]) * CONTROL_HZ)  # fmt: skip
+    conditioned = policy.with_mode(policy.prepare(after[0].numpy()), (0, 2))
+    clean = integrate(policy, noise, policy.spec.default_steps, conditioned)
+    by_hand = policy.to_robot(clean[0], conditioned)
+    assert torch.allclose(chunks[1, 3], by_hand, atol=1e-5)
     decoder = JointPositionDecoder(robot, Unnormalizer("mean_std", [0.0] * 8, [1.0] * 8))
-    by_chunk = torch.stack([guidance(decoder(chunks[j])).total for j in range(3)]).sum(0)
-    assert torch.allclose(lookahead_energies(chunks, robot, guidance), by_chunk, rtol=1e-5)
-    assert by_chunk.min() > 0  # the obstacles are within the barriers of some imagined waypoint
+    by_row = torch.stack([guidance(decoder(chunks[j])).total for j in range(3)]).sum(0)
+    expected = by_row.reshape(3, 2).mean(1)
+    got = lookahead_energies(chunks, robot, guidance, samples=2)
+    assert torch.allclose(got, expected, rtol=1e-5)
+    assert expected.min() > 0  # the obstacles are within the barriers of some imagined waypoint
 
 
 def test_switching_rule_keeps_the_mode_unless_another_is_much_lower() -> None:
