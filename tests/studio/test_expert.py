@@ -123,3 +123,29 @@ def test_generated_demonstrations_grasp_the_faces_they_are_given() -> None:
     assert max(_wrist_turn(d) for d in nearest) < 60
     every = [_one(("single_pick", seed, True, "all")) for seed in range(3, 9)]
     assert max(_wrist_turn(d) for d in every if d.success) > 70
+
+
+def test_generated_chunks_carry_their_episodes_mode() -> None:
+    """Each chunk's mode is its episode's: the slot of the cube picked (multi_choice: the
+    candidate's index in the scene) or the drawer opened, and the index of the face drawn."""
+    from studio.demos import _one, chunks_of, generate
+
+    mix = {"multi_choice": 3, "drawer": 2}
+    data = generate(mix, seed=5, workers=1, styles=True)
+    assert data.modes is not None and data.modes.shape == (len(data.chunks), 2)
+    expected = []
+    for name, count in mix.items():
+        for k in range(count):
+            demo = _one((name, 5 * 100_000 + k, True, "all"))
+            if not demo.success:
+                continue
+            names = [o.name for o in load_named(name, demo.seed).candidates()]
+            slot = (
+                ("top", "bottom").index(demo.choice)
+                if name == "drawer"
+                else names.index(demo.choice)
+            )
+            face = 0 if name == "drawer" else demo.face
+            assert demo.slot == slot
+            expected.append(np.tile([slot, YAW_FACES.index(face)], (len(chunks_of(demo)[0]), 1)))
+    np.testing.assert_array_equal(data.modes, np.concatenate(expected))

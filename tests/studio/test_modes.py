@@ -31,7 +31,7 @@ from studio.policies.modes import DRAWER_FACE, MODE_SIZE, one_hot, task_modes
 from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
 from studio.policies.observation import OBSERVATION_DIM, imagined, observe
 from studio.policies.train import TrainSettings, train
-from studio.rollout import robot_model
+from studio.rollout import BasePlanner, robot_model, run_episode
 from studio.scene import load_named
 from studio.world import CONTROL_HZ, World
 
@@ -177,3 +177,24 @@ def test_unguided_mode_is_drawn_uniformly_once_and_kept() -> None:
         first = chooser.drawn(world, generator)
         assert all(chooser.drawn(world, generator) == first for _ in range(5))
         assert first in task_modes("pick", 3)
+
+
+MODES_CHECKPOINT = Path(__file__).resolve().parents[2] / "studio/policies/checkpoints/modes_mlp.pt"
+
+
+def test_shipped_mode_policy_lifts_the_cube_with_the_face_it_is_told() -> None:
+    """The shipped mode-conditioned checkpoint, told two opposite grasp faces (−90° and +90°) in
+    one single_pick scene, lifts the cube both times, with the wrist (joint 7) ending over a
+    radian and a half apart: it commits to the face instead of blending them."""
+    policy = load_policy(MODES_CHECKPOINT)
+    assert policy.conditioned
+    wrists = []
+    for face in (0, 2):
+        planner = BasePlanner(policy)
+        planner.modes.mode = (0, face)
+        scene = load_named("single_pick", 0)
+        with World(scene) as world:
+            result = run_episode(scene, 0, policy, planner=planner, world=world)
+            wrists.append(world.joint_state()[0][6])
+        assert result.success, face
+    assert abs(wrists[0] - wrists[1]) > 1.5, wrists
