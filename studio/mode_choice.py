@@ -152,7 +152,9 @@ class ModeChooser:
         energy = lookahead_energies(chunks, robot, guidance, self.settings.samples)
         scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
         among = switch_to(self.mode, scores, self.settings.switch_ratio)
-        if among is not None:
-            self.mode = draw_mode(among, generator)
-        self.history.append((self.mode, scores))
-        return self.mode
+        mode = self.mode
+        if among is not None or mode is None:  # (switch_to never keeps an unset mode)
+            mode = draw_mode(among or options, generator)
+        self.mode = mode
+        self.history.append((mode, scores))
+        return mode

@@ -185,7 +185,9 @@ class GuidedPlanner:
         guidance = build_guidance(
             replace(self.config, terms=self._terms(world, seen)), field, table_top(world)
         )
+        mode_ms: dict[str, float] = {}
         if self.policy.conditioned:
+            start = time.perf_counter()
             if self.lookahead is None:
                 mode = self.modes.drawn(world, generator)
             else:
@@ -193,6 +195,7 @@ class GuidedPlanner:
                     self.policy, world, context, decoder.robot, guidance, generator
                 )
             context = self.policy.with_mode(context, mode)
+            mode_ms = {"modes": (time.perf_counter() - start) * 1e3}  # the look-ahead's share
         tracing = self.records is not None
         result = sample(
             self.policy,
@@ -205,7 +208,7 @@ class GuidedPlanner:
             trace=tracing,
             device=device,
         )
-        timings = {**seen.timings, "field": field_ms, **result.timings}
+        timings = {**seen.timings, "field": field_ms, **mode_ms, **result.timings}
         if self.records is not None:
             self.records.append(_replan_record(world, seen, field, decoder, result, False))
             if self.policy.conditioned:
