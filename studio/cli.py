@@ -70,6 +70,7 @@ def _train(args: argparse.Namespace) -> int:
         args.styles,
         args.grasp_faces,
         args.modes,
+        args.target_first,
     )
 
 
@@ -201,7 +202,15 @@ def build_parser() -> argparse.ArgumentParser:
         action=argparse.BooleanOptionalAction,
         default=False,
         help="with --styles: condition the network on each episode's mode (the object and the "
-        "grasp face; studio.policies.modes) and fit p(mode | observation) beside it",
+        "grasp face; studio.policies.modes)",
+    )
+    train.add_argument(
+        "--target-first",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="with --modes: also move the mode's object into the observation's first place, so "
+        "the network reads its target there in every task (studio.policies.observation."
+        "target_first)",
     )
     train.set_defaults(run=_train)
 

@@ -26,7 +26,7 @@ from energies import JointPositionDecoder, Panda
 from energies.decoders import Unnormalizer
 from energies.guidance import Guidance
 from energies.sampler import integrate
-from studio.policies.modes import Mode, one_hot, task_modes
+from studio.policies.modes import Mode, task_modes
 from studio.policies.network import BasePolicy
 from studio.policies.observation import CANDIDATE_SLOTS, imagined
 from studio.world import CONTROL_HZ, World
@@ -82,13 +82,12 @@ def imagine(
     count = settings.samples
     rows = len(modes) * count
     raw = policy.raw_observation(context).expand(rows, -1)
-    conditioning = one_hot(torch.tensor(modes)).repeat_interleave(count, 0).to(context.device)
+    told = torch.tensor(modes).repeat_interleave(count, 0)
     out = []
     for _ in range(settings.chunks):
-        normalised = (raw - policy.observation_mean) / policy.observation_std
         noise = torch.randn((count, spec.horizon, spec.action_dim), generator=generator)
         noise = noise.to(context.device).repeat(len(modes), 1, 1)  # the same for every mode
-        inputs = torch.cat([normalised, conditioning], -1)
+        inputs = policy.condition(raw, told)
         clean = integrate(policy, noise, spec.default_steps, inputs)
         chunk = clean * policy.action_std + policy.action_mean + raw[:, None, :8]
         out.append(chunk)

@@ -48,6 +48,7 @@ def save_policy(
     }
     if policy.conditioned:  # a mode-conditioned policy (studio.policies.modes)
         payload["modes"] = True
+        payload["target_first"] = policy.target_first
     buffer = io.BytesIO()
     torch.save(payload, buffer)  # in memory first: a failure here leaves the target as it was
     write_atomically(path, buffer.getvalue(), overwrite)
@@ -86,6 +87,7 @@ def load_policy(path: str | os.PathLike[str] | None = None) -> BasePolicy:
         payload["action_std"],
         steps=int(payload["steps"]),
         modes=bool(payload.get("modes", False)),
+        target_first=bool(payload.get("target_first", False)),
     )
 
 

@@ -50,6 +50,11 @@ def mode_vector(mode: Mode | None, device: torch.device | str = "cpu") -> Tensor
     return one_hot(torch.tensor([mode])).to(device)
 
 
+def mode_rows(mode: Mode | None, rows: int) -> Tensor:
+    """(rows, 2) copies of `mode` as BasePolicy.condition takes them; None gives slot −1."""
+    return torch.tensor([mode if mode is not None else (-1, 0)]).expand(rows, 2)
+
+
 def task_modes(kind: str, slots: int) -> list[Mode]:
     """Every mode a task has, as the demonstrator draws them: for a pick or reach task each of
     the `slots` candidates with each of the FACES grasp faces; for the drawer task each drawer,

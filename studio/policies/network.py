@@ -22,7 +22,8 @@ from torch import Tensor, nn
 
 from energies.decoders import Unnormalizer
 from energies.policy import PolicySpec
-from studio.policies.modes import MODE_SIZE, Mode, mode_vector
+from studio.policies.modes import MODE_SIZE, SLOTS, Mode, mode_rows, mode_vector, one_hot
+from studio.policies.observation import target_first
 
 
 @dataclass(frozen=True)
@@ -216,7 +217,8 @@ class BasePolicy:
 
     With `modes` the network is mode-conditioned (studio.policies.modes): its input is the
     normalised observation followed by a mode one-hot; prepare(observation, mode) appends it (no
-    mode: zeros, the unconditioned mixture).
+    mode: zeros, the unconditioned mixture). With `target_first` as well, the mode's object is
+    also moved into the observation's first place (studio.policies.observation.target_first).
     """
 
     def __init__(
@@ -228,11 +230,15 @@ class BasePolicy:
         action_std: Tensor | None = None,
         steps: int = 10,
         modes: bool = False,
+        target_first: bool = False,
     ) -> None:
+        if target_first and not modes:
+            raise ValueError("target_first needs a mode-conditioned network (modes=True)")
         shape = network.shape
         self.network = network.eval()
         self.spec = PolicySpec(shape.horizon, shape.action_dim, "joint_position", steps)
         self.conditioned = modes  # whether the network takes a mode (studio.policies.modes)
+        self.target_first = target_first
         raw_dim = shape.observation_dim - (MODE_SIZE if modes else 0)
 
         def given(value: Tensor | None, fill: float, size: int) -> Tensor:
@@ -249,8 +255,21 @@ class BasePolicy:
 
     def raw_observation(self, context: Tensor) -> Tensor:
         """The raw observations (N, O) behind contexts (N, ·) from prepare (any mode dropped)."""
-        normalised = context[:, : self.observation_mean.shape[0]]
-        return normalised * self.observation_std + self.observation_mean
+        size = self.observation_mean.shape[0]
+        raw = context[:, :size] * self.observation_std + self.observation_mean
+        if not self.target_first:
+            return raw
+        hot = context[:, size : size + SLOTS]
+        slots = torch.where(hot.sum(1) > 0, hot.argmax(1), -1)
+        return target_first(raw, slots)  # the swap is its own inverse
+
+    def condition(self, raw: Tensor, modes: Tensor) -> Tensor:
+        """The network inputs (N, ·) of raw observations (N, O) told modes (N, 2) (a negative
+        slot: no mode) for a mode-conditioned policy."""
+        if self.target_first:
+            raw = target_first(raw, modes[:, 0])
+        normalised = (raw - self.observation_mean) / self.observation_std
+        return torch.cat([normalised, one_hot(modes.cpu()).to(raw.device)], -1)
 
     def unnormalizer(self, context: Tensor) -> Unnormalizer:
         offset = self.proprioception(context) + self.action_mean
@@ -279,17 +298,18 @@ class BasePolicy:
         expected = self.observation_mean.shape[0]
         if observation.shape[1] != expected:
             raise ValueError(f"observation must have {expected} values, got {observation.shape[1]}")
-        context = (observation - self.observation_mean) / self.observation_std
-        if not self.conditioned:
-            if mode is not None:
-                raise ValueError("this policy takes no mode (it was trained without modes)")
-            return context
-        return torch.cat([context, mode_vector(mode, device)], -1)
+        if self.conditioned:
+            return self.condition(observation, mode_rows(mode, 1))
+        if mode is not None:
+            raise ValueError("this policy takes no mode (it was trained without modes)")
+        return (observation - self.observation_mean) / self.observation_std
 
     def with_mode(self, context: Tensor, mode: Mode | None) -> Tensor:
         """`context` (from prepare) conditioned on `mode` instead of the one it has."""
         if not self.conditioned:
             raise ValueError("this policy takes no mode (it was trained without modes)")
+        if self.target_first:  # the observation's order depends on the mode
+            return self.condition(self.raw_observation(context), mode_rows(mode, len(context)))
         raw = context[:, : self.observation_mean.shape[0]]
         return torch.cat([raw, mode_vector(mode, context.device).expand(len(raw), -1)], -1)
 

@@ -65,3 +65,30 @@ def imagined(
     for base in (50, 56):  # the top and the bottom handle
         out[:, base + 3 : base + 6] = (out[:, base : base + 3] - ee) * cabinet
     return out
+
+
+SLOT_SIZE = 9
+HANDLE_SIZE = 6  # a handle's (x, y, z, offset from ee)
+DRAWER_KIND = 64  # the task kind one-hot's drawer entry
+
+
+def target_first(observation: Tensor, slots: Tensor) -> Tensor:
+    """Observations (N, 65) with each row's mode object moved into the first place: candidate
+    slot k swapped with slot 0 (pick, reach), or the bottom handle with the top one (drawer,
+    slot 1). A row whose slot is 0 or negative (no mode) is unchanged. Its own inverse.
+
+    A network told its target this way reads "the target is the first object" in every task, so
+    what it learnt picking the only cube of single_pick applies to any cube of multi_choice; a
+    slot one-hot instead asks an MLP to learn a gate per slot."""
+    out = observation.clone()
+    slots = slots.to(observation.device)
+    drawer = observation[:, DRAWER_KIND] > 0.5
+    first = slice(14, 14 + SLOT_SIZE)
+    for k in range(1, CANDIDATE_SLOTS):
+        rows = (slots == k) & ~drawer
+        other = slice(14 + SLOT_SIZE * k, 14 + SLOT_SIZE * (k + 1))
+        out[rows, first], out[rows, other] = observation[rows, other], observation[rows, first]
+    rows = (slots == 1) & drawer
+    top, bottom = slice(50, 50 + HANDLE_SIZE), slice(56, 56 + HANDLE_SIZE)
+    out[rows, top], out[rows, bottom] = observation[rows, bottom], observation[rows, top]
+    return out

@@ -30,6 +30,7 @@ from studio.policies.network import (
     ShapeOf,
     build_network,
 )
+from studio.policies.observation import target_first
 
 STD_FLOOR = 1e-3  # constant features (flags) keep unit scale instead of dividing by zero
 
@@ -44,8 +45,13 @@ class TrainSettings:
     # condition the network on each chunk's episode mode (studio.policies.modes; the data must
     # carry modes)
     modes: bool = False
+    # with modes: also move the mode's object into the observation's first place
+    # (studio.policies.observation.target_first)
+    target_first: bool = False
 
     def __post_init__(self) -> None:
+        if self.target_first and not self.modes:
+            raise ValueError("TrainSettings.target_first needs modes=True")
         if self.architecture not in ARCHITECTURES:
             raise ValueError(
                 f"TrainSettings.architecture must be one of {{{', '.join(ARCHITECTURES)}}}, "
@@ -83,6 +89,10 @@ def train(
     chunks = chunks - observations[:, None, PROPRIOCEPTION]  # relative to the observed pose
     flat = chunks.reshape(-1, chunks.shape[-1])
     act_mean, act_std = flat.mean(0), flat.std(0).clamp(min=STD_FLOOR)
+    first = None
+    if settings.target_first and data.modes is not None:  # the told rows' inputs
+        slots = torch.as_tensor(data.modes[:, 0], dtype=torch.long)
+        first = (target_first(observations, slots) - obs_mean) / obs_std
     observations = (observations - obs_mean) / obs_std
     chunks = (chunks - act_mean) / act_std
     mode_inputs = None
@@ -111,6 +121,8 @@ def train(
         observed = observations[pick]
         if mode_inputs is not None:  # the mode, dropped in MODE_DROPOUT of the samples
             kept = torch.rand(settings.batch, 1, generator=generator) >= MODE_DROPOUT
+            if first is not None:  # a dropped mode sees the scene's own order
+                observed = torch.where(kept, first[pick], observed)
             observed = torch.cat([observed, mode_inputs[pick] * kept], -1)
         loss = flow_matching_loss(network, chunks[pick], observed, generator)
         optimiser.zero_grad(set_to_none=True)
@@ -125,7 +137,15 @@ def train(
             if progress is not None:
                 progress(i + 1, losses[-1])
     network.eval()
-    policy = BasePolicy(network, obs_mean, obs_std, act_mean, act_std, modes=settings.modes)
+    policy = BasePolicy(
+        network,
+        obs_mean,
+        obs_std,
+        act_mean,
+        act_std,
+        modes=settings.modes,
+        target_first=settings.target_first,
+    )
     return policy, losses
 
 

@@ -29,7 +29,7 @@ from studio.planner import table_top
 from studio.policies.checkpoint import load_policy, save_policy
 from studio.policies.modes import DRAWER_FACE, MODE_SIZE, one_hot, task_modes
 from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
-from studio.policies.observation import OBSERVATION_DIM, imagined, observe
+from studio.policies.observation import OBSERVATION_DIM, imagined, observe, target_first
 from studio.policies.train import TrainSettings, train
 from studio.rollout import BasePlanner, robot_model, run_episode
 from studio.scene import load_named
@@ -39,7 +39,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 CONFIGS = Path(__file__).resolve().parents[2] / "studio" / "eval" / "configs"
 
 
-def tiny_conditioned_policy(seed: int = 0) -> BasePolicy:
+def tiny_conditioned_policy(seed: int = 0, first: bool = False) -> BasePolicy:
     """A mode-conditioned policy trained for a few iterations on random data (its weights are
     arbitrary; what is tested is the plumbing and the arithmetic around them)."""
     rng = np.random.default_rng(seed)
@@ -48,7 +48,8 @@ def tiny_conditioned_policy(seed: int = 0) -> BasePolicy:
     chunks = rng.normal(scale=0.1, size=(count, 16, 8)).astype(np.float32)
     modes = np.stack([rng.integers(0, 3, count), rng.integers(0, 4, count)], 1)
     data = ChunkDataset(observations, chunks, 4, 0, modes)
-    policy, _ = train(data, TrainSettings(iterations=20, batch=32, modes=True, seed=seed))
+    settings = TrainSettings(iterations=20, batch=32, modes=True, target_first=first, seed=seed)
+    policy, _ = train(data, settings)
     return policy
 
 
@@ -90,6 +91,70 @@ def test_conditioned_checkpoint_round_trip_and_seeded_sampling(tmp_path: Path) -
     plain = BasePolicy(FlowMatchingMLP(NetworkShape()))
     with pytest.raises(ValueError, match="takes no mode"):
         plain.prepare(np.zeros(OBSERVATION_DIM), (0, 0))
+
+
+def test_target_first_moves_the_mode_object_into_the_first_place() -> None:
+    """In multi_choice the mode's cube's nine values trade places with the first cube's, as read
+    from the simulator; in the drawer task the bottom handle's with the top one's; slot 0 or no
+    mode leaves the row; applied twice gives the observation back."""
+    with World(load_named("multi_choice", 0)) as world:
+        pick = torch.as_tensor(observe(world))
+    with World(load_named("drawer", 0)) as world:
+        drawer = torch.as_tensor(observe(world))
+        ee, _ = world.ee_pose()
+        bottom = np.concatenate(
+            [world.handle_position("bottom"), world.handle_position("bottom") - ee]
+        )
+    rows = torch.stack([pick, pick, pick, drawer, drawer])
+    slots = torch.tensor([2, 0, -1, 1, 0])
+    moved = target_first(rows, slots)
+    assert torch.equal(moved[0, 14:23], pick[32:41]) and torch.equal(moved[0, 32:41], pick[14:23])
+    assert torch.equal(moved[0, 23:32], pick[23:32]) and torch.equal(moved[0, :14], pick[:14])
+    assert (
+        torch.equal(moved[1], pick)
+        and torch.equal(moved[2], pick)
+        and torch.equal(moved[4], drawer)
+    )
+    assert np.allclose(moved[3, 50:56].numpy(), bottom, atol=1e-5)
+    assert torch.equal(moved[3, 56:62], drawer[50:56]) and torch.equal(
+        moved[3, 14:50], drawer[14:50]
+    )
+    assert torch.equal(target_first(moved, slots), rows)
+
+
+def test_target_first_policy_reads_its_mode_object_first(tmp_path: Path) -> None:
+    """A target-first policy's context for mode (2, f) holds cube 2 where cube 0 was, normalised;
+    raw_observation gives the scene's own order back; with_mode re-orders; the look-ahead's first
+    chunk of each mode is the chunk sampled from prepare(observation, mode) with the same noise;
+    the checkpoint keeps the flag; a target-first policy without modes is refused."""
+    policy = tiny_conditioned_policy(3, first=True)
+    path = tmp_path / "first.pt"
+    save_policy(policy, path, {})
+    again = load_policy(path)
+    assert again.target_first
+    scene = load_named("multi_choice", 0)
+    with World(scene) as world:
+        observation = torch.as_tensor(observe(world))
+    mean, std = again.observation_mean, again.observation_std
+    context = again.prepare(observation, (2, 1))
+    assert torch.allclose(context[0, 14:23], (observation[32:41] - mean[14:23]) / std[14:23])
+    assert torch.allclose(again.raw_observation(context)[0], observation, atol=1e-5)
+    assert torch.allclose(
+        again.with_mode(context, (1, 3)), again.prepare(observation, (1, 3)), atol=1e-5
+    )
+    assert torch.allclose(again.with_mode(context, None), again.prepare(observation), atol=1e-5)
+    modes = [(0, 0), (2, 1)]
+    settings = LookaheadSettings(chunks=1, samples=1)
+    chunks = imagine(
+        again, robot_model(scene), context, modes, torch.Generator().manual_seed(4), settings
+    )
+    noise = torch.randn((1, 16, 8), generator=torch.Generator().manual_seed(4))
+    for row, mode in enumerate(modes):
+        told = again.prepare(observation, mode)
+        clean = integrate(again, noise, again.spec.default_steps, told)
+        assert torch.allclose(chunks[0, row], again.to_robot(clean[0], told), atol=1e-5), mode
+    with pytest.raises(ValueError, match="needs"):
+        BasePolicy(FlowMatchingMLP(NetworkShape()), target_first=True)
 
 
 def test_imagined_observation_matches_the_simulators_own() -> None:
