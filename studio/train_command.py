@@ -25,21 +25,21 @@ def main(
     styles: bool = False,
     grasp_faces: str = "all",
     modes: bool = False,
-    first: bool = False,
+    target_first: bool = False,
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
     target = Path(out) if out else default
     if modes and not styles:
         raise ValueError("--modes needs --styles (the unstyled demonstrations have one mode each)")
-    if first and not modes:
+    if target_first and not modes:
         raise ValueError("--target-first needs --modes (it moves the mode's object first)")
     settings = TrainSettings(
         iterations=iterations,
         seed=seed,
         architecture=architecture,
         modes=modes,
-        target_first=first,
+        target_first=target_first,
     )
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
@@ -73,7 +73,7 @@ def main(
         "styles": styles,
         "grasp_faces": grasp_faces if styles else None,
         "modes": modes,
-        "target_first": first,
+        "target_first": target_first,
         "seed": seed,
         "mix": mix,
         "episodes": data.episodes,
