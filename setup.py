@@ -10,6 +10,7 @@ import shutil
 from pathlib import Path
 
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
 from setuptools.command.build_py import build_py
 
 ROOT = Path(__file__).resolve().parent
@@ -30,6 +31,21 @@ class BuildPyWithData(build_py):
                     self.copy_file(str(source), str(target / source.name))
 
 
+class BuildExtWithOpenMP(build_ext):
+    """Builds the kernel with OpenMP (its loops over configurations and batch entries run on
+    torch's threads: the same libgomp, loaded once), and without it where the compiler has none."""
+
+    def build_extension(self, ext: Extension) -> None:
+        flags = (ext.extra_compile_args, ext.extra_link_args)
+        ext.extra_compile_args = [*flags[0], "-fopenmp"]
+        ext.extra_link_args = [*flags[1], "-fopenmp"]
+        try:
+            super().build_extension(ext)
+        except Exception:  # no OpenMP here (e.g. Apple clang): the same loops on one thread
+            ext.extra_compile_args, ext.extra_link_args = list(flags[0]), list(flags[1])
+            super().build_extension(ext)
+
+
 # A plain shared library (no Python C API) that energies/fused_native.py loads with ctypes.
 # optional: without a compiler the install still succeeds and the
 # fused step runs its NumPy loops (energies/fused_numpy.py).
@@ -41,4 +57,6 @@ KERNEL = Extension(
     optional=True,
 )
 
-setup(cmdclass={"build_py": BuildPyWithData}, ext_modules=[KERNEL])
+setup(
+    cmdclass={"build_py": BuildPyWithData, "build_ext": BuildExtWithOpenMP}, ext_modules=[KERNEL]
+)

@@ -5,15 +5,32 @@
  * step costs its arithmetic (tens of microseconds) instead of ~100 array operations. Every
  * array is C-contiguous; shapes are in the comments, N configurations, F frames, J joints,
  * P points (sphere centres), T stacked gradients. Grids may be float or double (is_double).
- * No allocation, no globals: safe to call from several threads at once.
+ * No allocation, no globals: safe to call from several threads at once. Built with OpenMP
+ * (setup.py), the loops over configurations and batch entries share torch's threads (the same
+ * libgomp; torch.set_num_threads sets their number); each sum keeps its serial order, so the
+ * results are the same on any number of threads.
  */
 #include <math.h>
 #include <stddef.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 /* The largest tree and union the fixed-size scratch arrays hold; a call beyond them does nothing
  * and returns -1 (the caller checks first, see fused_native.py). */
 #define MAX_FRAMES 64
 #define MAX_FIELDS 16
+/* Below this much work a call stays on one thread (a parallel region costs a few microseconds). */
+#define PARALLEL_WORK 2048
+
+/* How many threads a parallel loop here would use (1 without OpenMP). */
+int parallel_threads(void) {
+#ifdef _OPENMP
+    return omp_get_max_threads();
+#else
+    return 1;
+#endif
+}
 
 static inline double read(const void *array, long i, int is_double) {
     return is_double ? ((const double *)array)[i] : (double)((const float *)array)[i];
@@ -29,14 +46,15 @@ int fk_evaluate(long n, long joints, long frames, long points, const double *q,
                  const long *frame_slot, const long *anchor, const long *sequence,
                  const double *terms, const long *point_frame, const double *local_points,
                  double *rot, double *pos, double *out_points) {
-    double world[MAX_FRAMES][12];
     unsigned char moves[MAX_FRAMES];
     if (frames > MAX_FRAMES || joints > MAX_FRAMES) return -1;
     for (long f = 0; f < frames; f++) {
         moves[f] = 0;
         for (int e = 16; e < 64; e++) moves[f] |= terms[f * 64 + e] != 0.0;
     }
+#pragma omp parallel for schedule(static) if (n * (frames + points) >= PARALLEL_WORK)
     for (long i = 0; i < n; i++) {
+        double world[MAX_FRAMES][12];
         const double *qi = q + i * joints;
         double sines[MAX_FRAMES], versines[MAX_FRAMES]; /* sin q and 1 - cos q, once per joint */
         for (long j = 0; j < joints; j++) {
@@ -116,10 +134,12 @@ int fk_vjp(long count, long n, long joints, long frames, long points, long frame
             const double *grad_pos, const double *grad_points, const long *moving,
             const double *axis, const double *revolute, const unsigned char *points_below,
             const unsigned char *frame_below, double *out) {
-    double force[MAX_FRAMES][3], moment[MAX_FRAMES][3];
     if (joints > MAX_FRAMES) return -1;
-    for (long t = 0; t < count; t++) {
-        for (long i = 0; i < n; i++) {
+#pragma omp parallel for schedule(static) if (count * n * points >= PARALLEL_WORK)
+    for (long ti = 0; ti < count * n; ti++) {
+        {
+            long t = ti / n, i = ti % n;
+            double force[MAX_FRAMES][3], moment[MAX_FRAMES][3];
             for (long j = 0; j < joints; j++)
                 force[j][0] = force[j][1] = force[j][2] = moment[j][0] = moment[j][1] =
                     moment[j][2] = 0.0;
@@ -262,61 +282,69 @@ int collision(long total, long spheres, long per_batch, const double *pts, long 
                long plane_count, const double *planes, const double *radii,
                const double *barrier, const double *weights, const double *reach, double floor_,
                double no_obstacle, double *energy, double *slope) {
-    double values[MAX_FIELDS], slopes[MAX_FIELDS][3];
-    Located at[MAX_FIELDS];
-    double inverse_size[MAX_FIELDS];
     if (voxel_count + sphere_count + plane_count > MAX_FIELDS) return -1;
+    double inverse_size[MAX_FIELDS];
     for (long k = 0; k < voxel_count; k++) inverse_size[k] = 1.0 / voxels[k].voxel_size;
-    for (long p = 0, s = 0; p < total; p++, s = s + 1 == spheres ? 0 : s + 1) {
-        double x[3] = {pts[p], pts[total + p], pts[2 * total + p]};
-        double bound = no_obstacle;
-        int fields = (int)(voxel_count + sphere_count + plane_count);
-        for (long k = 0; k < voxel_count; k++) {
-            locate(&voxels[k], inverse_size[k], x, &at[k]);
-            double b = voxel_bound(&voxels[k], &at[k]);
-            bound = k == 0 || b < bound ? b : bound;
+    const int fields = (int)(voxel_count + sphere_count + plane_count);
+    const long batches = total / per_batch;
+    /* one batch entry a thread, its points in order: the sums are the serial loop's */
+#pragma omp parallel for schedule(static) if (total >= PARALLEL_WORK)
+    for (long b = 0; b < batches; b++) {
+        double values[MAX_FIELDS], slopes[MAX_FIELDS][3];
+        Located at[MAX_FIELDS];
+        double sum_b = 0.0;
+        for (long p = b * per_batch; p < (b + 1) * per_batch; p++) {
+            long s = p % spheres;
+            double x[3] = {pts[p], pts[total + p], pts[2 * total + p]};
+            double bound = no_obstacle;
+            for (long k = 0; k < voxel_count; k++) {
+                locate(&voxels[k], inverse_size[k], x, &at[k]);
+                double lower = voxel_bound(&voxels[k], &at[k]);
+                bound = k == 0 || lower < bound ? lower : bound;
+            }
+            for (long k = 0; k < sphere_count; k++) {
+                const double *c = sphere_fields + 4 * k;
+                double o[3] = {x[0] - c[0], x[1] - c[1], x[2] - c[2]};
+                double length = sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2] + 1e-12);
+                values[voxel_count + k] = length - c[3];
+                for (int a = 0; a < 3; a++) slopes[voxel_count + k][a] = o[a] / length;
+            }
+            for (long k = 0; k < plane_count; k++) {
+                long slot = voxel_count + sphere_count + k;
+                values[slot] = x[2] - planes[k];
+                slopes[slot][0] = slopes[slot][1] = 0.0;
+                slopes[slot][2] = 1.0;
+            }
+            for (long k = voxel_count; k < fields; k++)
+                bound = k == 0 || values[k] < bound ? values[k] : bound;
+            if (slope != NULL) slope[p] = slope[total + p] = slope[2 * total + p] = 0.0;
+            if (fields == 0 || !(bound <= reach[s])) continue; /* a NaN point too, as in NumPy */
+            for (long k = 0; k < voxel_count; k++)
+                values[k] = voxel_distance(&voxels[k], &at[k], slope != NULL ? slopes[k] : NULL);
+            double least = values[0];
+            for (int k = 1; k < fields; k++) least = values[k] < least ? values[k] : least;
+            double clearance = least - radii[s];
+            double inverse_d = 1.0 / barrier[s];
+            double ratio = clearance * inverse_d;
+            double clipped = ratio < floor_ ? floor_ : ratio > 1.0 ? 1.0 : ratio;
+            double point = -log(clipped) + (ratio < floor_ ? (floor_ - ratio) / floor_ : 0.0);
+            double w = weights != NULL ? weights[s] : 1.0;
+            sum_b += point * w;
+            if (slope == NULL) continue;
+            double d_ratio = (ratio >= floor_ && ratio <= 1.0) ? -1.0 / ratio
+                             : ratio < floor_                  ? -1.0 / floor_
+                                                               : 0.0;
+            double d_clear = d_ratio * w * inverse_d;
+            double sum[3] = {0.0, 0.0, 0.0};
+            int ties = 0;
+            for (int k = 0; k < fields; k++) {
+                if (values[k] != least) continue;
+                ties++;
+                for (int a = 0; a < 3; a++) sum[a] += slopes[k][a];
+            }
+            for (int a = 0; a < 3; a++) slope[a * total + p] = d_clear * sum[a] / ties;
         }
-        for (long k = 0; k < sphere_count; k++) {
-            const double *c = sphere_fields + 4 * k;
-            double o[3] = {x[0] - c[0], x[1] - c[1], x[2] - c[2]};
-            double length = sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2] + 1e-12);
-            values[voxel_count + k] = length - c[3];
-            for (int a = 0; a < 3; a++) slopes[voxel_count + k][a] = o[a] / length;
-        }
-        for (long k = 0; k < plane_count; k++) {
-            long at = voxel_count + sphere_count + k;
-            values[at] = x[2] - planes[k];
-            slopes[at][0] = slopes[at][1] = 0.0;
-            slopes[at][2] = 1.0;
-        }
-        for (long k = voxel_count; k < voxel_count + sphere_count + plane_count; k++)
-            bound = k == 0 || values[k] < bound ? values[k] : bound;
-        if (slope != NULL) slope[p] = slope[total + p] = slope[2 * total + p] = 0.0;
-        if (fields == 0 || !(bound <= reach[s])) continue; /* a NaN point too, as in NumPy */
-        for (long k = 0; k < voxel_count; k++)
-            values[k] = voxel_distance(&voxels[k], &at[k], slope != NULL ? slopes[k] : NULL);
-        double least = values[0];
-        for (int k = 1; k < fields; k++) least = values[k] < least ? values[k] : least;
-        double clearance = least - radii[s];
-        double inverse_d = 1.0 / barrier[s];
-        double ratio = clearance * inverse_d;
-        double clipped = ratio < floor_ ? floor_ : ratio > 1.0 ? 1.0 : ratio;
-        double point = -log(clipped) + (ratio < floor_ ? (floor_ - ratio) / floor_ : 0.0);
-        double w = weights != NULL ? weights[s] : 1.0;
-        energy[p / per_batch] += point * w;
-        if (slope == NULL) continue;
-        double d_ratio = (ratio >= floor_ && ratio <= 1.0) ? -1.0 / ratio
-                         : ratio < floor_                  ? -1.0 / floor_
-                                                           : 0.0;
-        double d_clear = d_ratio * w * inverse_d;
-        double sum[3] = {0.0, 0.0, 0.0};
-        int ties = 0;
-        for (int k = 0; k < fields; k++) {
-            if (values[k] != least) continue;
-            ties++;
-            for (int a = 0; a < 3; a++) sum[a] += slopes[k][a];
-        }
-        for (int a = 0; a < 3; a++) slope[a * total + p] = d_clear * sum[a] / ties;
+        energy[b] += sum_b;
     }
     return 0;
 }

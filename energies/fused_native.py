@@ -4,7 +4,9 @@ At the step's size the NumPy path (energies/fused_numpy.py) is ~100 array operat
 microseconds each; the arithmetic itself is tens of microseconds. The kinematics (forward and
 vector-Jacobian product) and the collision barrier are the bulk of those operations, so they run
 here, one configuration and sphere at a time in double precision; the rest of the NumPy path
-(the decoder, attractor and orientation terms, the weighted sums) stays as it is.
+(the decoder, attractor and orientation terms, the weighted sums) stays as it is. Built with
+OpenMP, their loops over configurations and batch entries run on torch's threads, with the same
+results on any number of them (each sum keeps its order).
 
 The library is built by `pip install` (setup.py) when a C compiler is there. Without it, or with
 OMNIGUIDE_NATIVE=0 in the environment, `available()` is False and the NumPy loops run.
@@ -66,8 +68,10 @@ def _load() -> Any:
     library.collision.argtypes = (
         [_long] * 3 + [_pointer, _long, _pointer, _long, _pointer, _long] + [_pointer] * 5
     ) + [_double, _double, _pointer, _pointer]
+    library.parallel_threads.argtypes = []
     for function in (library.fk_evaluate, library.fk_vjp, library.collision):
         function.restype = ctypes.c_int
+    library.parallel_threads.restype = ctypes.c_int
     return library
 
 
@@ -82,6 +86,12 @@ _LIBRARY = _load()
 def available() -> bool:
     """True when the C loops are built and not switched off."""
     return _LIBRARY is not None
+
+
+def parallel_threads() -> int:
+    """The threads the C loops run on (torch.get_num_threads() when built with OpenMP, else 1;
+    0 when the loops are not built)."""
+    return int(_LIBRARY.parallel_threads()) if _LIBRARY is not None else 0
 
 
 def _double_array(a: Array) -> Array:

@@ -36,6 +36,7 @@ from energies import (
     VoxelDistanceField,
     sample,
 )
+from energies import fused_native
 from energies.field_cache import FieldCache
 from energies.fused import fuse
 from studio.bench import run_and_report
@@ -64,6 +65,7 @@ RATIOS = {
     "chunk_eager_over_fused": ("guided_chunk_identity_eager", "guided_chunk_identity"),
     "field_build_over_reuse": ("field_build_2cm", "field_reuse_2cm"),
     "step_numpy_loops_over_c_loops": ("guidance_step_fused_numpy_loops", "guidance_step_fused"),
+    "step_one_thread_over_threads": ("guidance_step_fused_one_thread", "guidance_step_fused"),
 }
 
 
@@ -272,6 +274,8 @@ def run(
         contenders["guidance_step_fused_numpy_loops"] = lambda: numpy_loops.gradient(
             clean, weights
         )[1]
+    if fast.host is not None and fast.host.native and fused_native.parallel_threads() > 1:
+        contenders["guidance_step_fused_one_thread"] = partial(_on_one_thread, fused_step)
     steps = timed_together(contenders, step_repeats)
     whole = steps["guidance_step_overhead"]
     results.update(steps)
@@ -351,6 +355,7 @@ def run(
         "machine": {
             "cpus": os.cpu_count(),
             "torch_threads": torch.get_num_threads(),
+            "c_loop_threads": fused_native.parallel_threads(),
             "torch": torch.__version__,
             "python": platform.python_version(),
             "processor": platform.processor() or platform.machine(),
@@ -362,6 +367,16 @@ def run(
         "accuracy": accuracy,
         "kinematics_speedup_vs_pytorch_kinematics": ratio,
     }
+
+
+def _on_one_thread(fn: Callable[[], Any]) -> Any:
+    """fn with torch (and so the C loops' OpenMP) on one thread."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return fn()
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _accuracy(
@@ -443,7 +458,8 @@ def _our_kinematics_step(
 def print_report(report: dict[str, Any]) -> None:
     print(
         f"guidance benchmark  (torch {report['machine']['torch']}, "
-        f"{report['machine']['torch_threads']} threads, {report['machine']['cpus']} CPUs)"
+        f"{report['machine']['torch_threads']} threads, {report['machine']['cpus']} CPUs, "
+        f"C loops on {report['machine'].get('c_loop_threads', 0)} threads)"
     )
     print(f"{'measurement':32s} {'median ms':>10s} {'p25':>8s} {'p75':>8s} {'min':>8s}")
     for name, r in report["results"].items():

@@ -215,3 +215,28 @@ def test_a_union_of_many_repellers_gives_the_torch_path_s_numbers(loops, repelle
     in_c = host.host.handlers[0].native is not None
     assert in_c == (loops == "c_loops" and repellers + 1 <= fused_native.MAX_FIELDS)
     compare(host, reference, random_actions(5), 1e-12)
+
+
+def test_the_c_loops_give_the_same_bits_on_one_thread_and_on_two(loops):
+    """Built with OpenMP, the loops split configurations and batch entries over torch's threads;
+    every sum keeps its serial order, so the numbers must not change with the thread count."""
+    if loops != "c_loops":
+        pytest.skip("a thread count only matters to the C loops")
+    robot = Panda(dtype=F64)
+    host, reference = both_paths(decoder(robot), term_kinds(robot, 1)["all_together"], F64)
+    actions = random_actions(5, batch=16, horizon=16)  # 16·16·61 points: above PARALLEL_WORK
+    weights = {t.name: t.weight for t in host.guidance.terms}
+    before = torch.get_num_threads()
+    results = {}
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            assert fused_native.parallel_threads() in (1, threads)  # 1: built without OpenMP
+            value, grad = host.gradient(actions, weights)
+            results[threads] = (value.value.total.clone(), grad.clone(), host.value(actions).total)
+    finally:
+        torch.set_num_threads(before)
+    for one, two in zip(results[1], results[2], strict=True):
+        assert torch.equal(one, two)
+    _, expected = reference.gradient(actions, weights)  # and they are still the right numbers
+    same(results[2][1], expected, 1e-12)

@@ -168,6 +168,10 @@ def test_bench_writes_the_documented_report(
     # the issue's ratios, measured in this one run, and the fused step's agreement with autograd
     assert set(report["ratio_targets"]) == {"step_eager_over_fused", "guided_fused_over_unguided"}
     results = report["results"]
+    # the C loops' threads, and their step on one thread beside it where there are several
+    threads = report["machine"]["c_loop_threads"]
+    assert threads >= 0
+    assert ("guidance_step_fused_one_thread" in results) == (threads > 1)
     step = (
         results["guidance_step_overhead"]["median_ms"] / results["guidance_step_fused"]["median_ms"]
     )
