@@ -34,9 +34,9 @@ from energies import (
     SamplerSettings,
     Term,
     VoxelDistanceField,
+    fused_native,
     sample,
 )
-from energies import fused_native
 from energies.field_cache import FieldCache
 from energies.fused import fuse
 from studio.bench import run_and_report
