@@ -57,6 +57,4 @@ KERNEL = Extension(
     optional=True,
 )
 
-setup(
-    cmdclass={"build_py": BuildPyWithData, "build_ext": BuildExtWithOpenMP}, ext_modules=[KERNEL]
-)
+setup(cmdclass={"build_py": BuildPyWithData, "build_ext": BuildExtWithOpenMP}, ext_modules=[KERNEL])
