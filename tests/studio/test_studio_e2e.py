@@ -88,6 +88,16 @@ def _shown_value(tab, label: str) -> float:
     return float(box.input_value())
 
 
+def _tab_states(tabs) -> str:
+    """What a tab stuck on an old value was doing (this test once failed so, cause unknown):
+    its visibility and whether it says Connected."""
+    states = [
+        (t.evaluate("document.visibilityState"), t.get_by_text("Connected").count() > 0)
+        for t in tabs
+    ]
+    return f"tabs (visibility, connected): {states}"
+
+
 @pytest.fixture()
 def studio(tmp_path):
     from studio.policies.checkpoint import load_policy
@@ -271,7 +281,7 @@ def test_three_tabs_and_200_slider_events(chromium, studio):
                 what=lambda: (
                     f"every tab's value: tabs show {[_shown_value(t, label) for t in tabs]}, the "
                     f"last event sent {last}, the server holds "
-                    f"{app.session.knobs.collision_weight}"
+                    f"{app.session.knobs.collision_weight}; {_tab_states(tabs)}"
                 ),
             )
         assert app.worker.completed - computed < 200  # stale previews were dropped
