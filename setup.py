@@ -52,7 +52,7 @@ class BuildExtWithOpenMP(build_ext):
 KERNEL = Extension(
     "energies._fused_kernel",
     ["energies/fused_kernel.c"],
-    extra_compile_args=["-O2"],
+    extra_compile_args=["-O3"],
     libraries=["m"],
     optional=True,
 )

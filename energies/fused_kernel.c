@@ -135,7 +135,7 @@ int fk_vjp(long count, long n, long joints, long frames, long points, long frame
             const double *axis, const double *revolute, const unsigned char *points_below,
             const unsigned char *frame_below, double *out) {
     if (joints > MAX_FRAMES) return -1;
-#pragma omp parallel for schedule(static) if (count * n * points >= PARALLEL_WORK)
+#pragma omp parallel for schedule(dynamic, 8) if (count * n * points >= PARALLEL_WORK)
     for (long ti = 0; ti < count * n; ti++) {
         {
             long t = ti / n, i = ti % n;
@@ -275,25 +275,26 @@ static double voxel_distance(const Voxels *v, const Located *at, double *slope) 
  * voxel fields, spheres (K, 4: centre, radius) and planes (z = height): per point
  * -log(clip(c / d, floor, 1)) + max(floor - c / d, 0) / floor of its clearance c (the least
  * field distance minus the sphere's radius), times its weight; summed per batch entry (each
- * holds `per_batch` points) into energy (B,). With slope != NULL, dE/dpoint (3, P) too. A
- * point whose lower bound exceeds reach[s] (barrier + radius + margin) adds nothing. */
+ * holds `per_batch` points) into energy (B,), each point's kept in point_energy (P,) on the way.
+ * With slope != NULL, dE/dpoint (3, P) too. A point whose lower bound exceeds reach[s]
+ * (barrier + radius + margin) adds nothing. */
 int collision(long total, long spheres, long per_batch, const double *pts, long voxel_count,
                const Voxels *voxels, long sphere_count, const double *sphere_fields,
                long plane_count, const double *planes, const double *radii,
                const double *barrier, const double *weights, const double *reach, double floor_,
-               double no_obstacle, double *energy, double *slope) {
+               double no_obstacle, double *point_energy, double *energy, double *slope) {
     if (voxel_count + sphere_count + plane_count > MAX_FIELDS) return -1;
     double inverse_size[MAX_FIELDS];
     for (long k = 0; k < voxel_count; k++) inverse_size[k] = 1.0 / voxels[k].voxel_size;
     const int fields = (int)(voxel_count + sphere_count + plane_count);
-    const long batches = total / per_batch;
-    /* one batch entry a thread, its points in order: the sums are the serial loop's */
-#pragma omp parallel for schedule(static) if (total >= PARALLEL_WORK)
-    for (long b = 0; b < batches; b++) {
+    /* points in parallel (in blocks: the spheres near an obstacle cluster in a few
+     * configurations), each one's energy kept, then summed per batch entry in order */
+#pragma omp parallel for schedule(dynamic, 256) if (total >= PARALLEL_WORK)
+    for (long p = 0; p < total; p++) {
         double values[MAX_FIELDS], slopes[MAX_FIELDS][3];
         Located at[MAX_FIELDS];
-        double sum_b = 0.0;
-        for (long p = b * per_batch; p < (b + 1) * per_batch; p++) {
+        point_energy[p] = 0.0;
+        {
             long s = p % spheres;
             double x[3] = {pts[p], pts[total + p], pts[2 * total + p]};
             double bound = no_obstacle;
@@ -329,7 +330,7 @@ int collision(long total, long spheres, long per_batch, const double *pts, long 
             double clipped = ratio < floor_ ? floor_ : ratio > 1.0 ? 1.0 : ratio;
             double point = -log(clipped) + (ratio < floor_ ? (floor_ - ratio) / floor_ : 0.0);
             double w = weights != NULL ? weights[s] : 1.0;
-            sum_b += point * w;
+            point_energy[p] = point * w;
             if (slope == NULL) continue;
             double d_ratio = (ratio >= floor_ && ratio <= 1.0) ? -1.0 / ratio
                              : ratio < floor_                  ? -1.0 / floor_
@@ -344,7 +345,8 @@ int collision(long total, long spheres, long per_batch, const double *pts, long 
             }
             for (int a = 0; a < 3; a++) slope[a * total + p] = d_clear * sum[a] / ties;
         }
-        energy[b] += sum_b;
     }
+    /* the serial loop's sums: inactive points add 0.0, which leaves a sum as it is */
+    for (long p = 0; p < total; p++) energy[p / per_batch] += point_energy[p];
     return 0;
 }

@@ -67,7 +67,7 @@ def _load() -> Any:
     library.fk_vjp.argtypes = [_long] * 6 + [_pointer] * 12
     library.collision.argtypes = (
         [_long] * 3 + [_pointer, _long, _pointer, _long, _pointer, _long] + [_pointer] * 5
-    ) + [_double, _double, _pointer, _pointer]
+    ) + [_double, _double, _pointer, _pointer, _pointer]
     library.parallel_threads.argtypes = []
     for function in (library.fk_evaluate, library.fk_vjp, library.collision):
         function.restype = ctypes.c_int
@@ -239,13 +239,14 @@ def collision(
     points = _double_array(points)
     total = points.shape[1]
     energy = np.zeros(batch)
+    per_point = np.empty(total)  # the C loops' scratch: each point's energy
     slope = np.empty((3, total)) if grad else None
     status = _LIBRARY.collision(
         total, spheres, per_batch, _address(points),
         len(grids), ctypes.addressof(grids) if len(grids) else None,
         sphere_fields.shape[0], _address(sphere_fields), planes.shape[0], _address(planes),
         *constants.addresses, constants.floor, constants.no_obstacle,
-        _address(energy), _address(slope),
+        _address(per_point), _address(energy), _address(slope),
     )  # fmt: skip
     _check(status)
     return energy.astype(dtype, copy=False), None if slope is None else slope.astype(dtype)
