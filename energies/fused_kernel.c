@@ -6,9 +6,9 @@
  * array is C-contiguous; shapes are in the comments, N configurations, F frames, J joints,
  * P points (sphere centres), T stacked gradients. Grids may be float or double (is_double).
  * No allocation, no globals: safe to call from several threads at once. Built with OpenMP
- * (setup.py), the loops over configurations and batch entries share torch's threads (the same
- * libgomp; torch.set_num_threads sets their number); each sum keeps its serial order, so the
- * results are the same on any number of threads.
+ * (setup.py), the loops over configurations and points run on the `threads` each call is given
+ * (fused_native.py passes torch.get_num_threads(); torch's libgomp is the one loaded); each sum
+ * keeps its serial order, so the results are the same on any number of threads.
  */
 #include <math.h>
 #include <stddef.h>
@@ -23,12 +23,13 @@
 /* Below this much work a call stays on one thread (a parallel region costs a few microseconds). */
 #define PARALLEL_WORK 2048
 
-/* How many threads a parallel loop here would use (1 without OpenMP). */
-int parallel_threads(void) {
+/* 1 when these loops were built with OpenMP (then each call runs on the `threads` it is given),
+ * 0 when they run on one thread. */
+int built_with_openmp(void) {
 #ifdef _OPENMP
-    return omp_get_max_threads();
-#else
     return 1;
+#else
+    return 0;
 #endif
 }
 
@@ -45,14 +46,14 @@ static inline double read(const void *array, long i, int is_double) {
 int fk_evaluate(long n, long joints, long frames, long points, const double *q,
                  const long *frame_slot, const long *anchor, const long *sequence,
                  const double *terms, const long *point_frame, const double *local_points,
-                 double *rot, double *pos, double *out_points) {
+                 double *rot, double *pos, double *out_points, int threads) {
     unsigned char moves[MAX_FRAMES];
     if (frames > MAX_FRAMES || joints > MAX_FRAMES) return -1;
     for (long f = 0; f < frames; f++) {
         moves[f] = 0;
         for (int e = 16; e < 64; e++) moves[f] |= terms[f * 64 + e] != 0.0;
     }
-#pragma omp parallel for schedule(static) if (n * (frames + points) >= PARALLEL_WORK)
+#pragma omp parallel for schedule(static) num_threads(threads) if (n * (frames + points) >= PARALLEL_WORK)
     for (long i = 0; i < n; i++) {
         double world[MAX_FRAMES][12];
         const double *qi = q + i * joints;
@@ -133,9 +134,10 @@ int fk_vjp(long count, long n, long joints, long frames, long points, long frame
             const double *rot, const double *pos, const double *pts, const double *grad_rot,
             const double *grad_pos, const double *grad_points, const long *moving,
             const double *axis, const double *revolute, const unsigned char *points_below,
-            const unsigned char *frame_below, double *out) {
+            const unsigned char *frame_below, double *out, int threads) {
     if (joints > MAX_FRAMES) return -1;
-#pragma omp parallel for schedule(dynamic, 8) if (count * n * points >= PARALLEL_WORK)
+#pragma omp parallel for schedule(dynamic, 8) num_threads(threads) \
+    if (count * n * points >= PARALLEL_WORK)
     for (long ti = 0; ti < count * n; ti++) {
         {
             long t = ti / n, i = ti % n;
@@ -282,14 +284,15 @@ int collision(long total, long spheres, long per_batch, const double *pts, long 
                const Voxels *voxels, long sphere_count, const double *sphere_fields,
                long plane_count, const double *planes, const double *radii,
                const double *barrier, const double *weights, const double *reach, double floor_,
-               double no_obstacle, double *point_energy, double *energy, double *slope) {
+               double no_obstacle, double *point_energy, double *energy, double *slope,
+               int threads) {
     if (voxel_count + sphere_count + plane_count > MAX_FIELDS) return -1;
     double inverse_size[MAX_FIELDS];
     for (long k = 0; k < voxel_count; k++) inverse_size[k] = 1.0 / voxels[k].voxel_size;
     const int fields = (int)(voxel_count + sphere_count + plane_count);
     /* points in parallel (in blocks: the spheres near an obstacle cluster in a few
      * configurations), each one's energy kept, then summed per batch entry in order */
-#pragma omp parallel for schedule(dynamic, 256) if (total >= PARALLEL_WORK)
+#pragma omp parallel for schedule(dynamic, 256) num_threads(threads) if (total >= PARALLEL_WORK)
     for (long p = 0; p < total; p++) {
         double values[MAX_FIELDS], slopes[MAX_FIELDS][3];
         Located at[MAX_FIELDS];

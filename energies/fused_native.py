@@ -5,8 +5,9 @@ microseconds each; the arithmetic itself is tens of microseconds. The kinematics
 vector-Jacobian product) and the collision barrier are the bulk of those operations, so they run
 here, one configuration and sphere at a time in double precision; the rest of the NumPy path
 (the decoder, attractor and orientation terms, the weighted sums) stays as it is. Built with
-OpenMP, their loops over configurations and batch entries run on torch's threads, with the same
-results on any number of them (each sum keeps its order).
+OpenMP, their loops over configurations and points run on torch.get_num_threads() threads, in
+whichever thread calls them, with the same results on any number of them (each sum keeps its
+order).
 
 The library is built by `pip install` (setup.py) when a C compiler is there. Without it, or with
 OMNIGUIDE_NATIVE=0 in the environment, `available()` is False and the NumPy loops run.
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 Array = np.ndarray
 _long, _double, _pointer = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
@@ -63,15 +65,16 @@ def _load() -> Any:
     if path is None:
         return None
     library = ctypes.CDLL(str(path))
-    library.fk_evaluate.argtypes = [_long] * 4 + [_pointer] * 10
-    library.fk_vjp.argtypes = [_long] * 6 + [_pointer] * 12
+    threads = ctypes.c_int
+    library.fk_evaluate.argtypes = [_long] * 4 + [_pointer] * 10 + [threads]
+    library.fk_vjp.argtypes = [_long] * 6 + [_pointer] * 12 + [threads]
     library.collision.argtypes = (
         [_long] * 3 + [_pointer, _long, _pointer, _long, _pointer, _long] + [_pointer] * 5
-    ) + [_double, _double, _pointer, _pointer, _pointer]
-    library.parallel_threads.argtypes = []
+    ) + [_double, _double, _pointer, _pointer, _pointer, threads]
+    library.built_with_openmp.argtypes = []
     for function in (library.fk_evaluate, library.fk_vjp, library.collision):
         function.restype = ctypes.c_int
-    library.parallel_threads.restype = ctypes.c_int
+    library.built_with_openmp.restype = ctypes.c_int
     return library
 
 
@@ -89,9 +92,11 @@ def available() -> bool:
 
 
 def parallel_threads() -> int:
-    """The threads the C loops run on (torch.get_num_threads() when built with OpenMP, else 1;
-    0 when the loops are not built)."""
-    return int(_LIBRARY.parallel_threads()) if _LIBRARY is not None else 0
+    """The threads a call of the C loops runs on: torch.get_num_threads() when they were built
+    with OpenMP (so torch.set_num_threads sets both), else 1; 0 when they are not built."""
+    if _LIBRARY is None:
+        return 0
+    return torch.get_num_threads() if _LIBRARY.built_with_openmp() else 1
 
 
 def _double_array(a: Array) -> Array:
@@ -153,7 +158,7 @@ class NativeKinematics:
         out = np.empty((n, 3, points))
         status = _LIBRARY.fk_evaluate(
             n, joints, self.frames, points, _address(q), *self.evaluate_tables,
-            _address(rot), _address(pos), _address(out),
+            _address(rot), _address(pos), _address(out), torch.get_num_threads(),
         )  # fmt: skip
         _check(status)
         return rot.astype(dtype, copy=False), pos.astype(dtype, copy=False), out.astype(dtype)
@@ -179,7 +184,7 @@ class NativeKinematics:
         status = _LIBRARY.fk_vjp(
             count, n, joints, self.frames, points.shape[2], frame,
             _address(rot), _address(pos), _address(points), *map(_address, grads),
-            *self.vjp_tables, _address(out),
+            *self.vjp_tables, _address(out), torch.get_num_threads(),
         )  # fmt: skip
         _check(status)
         return out.astype(dtype, copy=False)
@@ -246,7 +251,7 @@ def collision(
         len(grids), ctypes.addressof(grids) if len(grids) else None,
         sphere_fields.shape[0], _address(sphere_fields), planes.shape[0], _address(planes),
         *constants.addresses, constants.floor, constants.no_obstacle,
-        _address(per_point), _address(energy), _address(slope),
+        _address(per_point), _address(energy), _address(slope), torch.get_num_threads(),
     )  # fmt: skip
     _check(status)
     return energy.astype(dtype, copy=False), None if slope is None else slope.astype(dtype)
