@@ -12,6 +12,7 @@ from pathlib import Path
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 from setuptools.command.build_py import build_py
+from setuptools.errors import CompileError, LinkError
 
 ROOT = Path(__file__).resolve().parent
 SHIPPED = {"scenes": ("*.json", "*.ply"), "recordings": ("*.json",)}
@@ -32,8 +33,8 @@ class BuildPyWithData(build_py):
 
 
 class BuildExtWithOpenMP(build_ext):
-    """Builds the kernel with OpenMP (its loops over configurations and batch entries run on
-    torch's threads: the same libgomp, loaded once), and without it where the compiler has none."""
+    """Builds the kernel with OpenMP (its loops over configurations and points run on torch's
+    thread count, on the libgomp torch loads), and without it where the compiler has none."""
 
     def build_extension(self, ext: Extension) -> None:
         flags = (ext.extra_compile_args, ext.extra_link_args)
@@ -41,7 +42,7 @@ class BuildExtWithOpenMP(build_ext):
         ext.extra_link_args = [*flags[1], "-fopenmp"]
         try:
             super().build_extension(ext)
-        except Exception:  # no OpenMP here (e.g. Apple clang): the same loops on one thread
+        except (CompileError, LinkError):  # no OpenMP (e.g. Apple clang): loops on one thread
             ext.extra_compile_args, ext.extra_link_args = list(flags[0]), list(flags[1])
             super().build_extension(ext)
 

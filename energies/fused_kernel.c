@@ -139,63 +139,61 @@ int fk_vjp(long count, long n, long joints, long frames, long points, long frame
 #pragma omp parallel for schedule(dynamic, 8) num_threads(threads) \
     if (count * n * points >= PARALLEL_WORK)
     for (long ti = 0; ti < count * n; ti++) {
-        {
-            long t = ti / n, i = ti % n;
-            double force[MAX_FRAMES][3], moment[MAX_FRAMES][3];
-            for (long j = 0; j < joints; j++)
-                force[j][0] = force[j][1] = force[j][2] = moment[j][0] = moment[j][1] =
-                    moment[j][2] = 0.0;
-            if (grad_points != NULL) {
-                const double *g = grad_points + (t * n + i) * 3 * points;
-                const double *p = pts + i * 3 * points;
-                for (long k = 0; k < points; k++) {
-                    double gk[3] = {g[k], g[points + k], g[2 * points + k]};
-                    if (gk[0] == 0.0 && gk[1] == 0.0 && gk[2] == 0.0) continue;
-                    double pk[3] = {p[k], p[points + k], p[2 * points + k]};
-                    double m[3];
-                    cross(pk, gk, m);
-                    add_below(points_below + k * joints, joints, gk, m, force, moment);
+        long t = ti / n, i = ti % n;
+        double force[MAX_FRAMES][3], moment[MAX_FRAMES][3];
+        for (long j = 0; j < joints; j++)
+            force[j][0] = force[j][1] = force[j][2] = moment[j][0] = moment[j][1] =
+                moment[j][2] = 0.0;
+        if (grad_points != NULL) {
+            const double *g = grad_points + (t * n + i) * 3 * points;
+            const double *p = pts + i * 3 * points;
+            for (long k = 0; k < points; k++) {
+                double gk[3] = {g[k], g[points + k], g[2 * points + k]};
+                if (gk[0] == 0.0 && gk[1] == 0.0 && gk[2] == 0.0) continue;
+                double pk[3] = {p[k], p[points + k], p[2 * points + k]};
+                double m[3];
+                cross(pk, gk, m);
+                add_below(points_below + k * joints, joints, gk, m, force, moment);
+            }
+        }
+        if (grad_rot != NULL || grad_pos != NULL) {
+            double direct[3] = {0.0, 0.0, 0.0};
+            double gp[3] = {0.0, 0.0, 0.0};
+            if (grad_rot != NULL) { /* vex of the skew part of R G^T, R's rows r_a */
+                const double *r = rot + (i * frames + frame) * 9;
+                const double *g = grad_rot + (t * n + i) * 9;
+                for (int c = 0; c < 3; c++) {
+                    direct[0] += r[3 + c] * g[6 + c] - r[6 + c] * g[3 + c];
+                    direct[1] += r[6 + c] * g[c] - r[c] * g[6 + c];
+                    direct[2] += r[c] * g[3 + c] - r[3 + c] * g[c];
                 }
             }
-            if (grad_rot != NULL || grad_pos != NULL) {
-                double direct[3] = {0.0, 0.0, 0.0};
-                double gp[3] = {0.0, 0.0, 0.0};
-                if (grad_rot != NULL) { /* vex of the skew part of R G^T, R's rows r_a */
-                    const double *r = rot + (i * frames + frame) * 9;
-                    const double *g = grad_rot + (t * n + i) * 9;
-                    for (int c = 0; c < 3; c++) {
-                        direct[0] += r[3 + c] * g[6 + c] - r[6 + c] * g[3 + c];
-                        direct[1] += r[6 + c] * g[c] - r[c] * g[6 + c];
-                        direct[2] += r[c] * g[3 + c] - r[3 + c] * g[c];
-                    }
+            if (grad_pos != NULL) {
+                const double *o = pos + (i * frames + frame) * 3;
+                const double *g = grad_pos + (t * n + i) * 3;
+                double m[3];
+                cross(o, g, m);
+                for (int a = 0; a < 3; a++) {
+                    direct[a] += m[a];
+                    gp[a] = g[a];
                 }
-                if (grad_pos != NULL) {
-                    const double *o = pos + (i * frames + frame) * 3;
-                    const double *g = grad_pos + (t * n + i) * 3;
-                    double m[3];
-                    cross(o, g, m);
-                    for (int a = 0; a < 3; a++) {
-                        direct[a] += m[a];
-                        gp[a] = g[a];
-                    }
-                }
-                add_below(frame_below + frame * joints, joints, gp, direct, force, moment);
             }
-            double *o_t = out + (t * n + i) * joints;
-            for (long j = 0; j < joints; j++) {
-                const double *r = rot + (i * frames + moving[j]) * 9;
-                const double *o = pos + (i * frames + moving[j]) * 3;
-                const double *x = axis + j * 3;
-                double world_axis[3], lever[3], effort[3];
-                for (int a = 0; a < 3; a++)
-                    world_axis[a] = r[a * 3] * x[0] + r[a * 3 + 1] * x[1] + r[a * 3 + 2] * x[2];
-                cross(o, force[j], lever);
-                for (int a = 0; a < 3; a++)
-                    effort[a] = revolute[j] * (moment[j][a] - lever[a]) +
-                                (1.0 - revolute[j]) * force[j][a];
-                o_t[j] = world_axis[0] * effort[0] + world_axis[1] * effort[1] +
-                         world_axis[2] * effort[2];
-            }
+            add_below(frame_below + frame * joints, joints, gp, direct, force, moment);
+        }
+        double *o_t = out + (t * n + i) * joints;
+        for (long j = 0; j < joints; j++) {
+            const double *r = rot + (i * frames + moving[j]) * 9;
+            const double *o = pos + (i * frames + moving[j]) * 3;
+            const double *x = axis + j * 3;
+            double world_axis[3], lever[3], effort[3];
+            for (int a = 0; a < 3; a++)
+                world_axis[a] = r[a * 3] * x[0] + r[a * 3 + 1] * x[1] + r[a * 3 + 2] * x[2];
+            cross(o, force[j], lever);
+            for (int a = 0; a < 3; a++)
+                effort[a] = revolute[j] * (moment[j][a] - lever[a]) +
+                            (1.0 - revolute[j]) * force[j][a];
+            o_t[j] = world_axis[0] * effort[0] + world_axis[1] * effort[1] +
+                     world_axis[2] * effort[2];
         }
     }
     return 0;
@@ -297,57 +295,55 @@ int collision(long total, long spheres, long per_batch, const double *pts, long 
         double values[MAX_FIELDS], slopes[MAX_FIELDS][3];
         Located at[MAX_FIELDS];
         point_energy[p] = 0.0;
-        {
-            long s = p % spheres;
-            double x[3] = {pts[p], pts[total + p], pts[2 * total + p]};
-            double bound = no_obstacle;
-            for (long k = 0; k < voxel_count; k++) {
-                locate(&voxels[k], inverse_size[k], x, &at[k]);
-                double lower = voxel_bound(&voxels[k], &at[k]);
-                bound = k == 0 || lower < bound ? lower : bound;
-            }
-            for (long k = 0; k < sphere_count; k++) {
-                const double *c = sphere_fields + 4 * k;
-                double o[3] = {x[0] - c[0], x[1] - c[1], x[2] - c[2]};
-                double length = sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2] + 1e-12);
-                values[voxel_count + k] = length - c[3];
-                for (int a = 0; a < 3; a++) slopes[voxel_count + k][a] = o[a] / length;
-            }
-            for (long k = 0; k < plane_count; k++) {
-                long slot = voxel_count + sphere_count + k;
-                values[slot] = x[2] - planes[k];
-                slopes[slot][0] = slopes[slot][1] = 0.0;
-                slopes[slot][2] = 1.0;
-            }
-            for (long k = voxel_count; k < fields; k++)
-                bound = k == 0 || values[k] < bound ? values[k] : bound;
-            if (slope != NULL) slope[p] = slope[total + p] = slope[2 * total + p] = 0.0;
-            if (fields == 0 || !(bound <= reach[s])) continue; /* a NaN point too, as in NumPy */
-            for (long k = 0; k < voxel_count; k++)
-                values[k] = voxel_distance(&voxels[k], &at[k], slope != NULL ? slopes[k] : NULL);
-            double least = values[0];
-            for (int k = 1; k < fields; k++) least = values[k] < least ? values[k] : least;
-            double clearance = least - radii[s];
-            double inverse_d = 1.0 / barrier[s];
-            double ratio = clearance * inverse_d;
-            double clipped = ratio < floor_ ? floor_ : ratio > 1.0 ? 1.0 : ratio;
-            double point = -log(clipped) + (ratio < floor_ ? (floor_ - ratio) / floor_ : 0.0);
-            double w = weights != NULL ? weights[s] : 1.0;
-            point_energy[p] = point * w;
-            if (slope == NULL) continue;
-            double d_ratio = (ratio >= floor_ && ratio <= 1.0) ? -1.0 / ratio
-                             : ratio < floor_                  ? -1.0 / floor_
-                                                               : 0.0;
-            double d_clear = d_ratio * w * inverse_d;
-            double sum[3] = {0.0, 0.0, 0.0};
-            int ties = 0;
-            for (int k = 0; k < fields; k++) {
-                if (values[k] != least) continue;
-                ties++;
-                for (int a = 0; a < 3; a++) sum[a] += slopes[k][a];
-            }
-            for (int a = 0; a < 3; a++) slope[a * total + p] = d_clear * sum[a] / ties;
+        long s = p % spheres;
+        double x[3] = {pts[p], pts[total + p], pts[2 * total + p]};
+        double bound = no_obstacle;
+        for (long k = 0; k < voxel_count; k++) {
+            locate(&voxels[k], inverse_size[k], x, &at[k]);
+            double lower = voxel_bound(&voxels[k], &at[k]);
+            bound = k == 0 || lower < bound ? lower : bound;
         }
+        for (long k = 0; k < sphere_count; k++) {
+            const double *c = sphere_fields + 4 * k;
+            double o[3] = {x[0] - c[0], x[1] - c[1], x[2] - c[2]};
+            double length = sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2] + 1e-12);
+            values[voxel_count + k] = length - c[3];
+            for (int a = 0; a < 3; a++) slopes[voxel_count + k][a] = o[a] / length;
+        }
+        for (long k = 0; k < plane_count; k++) {
+            long slot = voxel_count + sphere_count + k;
+            values[slot] = x[2] - planes[k];
+            slopes[slot][0] = slopes[slot][1] = 0.0;
+            slopes[slot][2] = 1.0;
+        }
+        for (long k = voxel_count; k < fields; k++)
+            bound = k == 0 || values[k] < bound ? values[k] : bound;
+        if (slope != NULL) slope[p] = slope[total + p] = slope[2 * total + p] = 0.0;
+        if (fields == 0 || !(bound <= reach[s])) continue; /* a NaN point too, as in NumPy */
+        for (long k = 0; k < voxel_count; k++)
+            values[k] = voxel_distance(&voxels[k], &at[k], slope != NULL ? slopes[k] : NULL);
+        double least = values[0];
+        for (int k = 1; k < fields; k++) least = values[k] < least ? values[k] : least;
+        double clearance = least - radii[s];
+        double inverse_d = 1.0 / barrier[s];
+        double ratio = clearance * inverse_d;
+        double clipped = ratio < floor_ ? floor_ : ratio > 1.0 ? 1.0 : ratio;
+        double point = -log(clipped) + (ratio < floor_ ? (floor_ - ratio) / floor_ : 0.0);
+        double w = weights != NULL ? weights[s] : 1.0;
+        point_energy[p] = point * w;
+        if (slope == NULL) continue;
+        double d_ratio = (ratio >= floor_ && ratio <= 1.0) ? -1.0 / ratio
+                         : ratio < floor_                  ? -1.0 / floor_
+                                                           : 0.0;
+        double d_clear = d_ratio * w * inverse_d;
+        double sum[3] = {0.0, 0.0, 0.0};
+        int ties = 0;
+        for (int k = 0; k < fields; k++) {
+            if (values[k] != least) continue;
+            ties++;
+            for (int a = 0; a < 3; a++) sum[a] += slopes[k][a];
+        }
+        for (int a = 0; a < 3; a++) slope[a * total + p] = d_clear * sum[a] / ties;
     }
     /* the serial loop's sums: inactive points add 0.0, which leaves a sum as it is */
     for (long p = 0; p < total; p++) energy[p / per_batch] += point_energy[p];
