@@ -3,11 +3,25 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from energies.files import write_atomically
+
+
+@contextmanager
+def torch_threads(count: int) -> Iterator[None]:
+    """torch (and so the fused step's C loops) on `count` intra-op threads, restored after."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def run_and_report(

@@ -39,7 +39,7 @@ from energies import (
 )
 from energies.field_cache import FieldCache
 from energies.fused import fuse
-from studio.bench import run_and_report
+from studio.bench import run_and_report, torch_threads
 from studio.policies.checkpoint import load_policy
 from studio.policies.network import BasePolicy
 
@@ -370,13 +370,8 @@ def run(
 
 
 def _on_one_thread(fn: Callable[[], Any]) -> Any:
-    """fn with torch (and so the C loops' OpenMP) on one thread."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with torch_threads(1):
         return fn()
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _accuracy(

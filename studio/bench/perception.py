@@ -31,7 +31,7 @@ import torch
 from scipy.spatial import KDTree
 
 from energies import JointPositionDecoder, SamplerSettings
-from studio.bench import run_and_report
+from studio.bench import run_and_report, torch_threads
 from studio.eval.conditions import condition_config
 from studio.eval.experiments import default_config
 from studio.eval.perceive import perceive
@@ -205,9 +205,7 @@ def _replan(world: World, scene_name: str, policy, repeats: int) -> dict[str, An
 
 
 def run(repeats: int = 20, scenes: tuple[str, ...] = SCENES) -> dict[str, Any]:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as in eval's workers: one trial per core
-    try:
+    with torch_threads(1):  # as in eval's workers: one trial per core
         policy = load_policy()
         rng = np.random.default_rng(0)
         report: dict[str, Any] = {
@@ -231,8 +229,6 @@ def run(repeats: int = 20, scenes: tuple[str, ...] = SCENES) -> dict[str, Any]:
                 }
             report["scenes"][name] = entry
         return report
-    finally:
-        torch.set_num_threads(threads)
 
 
 def print_report(report: dict[str, Any]) -> None:

@@ -218,7 +218,7 @@ def test_a_union_of_many_repellers_gives_the_torch_path_s_numbers(loops, repelle
 
 
 def test_the_c_loops_give_the_same_bits_on_one_thread_and_on_two(loops):
-    """Built with OpenMP, the loops split configurations and batch entries over torch's threads;
+    """Built with OpenMP, the loops split configurations and points over torch's threads;
     every sum keeps its serial order, so the numbers must not change with the thread count."""
     if loops != "c_loops":
         pytest.skip("a thread count only matters to the C loops")
