@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from studio.perception.cameras import DEFAULT_RENDERER, Renderer, RGBDFrame, render_all
-from studio.perception.cloud import Region, camera_points, scene_cloud
+from studio.perception.cloud import Region, pixel_points, scene_cloud
 from studio.world import World
 
 # Reference colours of the names an instruction may use, compared in chromaticity (r, g, b)/sum,
@@ -66,7 +66,7 @@ def colour_close(
     # A cheap necessary condition first (one channel within the tolerance, with slack for
     # float32), the exact test in float64 on what passes: most pixels are far from the colour.
     values32 = pixels.astype(np.float32)
-    total32 = values32.sum(-1)
+    total32 = values32[:, 0] + values32[:, 1] + values32[:, 2]  # exact: sums of bytes
     k = int(np.argmax(reference))
     gap_k = np.abs(values32[:, k] - np.float32(reference[k]) * total32)
     maybe = np.flatnonzero((total32 > 59.5) & (gap_k <= np.float32(tolerance + 1e-3) * total32))
@@ -87,11 +87,11 @@ def target_points(frames: list[RGBDFrame], colour: str) -> np.ndarray:
     """World points (N, 3) of every pixel of the named colour with a valid depth, all views."""
     parts = []
     for frame in frames:
-        mask = frame.valid
-        mask[mask] = colour_close(frame.rgb[mask], colour)  # only the pixels with a depth
-        if mask.sum() < MIN_PIXELS:
+        flat = np.flatnonzero(frame.valid)  # only the pixels with a depth
+        flat = flat[colour_close(np.take(frame.rgb.reshape(-1, 3), flat, axis=0), colour)]
+        if len(flat) < MIN_PIXELS:
             continue
-        parts.append(camera_points(frame.depth, frame.K, frame.T_world_camera, mask))
+        parts.append(pixel_points(frame.depth, frame.K, frame.T_world_camera, flat))
     return np.concatenate(parts) if parts else np.zeros((0, 3))
 
 

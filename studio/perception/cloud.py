@@ -90,28 +90,76 @@ def camera_points(
     """
     h, w = depth.shape
     if mask is None:
-        z = np.asarray(depth, dtype=np.float64)
-        v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+        flat = np.arange(h * w)
     else:
-        rows, cols = np.nonzero(mask)
-        z = np.asarray(depth[rows, cols], dtype=np.float64)
-        v, u = rows.astype(np.float64), cols.astype(np.float64)
-    x = (u - K[0, 2]) / K[0, 0] * z
-    y = (v - K[1, 2]) / K[1, 1] * z
-    p_camera = np.stack([x, y, z], axis=-1)
-    return p_camera @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
+        flat = np.flatnonzero(mask)
+    points = pixel_points(depth, K, T_world_camera, flat)
+    return points.reshape(h, w, 3) if mask is None else points
 
 
-def frame_cloud(frame: RGBDFrame, max_depth: float | None = None) -> Cloud:
-    """The frame's valid pixels (hit before `far`, and before `max_depth` when given) as a Cloud."""
+def _camera_xyz(
+    depth: np.ndarray, K: np.ndarray, flat: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Camera-frame x, y, z (N,) float64 of the pixels at row-major indices `flat` (N,)."""
+    rows, cols = np.divmod(flat, depth.shape[1])
+    z = np.asarray(depth.reshape(-1)[flat], dtype=np.float64)
+    x = (cols.astype(np.float64) - K[0, 2]) / K[0, 0] * z
+    y = (rows.astype(np.float64) - K[1, 2]) / K[1, 1] * z
+    return x, y, z
+
+
+def _to_world(x: np.ndarray, y: np.ndarray, z: np.ndarray, T_world_camera: np.ndarray):
+    return np.stack([x, y, z], axis=-1) @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
+
+
+def pixel_points(
+    depth: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray, flat: np.ndarray
+) -> np.ndarray:
+    """World points (N, 3) float64 of the pixels at row-major indices `flat` (N,) of `depth`.
+
+    Each point's arithmetic is the same whichever pixels are asked for, so a subset's points are
+    the same bits as those of the whole image (the per-row product is checked in the tests).
+    """
+    return _to_world(*_camera_xyz(depth, K, flat), T_world_camera)
+
+
+SURELY_OUTSIDE = 1e-6  # metres: far beyond the rounding of a world height computed two ways
+
+
+def frame_cloud(
+    frame: RGBDFrame,
+    max_depth: float | None = None,
+    without: Iterable[int] = (),
+    within: Region | None = None,
+) -> Cloud:
+    """The frame's valid pixels (hit before `far`, and before `max_depth` when given) as a Cloud,
+    less those of the bodies `without` (PyBullet ids) and, given `within`, only the points
+    inside it (Region.contains on the float32 points)."""
     keep = frame.valid
     if max_depth is not None:
         keep &= frame.depth <= max_depth
-    points = camera_points(frame.depth, frame.K, frame.T_world_camera, keep)
+    without = list(without)
+    if without:
+        keep &= ~np.isin(frame.body_id, without)
+    flat = np.flatnonzero(keep)
+    x, y, z = _camera_xyz(frame.depth, frame.K, flat)
+    T = frame.T_world_camera
+    if within is not None:
+        # The table is most of a view: pixels surely above or below the box (their height from
+        # the camera's third row, off by rounding only) are never transformed.
+        height = T[2, 0] * x + T[2, 1] * y + T[2, 2] * z + T[2, 3]
+        near = (height >= within.lower[2] - SURELY_OUTSIDE) & (
+            height <= within.upper[2] + SURELY_OUTSIDE
+        )
+        flat, x, y, z = flat[near], x[near], y[near], z[near]
+    points = _to_world(x, y, z, T).astype(np.float32)
+    if within is not None:
+        inside = within.contains(points)
+        flat, points = flat[inside], points[inside]
     return Cloud(
-        points.astype(np.float32),
-        frame.rgb[keep],
-        frame.body_id[keep].astype(np.int32),
+        points,
+        np.take(frame.rgb.reshape(-1, 3), flat, axis=0),  # flat takes: a 2-D mask is slower
+        np.take(frame.body_id.reshape(-1), flat).astype(np.int32),
     )
 
 
@@ -220,7 +268,8 @@ def scene_cloud(
         return cloud.select(keep)
 
     views = render_all(world, renderer) if frames is None else frames
-    cloud = cut(fuse([frame_cloud(f, max_depth) for f in views]))
+    frame_clouds = [frame_cloud(f, max_depth, without=ids, within=bounds) for f in views]
+    cloud = cut(fuse(frame_clouds))
     if voxel_size == 0:
         return cloud
     # Cut before down-sampling, so no removed point pulls a voxel's mean, and after it, because

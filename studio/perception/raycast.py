@@ -135,6 +135,23 @@ def _apart(count: int) -> np.ndarray:
     return (grid - (side - 1) / 2.0) * SPACING
 
 
+def _nearest_per_pixel(pixels: np.ndarray, t: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """`index` (N,) reduced to one entry per distinct pixel of `pixels` (N,): the one of least
+    `t` (N,) float32 >= 0, a tie to the first; in increasing pixel order.
+
+    One stable sort on (pixel, t): a non-negative float's bits order as its value does, so the
+    key packs both in one integer (np.minimum.at and np.unique took a fifth of a capture).
+    """
+    t_bits = (t.astype(np.float32) + np.float32(0.0)).view(np.uint32)  # + 0 turns -0 into 0
+    key = (pixels.astype(np.uint64) << np.uint64(32)) | t_bits.astype(np.uint64)
+    order = np.argsort(key, kind="stable")
+    ordered = pixels[order]
+    first = np.empty(len(order), dtype=bool)
+    first[:1] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
+    return index[order[first]]
+
+
 _RAYS: dict[Camera, _Rays] = {}  # a camera's rays depend on the camera alone: kept across worlds
 
 
@@ -403,17 +420,19 @@ class Raycaster:
                 continue
             T = poses[self.moving[k]]
             R = T[:3, :3]
-            end = at + len(pixels)
-            local[at:end, 3:] = np.take(rays.directions, pixels, axis=0) @ R.astype(np.float32)
+            directions = np.take(rays.directions, pixels, axis=0) @ R.astype(np.float32)
+            origins = np.empty_like(directions)  # contiguous: strided columns were slower
             # A ray starts at eye + near d: in the part's shifted frame, the eye's image there
             # plus near times the direction just rotated, camera by camera (pixels are sorted).
             bounds = np.searchsorted(pixels, rays.starts)
             for c, r in enumerate(rays.rays):
-                lo, hi = at + bounds[c], at + bounds[c + 1]
+                lo, hi = bounds[c], bounds[c + 1]
                 if lo < hi:
                     eye = (r.T_world_camera[:3, 3] - T[:3, 3]) @ R + self._offsets[k]
-                    local[lo:hi, :3] = local[lo:hi, 3:] * np.float32(r.near)
-                    local[lo:hi, :3] += eye.astype(np.float32)
+                    np.multiply(directions[lo:hi], np.float32(r.near), out=origins[lo:hi])
+                    origins[lo:hi] += eye.astype(np.float32)
+            end = at + len(pixels)
+            local[at:end, :3], local[at:end, 3:] = origins, directions
             at = end
         pixels = np.concatenate(pixel_sets)
         owner = np.repeat(np.arange(len(self.moving)), counts)
@@ -424,11 +443,8 @@ class Raycaster:
         index = np.flatnonzero(keep)
         if not len(index):
             return nothing  # type: ignore[return-value]
-        # Where parts overlap on a pixel the nearest wins.
-        nearest = np.full(len(t), np.inf, np.float32)
-        np.minimum.at(nearest, pixels[index], hit_t[index])
-        index = index[hit_t[index] == nearest[pixels[index]]]
-        index = index[np.unique(pixels[index], return_index=True)[1]]  # a tie: the first part
+        # Where parts overlap on a pixel the nearest wins; a tie, the first part.
+        index = _nearest_per_pixel(pixels[index], hit_t[index], index)
         owner = owner[index]
         # Shaded in each part's frame: the light and world z moved there, not every normal out.
         rotations = np.stack([poses[i][:3, :3] for i in self.moving]).astype(np.float32)

@@ -42,6 +42,7 @@ from studio.perception import (
     voxel_down_sample,
     write_ply,
 )
+from studio.perception.cloud import pixel_points
 from studio.scene import Camera, Scene, SceneObject, load_named
 from studio.world import World
 
@@ -286,6 +287,37 @@ def test_bounds_and_depth_limit_crop(world: World) -> None:
     assert distance.max() <= 1.0 * 1.5  # depth is along the axis; a ray is at most 1/cos(fov)
     with pytest.raises(ValueError, match="lower <= upper"):
         Region((0.0, 0.0, 1.0), (1.0, 1.0, 0.0))
+
+
+def test_a_subset_of_pixels_back_projects_to_the_same_bits(frames: list[RGBDFrame]) -> None:
+    # The re-plan back-projects only the pixels it keeps; each must be the whole image's point.
+    frame = frames[0]
+    every = camera_points(frame.depth, frame.K, frame.T_world_camera).reshape(-1, 3)
+    rng = np.random.default_rng(0)
+    for share in (0.001, 0.3, 0.9):
+        flat = np.flatnonzero(rng.random(len(every)) < share)
+        subset = pixel_points(frame.depth, frame.K, frame.T_world_camera, flat)
+        np.testing.assert_array_equal(subset, every[flat])
+
+
+def test_a_frame_cloud_cut_while_back_projecting_is_the_full_cloud_cut(
+    world: World, frames: list[RGBDFrame]
+) -> None:
+    for frame in frames:
+        full = frame_cloud(frame)
+        assert full.body_ids is not None
+        table = full.body_ids == world.bodies["table"]
+        # A lower face exactly at the height of table points: they lie on it and stay.
+        face = float(np.median(full.points[table, 2]))
+        box = Region((0.2, -0.4, face), (0.9, 0.4, 0.3))
+        on_face = table & (full.points[:, 2] == np.float32(face))
+        assert on_face.sum() > 10 and table.sum() > 1000
+        cut = frame_cloud(frame, without=[world.robot], within=box)
+        keep = (full.body_ids != world.robot) & box.contains(full.points)
+        assert 100 < keep.sum() < len(full) and (box.contains(full.points) & on_face).any()
+        np.testing.assert_array_equal(cut.points, full.points[keep])
+        np.testing.assert_array_equal(cut.colours, full.colours[keep])
+        np.testing.assert_array_equal(cut.body_ids, full.body_ids[keep])
 
 
 # ----------------------------------------------------------------------------- lifting

@@ -30,7 +30,7 @@ from studio.perception import (
     render_all,
     scene_cloud,
 )
-from studio.perception.raycast import raycaster
+from studio.perception.raycast import _nearest_per_pixel, raycaster
 from studio.scene import Camera, Scene, SceneObject, Task, load_named
 from studio.world import World
 
@@ -217,3 +217,16 @@ def test_a_body_without_visual_shapes_is_not_drawn_by_either_renderer() -> None:
         body = world.add_static_mesh("cloud", vertices, faces)
         for renderer in RENDERERS:
             assert all(not np.any(f.body_id == body) for f in render_all(world, renderer))
+
+
+def test_nearest_per_pixel_keeps_the_least_t_and_the_first_of_a_tie() -> None:
+    rng = np.random.default_rng(0)
+    pixels = rng.integers(0, 60, 500)
+    t = rng.choice(np.float32([0.0, 0.25, 0.5, 1.0, 2.0]), 500)  # ties on most pixels
+    t[:20] = np.float32(-0.0)  # equal to 0.0, though its bits are not
+    index = np.arange(500) * 3 + 7
+    expected = []
+    for pixel in np.unique(pixels):
+        mine = np.flatnonzero(pixels == pixel)
+        expected.append(index[mine[t[mine] == t[mine].min()][0]])
+    np.testing.assert_array_equal(_nearest_per_pixel(pixels, t, index), expected)
