@@ -10,6 +10,8 @@ pass without a graph and explicit derivatives:
     collision  L = Σ w_s L_C(s/d)      ∂L/∂c = w_s L_C'(s/d)/d · ∇SDF(c)
     attractor  ‖x − x*‖²/(2σ²)         ∂L/∂x = (x − x*)/σ²
     orientation 1 − (R g)·r*           ∂L/∂R = −r* gᵀ, ∂L/∂x from r* = (x* − x)/‖x* − x‖
+    demo path  Σ_matched ‖x − h_k‖²/(2σ²)  ∂L/∂x = (x − h_k)/σ² where matched (the alignment
+                                       is a discrete choice, without gradient, as in the reference)
 
 Collision spheres far from every obstacle cost nothing: a lower bound of the distance (each voxel
 cell's least corner value) finds the spheres that may lie inside their barrier, and only those are
@@ -17,9 +19,9 @@ interpolated. Beyond the barrier the energy and its gradient are exactly zero, a
 
 fuse() says whether a decoder and guidance are covered (a joint-position decoder on the Panda;
 collision on voxel fields with the smooth gradient, sphere repellers, planes and their unions;
-attractor; orientation; all in the robot's dtype). Anything else (demo path, relative end-effector
-decoders, gradient="exact") is None there and the sampler keeps its autograd path, which stays the
-reference the tests compare against (tests/energies/test_fused.py).
+attractor; orientation; demo path; all in the robot's dtype). Anything else (relative
+end-effector decoders, gradient="exact") is None there and the sampler keeps its autograd path,
+which stays the reference the tests compare against (tests/energies/test_fused.py).
 
 On the CPU the same numbers are computed in NumPy (energies/fused_numpy.py), where an operation
 costs a few µs instead of torch's ~20, with the kinematics and collision loops in C when they are
@@ -45,6 +47,7 @@ from energies.guidance import Guidance, GuidanceValue
 from energies.robot import FINGER_TRAVEL, Panda
 from energies.terms.attractor import AttractorEnergy, select_waypoints, target_tensor
 from energies.terms.collision import CollisionEnergy, PlaneField
+from energies.terms.demo_path import DemoPathEnergy, monotonic_alignment
 from energies.terms.orientation import ApproachOrientationEnergy
 from energies.trajectory import RobotTrajectory
 
@@ -238,6 +241,24 @@ class _Orientation:
         d_pos = (approach - along[..., None] * wanted) / length
         d_rot = -wanted[..., :, None] * g  # ∂L/∂R_ij = −r*_i g_j
         return energy, TermGradient(ee_pos=d_pos * mask, ee_rot=d_rot * mask[..., None])
+
+
+class _DemoPath:
+    def __init__(self, energy: DemoPathEnergy) -> None:
+        self.energy = energy
+
+    def __call__(self, trajectory: RobotTrajectory, grad: bool) -> tuple[Tensor, TermGradient]:
+        e = self.energy
+        x = trajectory.ee_pos
+        path = e.path.to(x)
+        index, matched = monotonic_alignment(x, path, e.progress, e.window, e.alignment)
+        offset = x - path[index]
+        mask = matched.to(x.dtype)
+        per_waypoint = (offset * offset).sum(-1) * mask
+        energy = per_waypoint.sum(-1) / (2.0 * e.sigma**2)
+        if not grad:
+            return energy, TermGradient()
+        return energy, TermGradient(ee_pos=offset * (mask[..., None] / e.sigma**2))
 
 
 # ------------------------------------------------------------------------------------ the step
@@ -489,6 +510,9 @@ def fuse(
             field_parts.append(None)
         elif type(energy) is ApproachOrientationEnergy:
             handlers.append(_Orientation(energy))
+            field_parts.append(None)
+        elif type(energy) is DemoPathEnergy:
+            handlers.append(_DemoPath(energy))
             field_parts.append(None)
         else:
             return None

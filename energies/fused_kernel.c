@@ -1,4 +1,5 @@
-/* The fused guidance step's three hot loops, for energies/fused_native.py (loaded by ctypes).
+/* The fused guidance step's three hot loops and the demo path's alignment, for
+ * energies/fused_native.py (loaded by ctypes).
  *
  * The same mathematics as energies/fused_numpy.py (HostKinematics.evaluate and .vjp, and
  * _HostCollision), one configuration and one sphere at a time in double precision, so that a
@@ -347,5 +348,50 @@ int collision(long total, long spheres, long per_batch, const double *pts, long 
     }
     /* the serial loop's sums: inactive points add 0.0, which leaves a sum as it is */
     for (long p = 0; p < total; p++) energy[p / per_batch] += point_energy[p];
+    return 0;
+}
+
+/* The demo path's monotonic alignment (energies/terms/demo_path.py align(), the same steps):
+ * points (B, H, 3), path (M, 3), arc (M,) its length along the path; window < 0: none; paper 1:
+ * the paper's Algorithm 1, 0: strict. k* has the least squared distance (dx² + dy²) + dz², the
+ * first on ties. Writes index (B, H) (M − 1 where unmatched) and matched (B, H). A loop of a few
+ * thousand distances, where NumPy's per-waypoint operations cost ~1 ms a chunk. */
+int align(long batch, long horizon, long count, const double *points, const double *path,
+          const double *arc, long start, double window, int paper, long *index,
+          unsigned char *matched) {
+    for (long b = 0; b < batch; ++b) {
+        long next = start;
+        int done = next >= count;
+        for (long i = 0; i < horizon; ++i) {
+            index[b * horizon + i] = count - 1;
+            matched[b * horizon + i] = 0;
+        }
+        for (long i = 0; i < horizon && !done; ++i) {
+            const double *x = points + (b * horizon + i) * 3;
+            double reach = window >= 0.0 ? arc[next < count ? next : count - 1] + window : INFINITY;
+            long best = -1;
+            double least = INFINITY;
+            for (long k = next; k < count; ++k) {
+                if (arc[k] > reach) continue;
+                double dx = x[0] - path[k * 3], dy = x[1] - path[k * 3 + 1];
+                double dz = x[2] - path[k * 3 + 2];
+                double d = (dx * dx + dy * dy) + dz * dz;
+                if (best < 0 || d < least) {
+                    best = k;
+                    least = d;
+                }
+            }
+            if (best < 0) return -1; /* no point allowed: the window always allows k = next */
+            index[b * horizon + i] = best;
+            matched[b * horizon + i] = 1;
+            if (paper) {
+                next = best;
+                done = best == count - 1;
+            } else {
+                next = best + 1;
+                done = next >= count;
+            }
+        }
+    }
     return 0;
 }

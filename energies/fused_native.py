@@ -4,7 +4,9 @@ At the step's size the NumPy path (energies/fused_numpy.py) is ~100 array operat
 microseconds each; the arithmetic itself is tens of microseconds. The kinematics (forward and
 vector-Jacobian product) and the collision barrier are the bulk of those operations, so they run
 here, one configuration and sphere at a time in double precision; the rest of the NumPy path
-(the decoder, attractor and orientation terms, the weighted sums) stays as it is. Built with
+(the decoder, attractor and orientation terms, the weighted sums) stays as it is. The demo
+path's monotonic alignment (energies/terms/demo_path.py align) is a loop here too: per waypoint
+a few small array operations in NumPy, ~1 ms a chunk, ~10 µs in C. Built with
 OpenMP, their loops over configurations and points run on torch.get_num_threads() threads, in
 whichever thread calls them, with the same results on any number of them (each sum keeps its
 order).
@@ -71,8 +73,10 @@ def _load() -> Any:
     library.collision.argtypes = (
         [_long] * 3 + [_pointer, _long, _pointer, _long, _pointer, _long] + [_pointer] * 5
     ) + [_double, _double, _pointer, _pointer, _pointer, threads]
+    library.align.argtypes = [_long] * 3 + [_pointer] * 3 + [_long, _double, ctypes.c_int]
+    library.align.argtypes += [_pointer] * 2
     library.built_with_openmp.argtypes = []
-    for function in (library.fk_evaluate, library.fk_vjp, library.collision):
+    for function in (library.fk_evaluate, library.fk_vjp, library.collision, library.align):
         function.restype = ctypes.c_int
     library.built_with_openmp.restype = ctypes.c_int
     return library
@@ -255,3 +259,20 @@ def collision(
     )  # fmt: skip
     _check(status)
     return energy.astype(dtype, copy=False), None if slope is None else slope.astype(dtype)
+
+
+def align(
+    points: Array, path: Array, arc: Array, start: int, window: float | None, paper: bool
+) -> tuple[Array, Array]:
+    """demo_path.align's index (B, H) and matched (B, H) in C: points (B, H, 3), path (M, 3) and
+    its arc length (M,), all float64 and C-contiguous."""
+    batch, horizon = points.shape[:2]
+    index = np.empty((batch, horizon), dtype=_LONG)
+    matched = np.empty((batch, horizon), dtype=np.uint8)
+    status = _LIBRARY.align(
+        batch, horizon, path.shape[0], _address(points), _address(path), _address(arc),
+        int(start), -1.0 if window is None else float(window), int(paper),
+        _address(index), _address(matched),
+    )  # fmt: skip
+    _check(status)
+    return index.astype(np.int64, copy=False), matched.view(bool)

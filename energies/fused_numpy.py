@@ -29,6 +29,7 @@ from energies.kinematics import TreeKinematics
 from energies.robot import FINGER_TRAVEL
 from energies.terms.attractor import AttractorEnergy
 from energies.terms.collision import CollisionEnergy, PlaneField
+from energies.terms.demo_path import DemoPathEnergy, align
 from energies.terms.orientation import ApproachOrientationEnergy
 
 Array = np.ndarray
@@ -418,6 +419,22 @@ class _HostAttractor:
         return energy, HostGradient(ee_pos=offset * (mask[:, None] / e.sigma**2))
 
 
+class _HostDemoPath:
+    def __init__(self, energy: DemoPathEnergy, dtype: Any) -> None:
+        self.energy = energy
+        self.path = energy.path.detach().cpu().numpy().astype(dtype)  # as the energy reads it
+
+    def __call__(self, decoded: HostDecoded, grad: bool, ee_pos: Array) -> tuple[Array, Any]:
+        e = self.energy
+        index, matched = align(ee_pos, self.path, e.progress, e.window, e.alignment)
+        offset = ee_pos - self.path[index]
+        mask = matched.astype(ee_pos.dtype)
+        energy = ((offset * offset).sum(-1) * mask).sum(-1) / (2.0 * e.sigma**2)
+        if not grad:
+            return energy, HostGradient()
+        return energy, HostGradient(ee_pos=offset * (mask[..., None] / e.sigma**2))
+
+
 class _HostOrientation:
     def __init__(self, energy: ApproachOrientationEnergy) -> None:
         self.energy = energy
@@ -486,6 +503,8 @@ class HostStep:
                 )
             elif isinstance(energy, AttractorEnergy):
                 self.handlers.append(_HostAttractor(energy))
+            elif isinstance(energy, DemoPathEnergy):
+                self.handlers.append(_HostDemoPath(energy, self.dtype))
             else:
                 assert isinstance(energy, ApproachOrientationEnergy)
                 self.handlers.append(_HostOrientation(energy))
@@ -516,7 +535,7 @@ class HostStep:
         for handler in self.handlers:
             if isinstance(handler, _HostCollision):
                 e, g = handler(decoded, grad)
-            elif isinstance(handler, _HostAttractor):
+            elif isinstance(handler, (_HostAttractor, _HostDemoPath)):
                 e, g = handler(decoded, grad, ee_pos)
             else:
                 e, g = handler(decoded, grad, ee_pos, ee_rot)

@@ -29,9 +29,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from energies import fused_native
 from energies.trajectory import RobotTrajectory
 
 Alignment = Literal["paper", "strict"]
@@ -47,44 +49,66 @@ def monotonic_alignment(
 ) -> tuple[Tensor, Tensor]:
     """points (B, H, 3), path (M, 3) -> matched reference index (B, H) and matched mask (B, H).
 
-    Unmatched waypoints carry index M − 1 (a valid index, masked out)."""
+    Unmatched waypoints carry index M − 1 (a valid index, masked out). Computed by align() in
+    NumPy on the host: a discrete choice made without gradient, and a loop over the horizon of
+    small operations, each ~15x cheaper there than in torch (3.5 ms a chunk became ~0.2 ms)."""
     if path.ndim != 2 or path.shape[1] != 3 or path.shape[0] == 0:
         raise ValueError(f"path must be (M, 3) with M >= 1, got shape {tuple(path.shape)}")
     if points.ndim != 3 or points.shape[-1] != 3:
         raise ValueError(f"points must be (B, H, 3), got shape {tuple(points.shape)}")
+    # the path in the points' dtype first, as the energy reads it
+    host_path = path.detach().to(points.dtype).cpu().numpy()
+    index, matched = align(points.detach().cpu().numpy(), host_path, start, window, alignment)
+    return torch.from_numpy(index).to(points.device), torch.from_numpy(matched).to(points.device)
+
+
+def align(
+    points: np.ndarray,
+    path: np.ndarray,
+    start: int = 0,
+    window: float | None = None,
+    alignment: Alignment = "paper",
+) -> tuple[np.ndarray, np.ndarray]:
+    """monotonic_alignment on arrays: points (B, H, 3), path (M, 3) -> index (B, H) int64 and
+    matched (B, H) bool. k* has the least squared distance (dx² + dy²) + dz² in float64, the
+    first on ties; the C loop (energies/fused_kernel.c) when built, the same steps in NumPy."""
     if alignment not in ALIGNMENTS:
         raise ValueError(f"alignment must be one of {ALIGNMENTS}, got {alignment!r}")
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    path = np.ascontiguousarray(path, dtype=np.float64)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    if fused_native.available():
+        return fused_native.align(points, path, arc, start, window, alignment == "paper")
     count = path.shape[0]
     batch, horizon = points.shape[:2]
-    with torch.no_grad():
-        path = path.to(points)
-        distance = torch.cdist(points.detach(), path[None].expand(batch, -1, -1))  # (B, H, M)
-        order = torch.arange(count, device=points.device)
-        steps = (path[1:] - path[:-1]).norm(dim=-1)
-        arc = torch.cat([steps.new_zeros(1), steps.cumsum(0)])  # (M,) length along the path
-        # paper: nxt = k_curr, and a chunk is done once it matched M − 1; strict: nxt = j.
-        nxt = torch.full((batch,), int(start), dtype=torch.long, device=points.device)
-        done = nxt >= count
-        index = torch.full((batch, horizon), count - 1, dtype=torch.long, device=points.device)
-        matched = torch.zeros(batch, horizon, dtype=torch.bool, device=points.device)
-        for i in range(horizon):
-            remaining = ~done
-            if not bool(remaining.any()):
-                break
-            banned = order[None] < nxt[:, None]
-            if window is not None:
-                here = arc[nxt.clamp(max=count - 1)]
-                banned = banned | (arc[None] > here[:, None] + window)
-            masked = distance[:, i].masked_fill(banned, float("inf"))
-            best = masked.argmin(-1)
-            index[:, i] = torch.where(remaining, best, index[:, i])
-            matched[:, i] = remaining
-            if alignment == "paper":
-                nxt = torch.where(remaining, best, nxt)
-                done = done | (remaining & (best == count - 1))
-            else:
-                nxt = torch.where(remaining, best + 1, nxt)
-                done = nxt >= count
+    d = points[:, :, None, :] - path[None, None]
+    distance = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2]
+    order = np.arange(count)
+    rows = np.arange(batch)
+    # paper: nxt = k_curr, and a chunk is done once it matched M − 1; strict: nxt = j.
+    nxt = np.full(batch, int(start), dtype=np.int64)
+    done = nxt >= count
+    index = np.full((batch, horizon), count - 1, dtype=np.int64)
+    matched = np.zeros((batch, horizon), dtype=bool)
+    for i in range(horizon):
+        remaining = ~done
+        if not remaining.any():
+            break
+        banned = order[None] < nxt[:, None]
+        if window is not None:
+            here = arc[np.minimum(nxt, count - 1)]
+            banned |= arc[None] > here[:, None] + window
+        best = np.where(banned, np.inf, distance[:, i]).argmin(-1)
+        # Every allowed distance infinite: argmin's first is maybe banned; the first allowed.
+        best = np.where(banned[rows, np.minimum(best, count - 1)], nxt, best)
+        index[remaining, i] = best[remaining]
+        matched[:, i] = remaining
+        if alignment == "paper":
+            nxt = np.where(remaining, best, nxt)
+            done = done | (remaining & (best == count - 1))
+        else:
+            nxt = np.where(remaining, best + 1, nxt)
+            done = nxt >= count
     return index, matched
 
 

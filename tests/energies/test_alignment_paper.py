@@ -1,13 +1,17 @@
-"""The paper's Algorithm 1 (alignment="paper"), checked against a line-by-line replay of it."""
+"""The paper's Algorithm 1 (alignment="paper"), checked against a line-by-line replay of it, with
+the alignment's C loop and with its NumPy one (energies/terms/demo_path.py align)."""
 
 from __future__ import annotations
 
 import math
+import os
 
+import numpy as np
 import pytest
 import torch
 
-from energies import DemoPathEnergy, advance_progress, monotonic_alignment
+from energies import DemoPathEnergy, advance_progress, fused_native, monotonic_alignment
+from energies.terms.demo_path import align
 from energies.trajectory import RobotTrajectory
 
 F64 = torch.float64
@@ -32,6 +36,18 @@ def algorithm_1(points: list[list[float]], path: list[list[float]], k_curr: int 
         if k_curr == n - 1:
             break
     return pairs
+
+
+@pytest.fixture(params=["c_loop", "numpy_loop"], autouse=True)
+def loop(request, monkeypatch):
+    """Every test here runs with the C loop and with the NumPy one."""
+    if request.param == "numpy_loop":
+        monkeypatch.setattr(fused_native, "_LIBRARY", None)
+    elif not fused_native.available():
+        if os.environ.get("OMNIGUIDE_NATIVE") == "0":
+            pytest.skip("the C loops are switched off (OMNIGUIDE_NATIVE=0)")
+        pytest.fail("the C loops are not built (no C compiler at install?)")
+    return request.param
 
 
 def chunk(points) -> torch.Tensor:
@@ -120,3 +136,29 @@ def test_unknown_alignment_is_refused():
         monotonic_alignment(chunk([[0.0, 0.0, 0.0]]), torch.zeros(2, 3, dtype=F64), 0, None, "x")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="alignment must be one of"):
         DemoPathEnergy(torch.zeros(2, 3, dtype=F64), alignment="loose")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("alignment", ["paper", "strict"])
+def test_the_c_and_numpy_loops_agree_on_ties_windows_and_starts(alignment, loop, monkeypatch):
+    """Points and paths on a whole-unit grid (exact ties everywhere: every squared distance is an
+    integer), windows and starts past the end: the C loop and the NumPy one give the same index
+    and mask, and with the paper's form and no window the plain replay's pairs."""
+    if loop == "numpy_loop":
+        pytest.skip("one run compares both loops")
+    rng = np.random.default_rng(1)
+    for trial in range(400):
+        m, batch, horizon = rng.integers(1, 30), rng.integers(1, 6), rng.integers(1, 17)
+        path = rng.integers(-4, 5, (m, 3)).astype(float)
+        points = rng.integers(-4, 5, (batch, horizon, 3)).astype(float)
+        start = int(rng.integers(0, m + 2))
+        window = None if trial % 2 else float(rng.choice([0.5, 2.0, 10.0]))
+        c = align(points, path, start, window, alignment)
+        with monkeypatch.context() as patch:
+            patch.setattr(fused_native, "_LIBRARY", None)
+            numpy = align(points, path, start, window, alignment)
+        np.testing.assert_array_equal(c[0], numpy[0])
+        np.testing.assert_array_equal(c[1], numpy[1])
+        if alignment == "paper" and window is None:
+            for b in range(batch):
+                got = [(i, int(c[0][b, i])) for i in range(horizon) if c[1][b, i]]
+                assert got == algorithm_1(points[b].tolist(), path.tolist(), start)

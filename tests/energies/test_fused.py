@@ -96,6 +96,10 @@ def term_kinds(robot: Panda, seed: int) -> dict[str, Guidance]:
         robot.sphere_links, {"hand": GroupBarrier(0.08, 2.0), "arm": GroupBarrier(0.2, 0.5)}, 0.12
     )
     target = (0.5, 0.1, 0.25)
+    # A wrist path through the chunks' reach (the ready pose's hand is near its start).
+    along = torch.linspace(0.0, 1.0, 40, dtype=F64)
+    path = torch.stack([0.3 + 0.35 * along, -0.2 + 0.4 * along, 0.55 - 0.3 * along**2], -1)
+    demo = DemoPathEnergy(path, 0.05)
     return {
         "collision": Guidance([Term("collision", 0.03, CollisionEnergy(field, barrier=0.15))]),
         "collision_groups": Guidance(
@@ -136,6 +140,22 @@ def term_kinds(robot: Panda, seed: int) -> dict[str, Guidance]:
         "orientation": Guidance([Term("orientation", 0.7, ApproachOrientationEnergy(target))]),
         "orientation_first_k": Guidance(
             [Term("orientation", 0.7, ApproachOrientationEnergy(target, waypoints=2))]
+        ),
+        "demo_path": Guidance([Term("demo", 0.3, demo)]),
+        "demo_path_strict_window": Guidance(
+            [
+                Term(
+                    "demo",
+                    0.3,
+                    DemoPathEnergy(path, 0.08, progress=6, window=0.1, alignment="strict"),
+                )
+            ]
+        ),
+        "demo_with_collision": Guidance(
+            [
+                Term("collision", 0.03, CollisionEnergy(field, barrier=0.15)),
+                Term("demo", 0.3, demo),
+            ]
         ),
         "all_together": Guidance(
             [
@@ -181,6 +201,9 @@ KINDS = [
     "attractor_first_k",
     "orientation",
     "orientation_first_k",
+    "demo_path",
+    "demo_path_strict_window",
+    "demo_with_collision",
     "all_together",
 ]
 
@@ -308,12 +331,10 @@ def test_sampling_with_the_fused_step_equals_the_autograd_step(
 def test_settings_the_fused_step_does_not_cover_fall_back_to_autograd(robot):
     field = voxel_field(0)
     exact = VoxelDistanceField.from_points(random_cloud(0), LOWER, UPPER, 0.03, "exact", F64)
-    demo = DemoPathEnergy(torch.tensor([[0.4, 0.0, 0.3], [0.5, 0.1, 0.3]], dtype=F64), 0.1)
     covered = Guidance([Term("collision", 0.03, CollisionEnergy(field, 0.15))])
     decode = decoder(robot)
     assert fuse(decode, covered, F64, "cpu") is not None
     assert fuse(decode, None, F64, "cpu") is None
-    assert fuse(decode, Guidance([Term("demo", 1.0, demo)]), F64, "cpu") is None
     exact_guidance = Guidance([Term("collision", 0.03, CollisionEnergy(exact, 0.15))])
     assert fuse(decode, exact_guidance, F64, "cpu") is None
     assert fuse(decode, covered, torch.float32, "cpu") is None  # robot and field are float64
@@ -321,7 +342,7 @@ def test_settings_the_fused_step_does_not_cover_fall_back_to_autograd(robot):
     assert fuse(relative, covered, F64, "cpu") is None
 
     # sample() with an uncovered term still runs (autograd) and equals fused=False exactly.
-    mixed = Guidance([*covered.terms, Term("demo", 0.5, demo)])
+    mixed = Guidance([*covered.terms, Term("exact", 0.02, CollisionEnergy(exact, 0.15))])
     policy = TinyPolicy()
     settings = SamplerSettings(steps=3, init_candidates=2, init_steps=1)
     noise = random_actions(9, batch=4).reshape(2, 2, 6, 8)
