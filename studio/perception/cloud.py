@@ -108,7 +108,10 @@ def _camera_xyz(
     return x, y, z
 
 
-def _to_world(x: np.ndarray, y: np.ndarray, z: np.ndarray, T_world_camera: np.ndarray):
+def _to_world(
+    x: np.ndarray, y: np.ndarray, z: np.ndarray, T_world_camera: np.ndarray
+) -> np.ndarray:
+    """(N, 3) world points of camera-frame coordinates: one (N, 3) @ (3, 3) product."""
     return np.stack([x, y, z], axis=-1) @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
 
 
@@ -123,7 +126,9 @@ def pixel_points(
     return _to_world(*_camera_xyz(depth, K, flat), T_world_camera)
 
 
-SURELY_OUTSIDE = 1e-6  # metres: far beyond the rounding of a world height computed two ways
+# Times the bound in metres (at least 1): far beyond the rounding of a height computed two ways
+# and of its float32 copy, which Region.contains tests.
+SURELY_OUTSIDE = 1e-6
 
 
 def frame_cloud(
@@ -148,8 +153,9 @@ def frame_cloud(
         # The table is most of a view: pixels surely above or below the box (their height from
         # the camera's third row, off by rounding only) are never transformed.
         height = T[2, 0] * x + T[2, 1] * y + T[2, 2] * z + T[2, 3]
-        near = (height >= within.lower[2] - SURELY_OUTSIDE) & (
-            height <= within.upper[2] + SURELY_OUTSIDE
+        low, high = within.lower[2], within.upper[2]
+        near = (height >= low - SURELY_OUTSIDE * max(1.0, abs(low))) & (
+            height <= high + SURELY_OUTSIDE * max(1.0, abs(high))
         )
         flat, x, y, z = flat[near], x[near], y[near], z[near]
     points = _to_world(x, y, z, T).astype(np.float32)
