@@ -49,9 +49,9 @@ def monotonic_alignment(
 ) -> tuple[Tensor, Tensor]:
     """points (B, H, 3), path (M, 3) -> matched reference index (B, H) and matched mask (B, H).
 
-    Unmatched waypoints carry index M − 1 (a valid index, masked out). Computed by align() in
-    NumPy on the host: a discrete choice made without gradient, and a loop over the horizon of
-    small operations, each ~15x cheaper there than in torch (3.5 ms a chunk became ~0.2 ms)."""
+    Unmatched waypoints carry index M − 1 (a valid index, masked out). Computed by align() on
+    the host: a discrete choice made without gradient, a loop over the horizon that cost 3.5 ms
+    a chunk as torch operations and 0.18 ms as align's C loop."""
     if path.ndim != 2 or path.shape[1] != 3 or path.shape[0] == 0:
         raise ValueError(f"path must be (M, 3) with M >= 1, got shape {tuple(path.shape)}")
     if points.ndim != 3 or points.shape[-1] != 3:
@@ -74,6 +74,8 @@ def align(
     first on ties; the C loop (energies/fused_kernel.c) when built, the same steps in NumPy."""
     if alignment not in ALIGNMENTS:
         raise ValueError(f"alignment must be one of {ALIGNMENTS}, got {alignment!r}")
+    if window is not None and not window >= 0.0:
+        raise ValueError(f"window must be None or >= 0 metres, got {window}")
     points = np.ascontiguousarray(points, dtype=np.float64)
     path = np.ascontiguousarray(path, dtype=np.float64)
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])

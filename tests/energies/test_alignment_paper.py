@@ -136,6 +136,8 @@ def test_unknown_alignment_is_refused():
         monotonic_alignment(chunk([[0.0, 0.0, 0.0]]), torch.zeros(2, 3, dtype=F64), 0, None, "x")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="alignment must be one of"):
         DemoPathEnergy(torch.zeros(2, 3, dtype=F64), alignment="loose")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="window must be None or >= 0"):
+        monotonic_alignment(chunk([[0.0, 0.0, 0.0]]), torch.zeros(2, 3, dtype=F64), 0, -0.1)
 
 
 @pytest.mark.parametrize("alignment", ["paper", "strict"])
