@@ -47,7 +47,7 @@ from energies.guidance import Guidance, GuidanceValue
 from energies.robot import FINGER_TRAVEL, Panda
 from energies.terms.attractor import AttractorEnergy, select_waypoints, target_tensor
 from energies.terms.collision import CollisionEnergy, PlaneField
-from energies.terms.demo_path import DemoPathEnergy, monotonic_alignment
+from energies.terms.demo_path import DemoPathEnergy
 from energies.terms.orientation import ApproachOrientationEnergy
 from energies.trajectory import RobotTrajectory
 
@@ -249,13 +249,8 @@ class _DemoPath:
 
     def __call__(self, trajectory: RobotTrajectory, grad: bool) -> tuple[Tensor, TermGradient]:
         e = self.energy
-        x = trajectory.ee_pos
-        path = e.path.to(x)
-        index, matched = monotonic_alignment(x, path, e.progress, e.window, e.alignment)
-        offset = x - path[index]
-        mask = matched.to(x.dtype)
-        per_waypoint = (offset * offset).sum(-1) * mask
-        energy = per_waypoint.sum(-1) / (2.0 * e.sigma**2)
+        offset, mask = e.matched_offsets(trajectory.ee_pos)
+        energy = e.energy_of(offset, mask)
         if not grad:
             return energy, TermGradient()
         return energy, TermGradient(ee_pos=offset * (mask[..., None] / e.sigma**2))

@@ -156,10 +156,17 @@ class DemoPathEnergy:
                 f"DemoPathEnergy.progress must be in [0, {self.path.shape[0]}], got {self.progress}"
             )
 
-    def __call__(self, trajectory: RobotTrajectory) -> Tensor:
-        x = trajectory.ee_pos
+    def matched_offsets(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """x − h_k(i) (B, H, 3) for waypoints x (B, H, 3), and the matched mask (B, H) in x's
+        dtype; the alignment is made without gradient, the offsets carry x's."""
         path = self.path.to(x)
         index, matched = monotonic_alignment(x, path, self.progress, self.window, self.alignment)
-        offset = x - path[index]
-        per_waypoint = (offset * offset).sum(-1) * matched.to(x.dtype)
+        return x - path[index], matched.to(x.dtype)
+
+    def energy_of(self, offset: Tensor, mask: Tensor) -> Tensor:
+        """(B,) Σ over matched waypoints of ‖offset‖² / (2σ_H²), from matched_offsets."""
+        per_waypoint = (offset * offset).sum(-1) * mask
         return per_waypoint.sum(-1) / (2.0 * self.sigma**2)
+
+    def __call__(self, trajectory: RobotTrajectory) -> Tensor:
+        return self.energy_of(*self.matched_offsets(trajectory.ee_pos))
