@@ -83,11 +83,15 @@ def colour_mask(rgb: np.ndarray, colour: str, tolerance: float = CHROMA_TOLERANC
     return colour_close(rgb.reshape(-1, 3), colour, tolerance).reshape(rgb.shape[:2])
 
 
-def target_points(frames: list[RGBDFrame], colour: str) -> np.ndarray:
-    """World points (N, 3) of every pixel of the named colour with a valid depth, all views."""
+def target_points(frames: list[RGBDFrame], colour: str, robot: int | None = None) -> np.ndarray:
+    """World points (N, 3) of every pixel of the named colour with a valid depth, all views,
+    less the pixels of body `robot` (the robot is never the target)."""
     parts = []
     for frame in frames:
-        flat = np.flatnonzero(frame.valid)  # only the pixels with a depth
+        keep = frame.valid  # only the pixels with a depth
+        if robot is not None:
+            keep &= frame.body_id != robot
+        flat = np.flatnonzero(keep)
         flat = flat[colour_close(np.take(frame.rgb.reshape(-1, 3), flat, axis=0), colour)]
         if len(flat) < MIN_PIXELS:
             continue
@@ -105,11 +109,12 @@ def perceive(
     """The obstacle cloud inside `bounds` and, if `instruction` names a colour, the target;
     the scene's cameras are rendered by `renderer` (studio.perception.cameras)."""
     start = time.perf_counter()
-    frames = render_all(world, renderer)
+    # The robot's pixels only leave the cloud and the target: its mask is all that is needed.
+    frames = render_all(world, renderer, robot_mask=True)
     colour = named_colour(instruction) if instruction else None
     target, target_box, count, regions = None, None, 0, []
     if colour is not None:
-        points = target_points(frames, colour)
+        points = target_points(frames, colour, world.robot)
         count = len(points)
         if count >= MIN_PIXELS:
             low, high = np.percentile(points, 2, axis=0), np.percentile(points, 98, axis=0)

@@ -172,12 +172,19 @@ def render_tiny(world: World, camera: Camera) -> RGBDFrame:
     )
 
 
-def render_all(world: World, renderer: Renderer = DEFAULT_RENDERER) -> list[RGBDFrame]:
-    """Renders every camera of the world's scene, in the scene's order."""
+def render_all(
+    world: World, renderer: Renderer = DEFAULT_RENDERER, robot_mask: bool = False
+) -> list[RGBDFrame]:
+    """Renders every camera of the world's scene, in the scene's order.
+
+    robot_mask: the robot's pixels are wanted for its mask only (to take it out), so the ray
+    caster may leave them without depth and colour (Raycaster.render_cameras); TinyRenderer
+    draws the robot whole either way.
+    """
     if check_renderer(renderer) == "raycast":
         from studio.perception.raycast import raycaster
 
-        return raycaster(world).render_cameras(list(world.scene.cameras))
+        return raycaster(world).render_cameras(list(world.scene.cameras), robot_mask=robot_mask)
     return [render_tiny(world, camera) for camera in world.scene.cameras]
 
 

@@ -16,6 +16,10 @@ part's bounding box projects to into that part's shifted frame (a rigid motion k
 parameter t) and casts all cameras' rays in one call. Each pixel keeps its nearest hit, so the
 images are those of one cast against everything at its current pose.
 
+Perception wants the robot only to take it out: with `robot_mask` its links are cast by an
+any-hit test bounded by what else each pixel sees (Embree's occlusion query, no nearest part, no
+normals, no shading), and their pixels carry the robot's id and nothing else.
+
 Rays start on the near plane, as TinyRenderer clips there; a direction has unit z in the camera
 frame, so t + near is the depth along the optical axis. PyBullet's quaternions are xyzw.
 """
@@ -48,6 +52,7 @@ MISS = np.uint32(0xFFFFFFFF)  # open3d's INVALID_ID
 CAST_THREADS = 1
 EDGE = 1e-3  # pixels of slack on a part's projected box
 SPACING = 100.0  # metres between the moving parts' places in their shared scene
+ROBOT_MASK_LINK = -2  # the link index of a robot pixel cast for its mask only
 
 
 @dataclass
@@ -188,6 +193,7 @@ class Raycaster:
 
     def __init__(self, world: World) -> None:
         self.client = world.client  # not the world itself: the cache holds worlds weakly
+        self.robot = world.robot
         ids, self.parts, self._keys = world_parts(world)
         self.bodies = np.array([b for b, _ in ids], dtype=np.int32)
         self.links = np.array([link for _, link in ids], dtype=np.int32)
@@ -359,15 +365,17 @@ class Raycaster:
             )
         return self._sets[cameras]
 
-    def _pixels(self, cameras: tuple[Camera, ...], rays: _CameraSet, poses) -> list[np.ndarray]:
-        """Per moving part, the rays (of all cameras) that may meet it: those through the
-        rectangle its bounding box projects to in each camera."""
-        T_world_link = np.stack([poses[i] for i in self.moving])  # (P, 4, 4)
-        corners = np.stack([self.parts[i].corners for i in self.moving])  # (P, 8, 3)
+    def _pixels(
+        self, cameras: tuple[Camera, ...], rays: _CameraSet, poses, members: list[int]
+    ) -> list[np.ndarray]:
+        """Per moving part self.moving[k], k in `members`, the rays (of all cameras) that may
+        meet it: those through the rectangle its bounding box projects to in each camera."""
+        T_world_link = np.stack([poses[self.moving[k]] for k in members])  # (P, 4, 4)
+        corners = np.stack([self.parts[self.moving[k]].corners for k in members])  # (P, 8, 3)
         corners = (
             corners @ T_world_link[:, :3, :3].transpose(0, 2, 1) + T_world_link[:, None, :3, 3]
         )
-        found: list[list[np.ndarray]] = [[] for _ in self.moving]
+        found: list[list[np.ndarray]] = [[] for _ in members]
         for c, (camera, r) in enumerate(zip(cameras, rays.rays, strict=True)):
             w, h = camera.width, camera.height
             p = corners @ r.T_camera_world[:3, :3].T + r.T_camera_world[:3, 3]  # (P, 8, 3)
@@ -400,22 +408,14 @@ class Raycaster:
                     f"range exceed the ray caster's {SPACING} m spacing"
                 )
 
-    def _cast_moving(
-        self, cameras: tuple[Camera, ...], rays: _CameraSet, poses, t: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The moving parts' hits nearer than `t` (all cameras' rays, concatenated): rays, t
-        and part index of each, and their colours. Every camera's rays go in one cast."""
-        nothing = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.int32), None)
-        if self._moving_scene is None:
-            return nothing  # type: ignore[return-value]
-        self._check_spacing(cameras, poses)
-        pixel_sets = self._pixels(cameras, rays, poses)
-        counts = [len(p) for p in pixel_sets]
-        if sum(counts) == 0:
-            return nothing  # type: ignore[return-value]
-        local = np.empty((sum(counts), 6), np.float32)
+    def _local_rays(
+        self, rays: _CameraSet, poses, members: list[int], pixel_sets: list[np.ndarray]
+    ) -> np.ndarray:
+        """(N, 6) float32: the rays `pixel_sets` (one set per member k) moved into the shifted
+        frame of moving part self.moving[k], member after member."""
+        local = np.empty((sum(len(p) for p in pixel_sets), 6), np.float32)
         at = 0
-        for k, pixels in enumerate(pixel_sets):
+        for k, pixels in zip(members, pixel_sets, strict=True):
             if not len(pixels):
                 continue
             T = poses[self.moving[k]]
@@ -434,8 +434,29 @@ class Raycaster:
             end = at + len(pixels)
             local[at:end, :3], local[at:end, 3:] = origins, directions
             at = end
+        return local
+
+    def _cast_moving(
+        self,
+        cameras: tuple[Camera, ...],
+        rays: _CameraSet,
+        poses,
+        t: np.ndarray,
+        members: list[int],
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The hits of the moving parts self.moving[k], k in `members`, nearer than `t` (all
+        cameras' rays, concatenated): rays, t and part index of each, and their colours. Every
+        camera's rays go in one cast."""
+        nothing = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.int32), None)
+        if self._moving_scene is None or not members:
+            return nothing  # type: ignore[return-value]
+        pixel_sets = self._pixels(cameras, rays, poses, members)
+        counts = [len(p) for p in pixel_sets]
+        if sum(counts) == 0:
+            return nothing  # type: ignore[return-value]
+        local = self._local_rays(rays, poses, members, pixel_sets)
         pixels = np.concatenate(pixel_sets)
-        owner = np.repeat(np.arange(len(self.moving)), counts)
+        owner = np.repeat(np.asarray(members), counts)
         result = self._moving_scene.cast_rays(o3d.core.Tensor.from_numpy(local), CAST_THREADS)
         hit_t = result["t_hit"].numpy()
         keep = (result["geometry_ids"].numpy() == owner) & (hit_t < rays.limits[pixels])
@@ -458,11 +479,53 @@ class Raycaster:
         rgb = self._colour(part, faces, normals, light, up)
         return pixels[index], hit_t[index], part, rgb
 
+    def _occluded(
+        self,
+        cameras: tuple[Camera, ...],
+        rays: _CameraSet,
+        poses,
+        t: np.ndarray,
+        members: list[int],
+    ) -> np.ndarray:
+        """The rays (all cameras', concatenated; sorted, distinct) on which some moving part
+        self.moving[k], k in `members`, lies nearer than `t` and the camera's range: an any-hit
+        test, neither the nearest part nor its colour. Each ray's own bound is its direction's
+        length: the direction times the bound, and a bound of 1 for all."""
+        if self._moving_scene is None or not members:
+            return np.zeros(0, np.int64)
+        pixel_sets = self._pixels(cameras, rays, poses, members)
+        pixels = np.concatenate(pixel_sets)
+        bound = np.minimum(t[pixels], rays.limits[pixels])
+        live = bound > 0.0  # nothing lies nearer than a hit at the near plane
+        if not live.all():
+            ends = np.cumsum([len(p) for p in pixel_sets])
+            pixel_sets = [p[live[e - len(p) : e]] for p, e in zip(pixel_sets, ends, strict=True)]
+            pixels, bound = pixels[live], bound[live]
+        if not len(pixels):
+            return pixels
+        local = self._local_rays(rays, poses, members, pixel_sets)
+        local[:, 3:] *= bound[:, None]
+        hit = self._moving_scene.test_occlusions(
+            o3d.core.Tensor.from_numpy(local), 0.0, 1.0, CAST_THREADS
+        ).numpy()
+        occluded = np.zeros(int(rays.starts[-1]), dtype=bool)
+        occluded[pixels[hit]] = True
+        return np.flatnonzero(occluded)
+
     # --------------------------------------------------------------------------- render
     def render_cameras(
-        self, cameras: list[Camera] | tuple[Camera, ...], poses: list[np.ndarray] | None = None
+        self,
+        cameras: list[Camera] | tuple[Camera, ...],
+        poses: list[np.ndarray] | None = None,
+        robot_mask: bool = False,
     ) -> list[RGBDFrame]:
-        """The cameras' frames from one reading of the poses (or the `poses()` given)."""
+        """The cameras' frames from one reading of the poses (or the `poses()` given).
+
+        robot_mask: the robot's moving links are cast for their mask only (any hit before
+        what else the pixel sees): their pixels get the robot's body id, link ROBOT_MASK_LINK,
+        depth `far` (not valid) and black, and every other pixel is as without it. For what
+        takes the robot out (perception), at a fraction of the cost of shading it.
+        """
         cameras = tuple(cameras)
         with self._lock:
             poses = self.poses() if poses is None else poses
@@ -470,18 +533,32 @@ class Raycaster:
             rays = self._camera_set(cameras)
             still = [self._cast_still(c, r) for c, r in zip(cameras, rays.rays, strict=True)]
             t = np.concatenate([s.t for s in still])
-            pixels, hit_t, part, rgb = self._cast_moving(cameras, rays, poses, t)
-            camera_of = np.searchsorted(rays.starts, pixels, side="right") - 1
+            if self._moving_scene is not None:
+                self._check_spacing(cameras, poses)
+            robot = [k for k, i in enumerate(self.moving) if self.bodies[i] == self.robot]
+            shaded = [k for k in range(len(self.moving)) if not robot_mask or k not in robot]
+            pixels, hit_t, part, rgb = self._cast_moving(cameras, rays, poses, t, shaded)
+            masked = np.zeros(0, np.int64)
+            if robot_mask:
+                nearest = t.copy()
+                nearest[pixels] = hit_t
+                masked = self._occluded(cameras, rays, poses, nearest, robot)
             frames = []
             for c, (camera, r, s) in enumerate(zip(cameras, rays.rays, still, strict=True)):
-                mine = camera_of == c
-                at = pixels[mine] - rays.starts[c]
                 image = {k: getattr(s, k).copy() for k in ("rgb", "depth", "body", "link")}
+                mine = (pixels >= rays.starts[c]) & (pixels < rays.starts[c + 1])
+                at = pixels[mine] - rays.starts[c]
                 if len(at):
                     image["rgb"][at] = rgb[mine]
                     image["depth"][at] = hit_t[mine] + np.float32(camera.near)
                     image["body"][at] = self.bodies[part[mine]]
                     image["link"][at] = self.links[part[mine]]
+                lo, hi = np.searchsorted(masked, rays.starts[c : c + 2])
+                at = masked[lo:hi] - rays.starts[c]
+                image["rgb"][at] = 0
+                image["depth"][at] = np.float32(camera.far)
+                image["body"][at] = self.robot
+                image["link"][at] = ROBOT_MASK_LINK
                 h, w = camera.height, camera.width
                 frames.append(
                     RGBDFrame(

@@ -30,7 +30,7 @@ from studio.perception import (
     render_all,
     scene_cloud,
 )
-from studio.perception.raycast import _nearest_per_pixel, raycaster
+from studio.perception.raycast import ROBOT_MASK_LINK, _nearest_per_pixel, raycaster
 from studio.scene import Camera, Scene, SceneObject, Task, load_named
 from studio.world import World
 
@@ -179,6 +179,42 @@ def test_moved_bodies_are_seen_where_they_went() -> None:
         cloud = frame_cloud(frames[0])
         cube_points = cloud.points[cloud.body_ids == cube]
         assert np.abs(cube_points - moved).max() < 0.026  # on the 5 cm cube at its new place
+
+
+def test_the_robot_cast_for_its_mask_only_leaves_every_other_pixel_as_the_full_cast() -> None:
+    """robot_mask: the arm's pixels (a moving link's) are the same set as in the full cast, and
+    marked so (robot id, ROBOT_MASK_LINK, depth far, black); every other pixel is the same bits,
+    also where a moved cube and the arm cover each other."""
+    with World(load_named("tabletop", seed=0)) as world:
+        caster = raycaster(world)
+        cube = world.bodies[world.scene.target.name]
+        q0, finger = world.joint_state()
+        rng = np.random.default_rng(3)
+        borders = 0
+        for trial in range(4):
+            world.set_configuration(q0 + rng.normal(0.0, 0.2, q0.shape), finger)
+            if trial >= 2:  # the cube moves between the hand and a camera: it leaves the
+                hand = world.ee_pose()[0]  # still layer, and hides part of the arm there
+                eye = np.asarray(world.scene.cameras[trial - 2].position)
+                between = hand + 0.12 * (eye - hand) / np.linalg.norm(eye - hand)
+                pb.resetBasePositionAndOrientation(
+                    cube, between, (0, 0, 0, 1), physicsClientId=world.client
+                )
+            full = render_all(world)
+            masked = render_all(world, robot_mask=True)
+            for a, b in zip(full, masked, strict=True):
+                arm = (a.body_id == world.robot) & (a.link_index >= 0)
+                assert arm.sum() > 100
+                np.testing.assert_array_equal(b.link_index == ROBOT_MASK_LINK, arm)
+                assert np.all(b.body_id[arm] == world.robot)
+                assert np.all(b.depth[arm] == np.float32(b.far)) and not b.valid[arm].any()
+                assert np.all(b.rgb[arm] == 0)
+                for name in ("rgb", "depth", "body_id", "link_index"):
+                    np.testing.assert_array_equal(getattr(a, name)[~arm], getattr(b, name)[~arm])
+                mine = a.body_id == cube
+                borders += int(np.sum(mine[:, 1:] & arm[:, :-1]) + np.sum(mine[1:] & arm[:-1]))
+        assert caster.still_builds >= 2  # the cube was cast as a moving part
+        assert borders > 0  # somewhere the cube and the arm meet on the image
 
 
 def test_an_unknown_renderer_is_refused(tabletop: World) -> None:
