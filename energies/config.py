@@ -38,6 +38,7 @@ refuses to replace an existing file unless told to; load(save(c)) == c exactly.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Callable
@@ -333,6 +334,7 @@ def build_field(
     return UnionField(tuple(fields))
 
 
+@functools.cache  # read from the package's data file once: every re-plan builds a guidance
 def panda_sphere_links() -> tuple[str, ...]:
     """The link of each of the Panda's 61 spheres, in Panda.sphere_links order."""
     return tuple(link for link, rows in read_collision_spheres().items() for _ in rows)

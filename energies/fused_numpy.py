@@ -13,6 +13,7 @@ as grid_sample and the corner table do), so this path needs neither a table nor 
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -219,7 +220,7 @@ class _HostVoxels:
 
     def __init__(self, field: VoxelDistanceField) -> None:
         host = lambda t: t.detach().cpu().numpy()  # noqa: E731
-        self.field = field
+        self._field = weakref.ref(field)  # weak: these grids are cached by their field
         self.first = host(field._first_centre)[:, None]
         self.last = host(field._last_centre)[:, None]
         self.voxel_size = field.voxel_size
@@ -233,6 +234,20 @@ class _HostVoxels:
         self.cell_minimum = host(field.cell_minimum())
         self.values = host(field.distance_grid).reshape(-1)
         self.gradients = host(field._gradients).reshape(3, -1)
+        self._native: tuple[Any, list[Array]] | None = None
+
+    @property
+    def field(self) -> VoxelDistanceField:
+        field = self._field()
+        assert field is not None, "a guidance that reads these grids holds their field"
+        return field
+
+    def native(self) -> tuple[Any, list[Array]]:
+        """The C loops' view of these grids and the arrays it points into (fused_native.voxels),
+        made once."""
+        if self._native is None:
+            self._native = fused_native.voxels(self)
+        return self._native
 
     def bounded(self, points: Array) -> tuple[Array, tuple[Array, ...]]:
         """The lower bound (P,) at points (3, P) and what value_and_slope reads of them."""
@@ -303,7 +318,7 @@ class _HostCollision:
         native: bool,
     ) -> None:
         self.floor = energy.floor
-        self.voxels = [_HostVoxels(f) for f in parts if isinstance(f, VoxelDistanceField)]
+        self.voxels = [_host_voxels(f) for f in parts if isinstance(f, VoxelDistanceField)]
         self.analytic = [f for f in parts if not isinstance(f, VoxelDistanceField)]
         barrier = energy.barrier
         barrier = barrier.detach().cpu().numpy() if isinstance(barrier, Tensor) else barrier
@@ -384,7 +399,7 @@ class _NativeCollision:
 
     def __init__(self, host: _HostCollision) -> None:
         double = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-        views = [fused_native.voxels(v) for v in host.voxels]
+        views = [v.native() for v in host.voxels]
         self.keep = [arrays for _, arrays in views]  # the grids the C views point into
         self.grids = (fused_native.Voxels * len(views))(*[view for view, _ in views])
         spheres = [f for f in host.analytic if isinstance(f, SphereRepeller)]
@@ -458,6 +473,31 @@ class _HostOrientation:
         return energy, HostGradient(ee_pos=d_pos * mask, ee_rot=d_rot * mask[..., None])
 
 
+# A robot's tables and a field's grids as arrays, made once per object (a re-plan fuses anew;
+# the robot and, in a still scene, the field are the same objects): both are read, never written.
+_KINEMATICS: weakref.WeakKeyDictionary[TreeKinematics, dict[bool, tuple[Any, bool]]] = (
+    weakref.WeakKeyDictionary()
+)
+_VOXELS: weakref.WeakKeyDictionary[VoxelDistanceField, _HostVoxels] = weakref.WeakKeyDictionary()
+
+
+def _host_kinematics(kinematics: TreeKinematics, native: bool) -> tuple[Any, bool]:
+    """The host kinematics of a TreeKinematics (in C where asked and supported), and whether
+    it runs in C (then collision's loops do too: their tables need no check)."""
+    made = _KINEMATICS.setdefault(kinematics, {})
+    if native not in made:
+        host = HostKinematics(kinematics)
+        in_c = native and fused_native.NativeKinematics.supports(host)
+        made[native] = (fused_native.NativeKinematics(host) if in_c else host, in_c)
+    return made[native]
+
+
+def _host_voxels(field: VoxelDistanceField) -> _HostVoxels:
+    if field not in _VOXELS:
+        _VOXELS[field] = _HostVoxels(field)
+    return _VOXELS[field]
+
+
 class HostStep:
     """The fused step on the CPU in NumPy; FusedGuidance calls it (see the module docstring)."""
 
@@ -473,14 +513,11 @@ class HostStep:
         BOUND_MARGIN; native: the loops in C (None: when they are built; True without them
         raises)."""
         robot = decoder.robot
-        kinematics = HostKinematics(robot.kinematics)
         if native and not fused_native.available():
             raise RuntimeError("the fused step's C loops are not built (energies/fused_kernel.c)")
         if native is None:
             native = fused_native.available()
-        native = native and fused_native.NativeKinematics.supports(kinematics)
-        self.kinematics = fused_native.NativeKinematics(kinematics) if native else kinematics
-        self.native = native  # the loops run in C (collision too: its tables need no check)
+        self.kinematics, self.native = _host_kinematics(robot.kinematics, native)
         self.ee = robot.ee_index
         self.radii = robot.sphere_radii.detach().numpy()
         self.dtype = self.radii.dtype

@@ -6,6 +6,7 @@ in C (energies/fused_native.py) and in NumPy."""
 
 from __future__ import annotations
 
+import gc
 import os
 
 import pytest
@@ -240,3 +241,33 @@ def test_the_c_loops_give_the_same_bits_on_one_thread_and_on_two(loops):
         assert torch.equal(one, two)
     _, expected = reference.gradient(actions, weights)  # and they are still the right numbers
     same(results[2][1], expected, 1e-12)
+
+
+def test_fusing_again_reuses_the_robot_and_field_tables_and_a_new_field_gets_its_own():
+    """A re-plan fuses anew: the host tables of the same robot and field are made once, a
+    different field's grids are its own (each still equals the torch path), and a field's
+    grids go with it."""
+    from test_fused import voxel_field
+
+    import energies.fused_numpy as fused_numpy
+
+    robot = Panda(dtype=F64)
+    decode = decoder(robot)
+    fields = [voxel_field(0), voxel_field(1)]
+    guidances = [
+        Guidance([Term("collision", 0.03, CollisionEnergy(f, barrier=0.15))]) for f in fields
+    ]
+    hosts = []
+    for guidance in guidances:
+        host, reference = both_paths(decode, guidance, F64)
+        compare(host, reference, random_actions(0), 1e-12)
+        hosts.append(host.host)
+    again = fuse(decode, guidances[0], F64, "cpu")
+    assert again is not None and again.host is not None
+    assert again.host.kinematics is hosts[0].kinematics is hosts[1].kinematics
+    assert again.host.handlers[0].voxels[0] is hosts[0].handlers[0].voxels[0]
+    assert hosts[1].handlers[0].voxels[0] is not hosts[0].handlers[0].voxels[0]
+    cached = len(fused_numpy._VOXELS)
+    del again, hosts, host, reference, guidances, guidance, fields
+    gc.collect()
+    assert len(fused_numpy._VOXELS) == cached - 2
