@@ -129,6 +129,21 @@ def pixel_points(
 # Times the bound in metres (at least 1): far beyond the rounding of a height computed two ways
 # and of its float32 copy, which Region.contains tests.
 SURELY_OUTSIDE = 1e-6
+_SLOPES: dict[tuple, np.ndarray] = {}  # a camera's height slope per pixel: cameras do not move
+
+
+def _height_slope(shape: tuple[int, ...], K: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
+    """(H·W,) float64: d(world z)/d(depth) of each pixel, row-major, so that a pixel's world
+    height is depth · slope + T[2, 3] (the camera's third row applied to its ray)."""
+    row = T_world_camera[2, :3]
+    key = (shape, K.tobytes(), row.tobytes())
+    if key not in _SLOPES:
+        if len(_SLOPES) > 32:
+            _SLOPES.clear()
+        v, u = np.divmod(np.arange(shape[0] * shape[1]), shape[1])
+        x, y = (u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]
+        _SLOPES[key] = row[0] * x + row[1] * y + row[2]
+    return _SLOPES[key]
 
 
 def frame_cloud(
@@ -147,18 +162,19 @@ def frame_cloud(
     if without:
         keep &= ~np.isin(frame.body_id, without)
     flat = np.flatnonzero(keep)
-    x, y, z = _camera_xyz(frame.depth, frame.K, flat)
     T = frame.T_world_camera
     if within is not None:
-        # The table is most of a view: pixels surely above or below the box (their height from
-        # the camera's third row, off by rounding only) are never transformed.
-        height = T[2, 0] * x + T[2, 1] * y + T[2, 2] * z + T[2, 3]
+        # The table is most of a view: pixels surely above or below the box (their height, a
+        # per-pixel slope times the depth, off the transform's by rounding only) are never
+        # back-projected.
+        slope = _height_slope(frame.depth.shape, frame.K, T)
+        height = np.take(frame.depth, flat).astype(np.float64) * np.take(slope, flat) + T[2, 3]
         low, high = within.lower[2], within.upper[2]
         near = (height >= low - SURELY_OUTSIDE * max(1.0, abs(low))) & (
             height <= high + SURELY_OUTSIDE * max(1.0, abs(high))
         )
-        flat, x, y, z = flat[near], x[near], y[near], z[near]
-    points = _to_world(x, y, z, T).astype(np.float32)
+        flat = flat[near]
+    points = _to_world(*_camera_xyz(frame.depth, frame.K, flat), T).astype(np.float32)
     if within is not None:
         inside = within.contains(points)
         flat, points = flat[inside], points[inside]

@@ -42,7 +42,7 @@ from studio.perception import (
     voxel_down_sample,
     write_ply,
 )
-from studio.perception.cloud import pixel_points
+from studio.perception.cloud import _height_slope, pixel_points
 from studio.scene import Camera, Scene, SceneObject, load_named
 from studio.world import World
 
@@ -318,6 +318,19 @@ def test_a_frame_cloud_cut_while_back_projecting_is_the_full_cloud_cut(
         np.testing.assert_array_equal(cut.points, full.points[keep])
         np.testing.assert_array_equal(cut.colours, full.colours[keep])
         np.testing.assert_array_equal(cut.body_ids, full.body_ids[keep])
+
+
+def test_a_pixels_height_from_its_slope_is_its_back_projected_height(
+    frames: list[RGBDFrame],
+) -> None:
+    # frame_cloud's cut skips pixels by depth · slope + T[2, 3]; it must be the point's z to
+    # far less than its 1e-6 m margin.
+    for frame in frames:
+        points = camera_points(frame.depth, frame.K, frame.T_world_camera).reshape(-1, 3)
+        slope = _height_slope(frame.depth.shape, frame.K, frame.T_world_camera)
+        height = frame.depth.reshape(-1).astype(np.float64) * slope + frame.T_world_camera[2, 3]
+        assert np.abs(points[:, 2]).max() > 0.5
+        np.testing.assert_allclose(height, points[:, 2], rtol=0.0, atol=1e-12)
 
 
 # ----------------------------------------------------------------------------- lifting
