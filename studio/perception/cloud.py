@@ -18,6 +18,7 @@ from studio.perception.cameras import DEFAULT_RENDERER, Renderer, RGBDFrame, ren
 from studio.world import World
 
 UNKNOWN_BODY = -1
+SMALL_ID_SPAN = 4096  # body ids spread less than this are counted, not sorted
 
 
 @dataclass(frozen=True)
@@ -237,10 +238,17 @@ def voxel_down_sample(cloud: Cloud, voxel_size: float) -> Cloud:
     if len(cloud) == 0:
         return cloud
     ids = cloud.body_ids if cloud.body_ids is not None else np.full(len(cloud), UNKNOWN_BODY)
+    low, high = int(ids.min()), int(ids.max())
+    if high - low < SMALL_ID_SPAN:  # np.unique's answer, by counting: several times faster
+        bodies = np.flatnonzero(np.bincount(ids - low)) + low
+    else:
+        bodies = np.unique(ids)
     parts = []
-    for body in np.unique(ids):
-        mask = ids == body
-        points, colours = _down_sample(cloud.points[mask], cloud.colours[mask], voxel_size)
+    for body in bodies:
+        mine = np.flatnonzero(ids == body)  # takes: a boolean mask is several times slower
+        points, colours = _down_sample(
+            np.take(cloud.points, mine, axis=0), np.take(cloud.colours, mine, axis=0), voxel_size
+        )
         parts.append(Cloud(points, colours, np.full(len(points), body, dtype=np.int32)))
     fused = fuse(parts)
     return fused if cloud.body_ids is not None else Cloud(fused.points, fused.colours)
@@ -280,20 +288,19 @@ def scene_cloud(
         ids.append(world.robot)
     regions = list(remove_inside)
 
-    def cut(cloud: Cloud) -> Cloud:  # remove_bodies, remove_regions and crop in one selection
-        assert cloud.body_ids is not None
-        keep = ~np.isin(cloud.body_ids, ids)
+    def cut(cloud: Cloud, crop: bool) -> Cloud:  # remove_regions (and crop) in one selection
+        keep = np.ones(len(cloud), dtype=bool)
         for region in regions:
             keep &= ~region.contains(cloud.points)
-        if bounds is not None:
+        if crop and bounds is not None:
             keep &= bounds.contains(cloud.points)
-        return cloud.select(keep)
+        return cloud if keep.all() else cloud.select(keep)
 
     views = render_all(world, renderer) if frames is None else frames
-    frame_clouds = [frame_cloud(f, max_depth, without=ids, within=bounds) for f in views]
-    cloud = cut(fuse(frame_clouds))
+    # Each view's cloud is already without the bodies `ids` and inside `bounds`.
+    cloud = cut(fuse([frame_cloud(f, max_depth, without=ids, within=bounds) for f in views]), False)
     if voxel_size == 0:
         return cloud
     # Cut before down-sampling, so no removed point pulls a voxel's mean, and after it, because
-    # the mean of points outside a box can fall inside it.
-    return cut(voxel_down_sample(cloud, voxel_size))
+    # the mean of points outside a box can fall inside it (down-sampling keeps the bodies apart).
+    return cut(voxel_down_sample(cloud, voxel_size), True)
