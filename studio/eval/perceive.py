@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from studio.perception.cameras import DEFAULT_RENDERER, Renderer, RGBDFrame, render_all
-from studio.perception.cloud import Region, pixel_points, scene_cloud
+from studio.perception.cloud import Region, maybe_within, pixel_points, scene_cloud
 from studio.world import World
 
 # Reference colours of the names an instruction may use, compared in chromaticity (r, g, b)/sum,
@@ -105,13 +105,30 @@ def perceive(
     voxel_size: float,
     instruction: str | None = None,
     renderer: Renderer = DEFAULT_RENDERER,
+    frames: list[RGBDFrame] | None = None,
 ) -> Perception:
     """The obstacle cloud inside `bounds` and, if `instruction` names a colour, the target;
-    the scene's cameras are rendered by `renderer` (studio.perception.cameras)."""
+    the scene's cameras are rendered by `renderer` (studio.perception.cameras), or `frames`
+    (render_all's, of this world now) are used."""
     start = time.perf_counter()
-    # The robot's pixels only leave the cloud and the target: its mask is all that is needed.
-    frames = render_all(world, renderer, robot_mask=True)
     colour = named_colour(instruction) if instruction else None
+    floor = field_floor(world)
+    lower = (bounds.lower[0], bounds.lower[1], max(bounds.lower[2], floor))
+    box = Region(lower, bounds.upper)
+
+    def robot_matters(frame: RGBDFrame, flat: np.ndarray) -> np.ndarray:
+        """Where hiding a pixel can change the cloud or the target: where what lies behind the
+        robot has a depth and may be in the box or is of the named colour."""
+        valid = np.take(frame.valid, flat)
+        wanted = maybe_within(frame, flat, box)
+        if colour is not None:
+            wanted |= colour_close(np.take(frame.rgb.reshape(-1, 3), flat, axis=0), colour)
+        return valid & wanted
+
+    # The robot's pixels only leave the cloud and the target: its mask is all that is needed,
+    # and only where it hides something that counts.
+    if frames is None:
+        frames = render_all(world, renderer, robot_mask=True, robot_where=robot_matters)
     target, target_box, count, regions = None, None, 0, []
     if colour is not None:
         points = target_points(frames, colour, world.robot)
@@ -121,9 +138,6 @@ def perceive(
             target = (low + high) / 2.0
             target_box = (low, high)
             regions.append(Region(tuple(low - TARGET_MARGIN), tuple(high + TARGET_MARGIN)))
-    floor = field_floor(world)
-    lower = (bounds.lower[0], bounds.lower[1], max(bounds.lower[2], floor))
-    box = Region(lower, bounds.upper)
     cloud = scene_cloud(world, voxel_size, remove_inside=regions, bounds=box, frames=frames)
     ms = (time.perf_counter() - start) * 1e3
     return Perception(cloud.points, target, count, target_box, {"perception": ms})

@@ -14,6 +14,7 @@ PyBullet's matrices are OpenGL's (camera looks down -z, y up), flattened column-
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, get_args
 
@@ -173,18 +174,24 @@ def render_tiny(world: World, camera: Camera) -> RGBDFrame:
 
 
 def render_all(
-    world: World, renderer: Renderer = DEFAULT_RENDERER, robot_mask: bool = False
+    world: World,
+    renderer: Renderer = DEFAULT_RENDERER,
+    robot_mask: bool = False,
+    robot_where: Callable[[RGBDFrame, np.ndarray], np.ndarray] | None = None,
 ) -> list[RGBDFrame]:
     """Renders every camera of the world's scene, in the scene's order.
 
     robot_mask: the robot's pixels are wanted for its mask only (to take it out), so the ray
-    caster may leave them without depth and colour (Raycaster.render_cameras); TinyRenderer
-    draws the robot whole either way.
+    caster may leave them without depth and colour, and, given `robot_where`, look for the
+    robot only where that says it matters (Raycaster.render_cameras); TinyRenderer draws the
+    robot whole either way.
     """
     if check_renderer(renderer) == "raycast":
         from studio.perception.raycast import raycaster
 
-        return raycaster(world).render_cameras(list(world.scene.cameras), robot_mask=robot_mask)
+        return raycaster(world).render_cameras(
+            list(world.scene.cameras), robot_mask=robot_mask, robot_where=robot_where
+        )
     return [render_tiny(world, camera) for camera in world.scene.cameras]
 
 

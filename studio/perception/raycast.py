@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import threading
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,6 +54,8 @@ CAST_THREADS = 1
 EDGE = 1e-3  # pixels of slack on a part's projected box
 SPACING = 100.0  # metres between the moving parts' places in their shared scene
 ROBOT_MASK_LINK = -2  # the link index of a robot pixel cast for its mask only
+# (frame without the robot's moving links, pixels they may cover) -> which to look for it at
+RobotWhere = Callable[[RGBDFrame, np.ndarray], np.ndarray]
 
 
 @dataclass
@@ -486,17 +489,21 @@ class Raycaster:
         poses,
         t: np.ndarray,
         members: list[int],
+        pixel_sets: list[np.ndarray],
+        where: np.ndarray | None,
     ) -> np.ndarray:
         """The rays (all cameras', concatenated; sorted, distinct) on which some moving part
-        self.moving[k], k in `members`, lies nearer than `t` and the camera's range: an any-hit
-        test, neither the nearest part nor its colour. Each ray's own bound is its direction's
-        length: the direction times the bound, and a bound of 1 for all."""
+        self.moving[k], k in `members` (whose rays are `pixel_sets`, from _pixels), lies
+        nearer than `t` and the camera's range, among the rays `where` (bool, all rays; None:
+        every ray): an any-hit test, neither the nearest part nor its colour. Each ray's own
+        bound is its direction's length: the direction times the bound, and a bound of 1."""
         if self._moving_scene is None or not members:
             return np.zeros(0, np.int64)
-        pixel_sets = self._pixels(cameras, rays, poses, members)
         pixels = np.concatenate(pixel_sets)
         bound = np.minimum(t[pixels], rays.limits[pixels])
         live = bound > 0.0  # nothing lies nearer than a hit at the near plane
+        if where is not None:
+            live &= where[pixels]
         if not live.all():
             ends = np.cumsum([len(p) for p in pixel_sets])
             pixel_sets = [p[live[e - len(p) : e]] for p, e in zip(pixel_sets, ends, strict=True)]
@@ -518,6 +525,7 @@ class Raycaster:
         cameras: list[Camera] | tuple[Camera, ...],
         poses: list[np.ndarray] | None = None,
         robot_mask: bool = False,
+        robot_where: RobotWhere | None = None,
     ) -> list[RGBDFrame]:
         """The cameras' frames from one reading of the poses (or the `poses()` given).
 
@@ -525,6 +533,11 @@ class Raycaster:
         what else the pixel sees): their pixels get the robot's body id, link ROBOT_MASK_LINK,
         depth `far` (not valid) and black, and every other pixel is as without it. For what
         takes the robot out (perception), at a fraction of the cost of shading it.
+
+        robot_where (with robot_mask): called per camera with the frame as it is without the
+        robot's moving links and the pixels (row-major, sorted) that they may cover; it returns
+        which of them (bool) to look for the robot at. The others show what lies behind the
+        robot: for a reader to whom those pixels are the same whether the robot hides them.
         """
         cameras = tuple(cameras)
         with self._lock:
@@ -538,13 +551,8 @@ class Raycaster:
             robot = [k for k, i in enumerate(self.moving) if self.bodies[i] == self.robot]
             shaded = [k for k in range(len(self.moving)) if not robot_mask or k not in robot]
             pixels, hit_t, part, rgb = self._cast_moving(cameras, rays, poses, t, shaded)
-            masked = np.zeros(0, np.int64)
-            if robot_mask:
-                nearest = t.copy()
-                nearest[pixels] = hit_t
-                masked = self._occluded(cameras, rays, poses, nearest, robot)
-            frames = []
-            for c, (camera, r, s) in enumerate(zip(cameras, rays.rays, still, strict=True)):
+            images = []
+            for c, (camera, s) in enumerate(zip(cameras, still, strict=True)):
                 image = {k: getattr(s, k).copy() for k in ("rgb", "depth", "body", "link")}
                 mine = (pixels >= rays.starts[c]) & (pixels < rays.starts[c + 1])
                 at = pixels[mine] - rays.starts[c]
@@ -553,27 +561,63 @@ class Raycaster:
                     image["depth"][at] = hit_t[mine] + np.float32(camera.near)
                     image["body"][at] = self.bodies[part[mine]]
                     image["link"][at] = self.links[part[mine]]
-                lo, hi = np.searchsorted(masked, rays.starts[c : c + 2])
-                at = masked[lo:hi] - rays.starts[c]
-                image["rgb"][at] = 0
-                image["depth"][at] = np.float32(camera.far)
-                image["body"][at] = self.robot
-                image["link"][at] = ROBOT_MASK_LINK
-                h, w = camera.height, camera.width
-                frames.append(
-                    RGBDFrame(
-                        name=camera.name,
-                        rgb=image["rgb"].reshape(h, w, 3),
-                        depth=image["depth"].reshape(h, w),
-                        body_id=image["body"].reshape(h, w),
-                        link_index=image["link"].reshape(h, w),
-                        K=r.K.copy(),
-                        T_world_camera=r.T_world_camera.copy(),
-                        near=camera.near,
-                        far=camera.far,
-                    )
-                )
-        return frames
+                images.append(image)
+            if robot_mask and robot and self._moving_scene is not None:
+                nearest = t.copy()
+                nearest[pixels] = hit_t
+                pixel_sets = self._pixels(cameras, rays, poses, robot)
+                where = None
+                if robot_where is not None:
+                    where = self._robot_where(cameras, rays, images, pixel_sets, robot_where)
+                masked = self._occluded(cameras, rays, poses, nearest, robot, pixel_sets, where)
+                for c, (camera, image) in enumerate(zip(cameras, images, strict=True)):
+                    lo, hi = np.searchsorted(masked, rays.starts[c : c + 2])
+                    at = masked[lo:hi] - rays.starts[c]
+                    image["rgb"][at] = 0
+                    image["depth"][at] = np.float32(camera.far)
+                    image["body"][at] = self.robot
+                    image["link"][at] = ROBOT_MASK_LINK
+        return [
+            self._frame(camera, r, image)
+            for camera, r, image in zip(cameras, rays.rays, images, strict=True)
+        ]
+
+    @staticmethod
+    def _frame(camera: Camera, r: _Rays, image: dict[str, np.ndarray]) -> RGBDFrame:
+        h, w = camera.height, camera.width
+        return RGBDFrame(
+            name=camera.name,
+            rgb=image["rgb"].reshape(h, w, 3),
+            depth=image["depth"].reshape(h, w),
+            body_id=image["body"].reshape(h, w),
+            link_index=image["link"].reshape(h, w),
+            K=r.K.copy(),
+            T_world_camera=r.T_world_camera.copy(),
+            near=camera.near,
+            far=camera.far,
+        )
+
+    def _robot_where(
+        self,
+        cameras: tuple[Camera, ...],
+        rays: _CameraSet,
+        images: list[dict[str, np.ndarray]],
+        pixel_sets: list[np.ndarray],
+        robot_where: RobotWhere,
+    ) -> np.ndarray:
+        """(all rays,) bool: where robot_where wants the robot looked for."""
+        covered = np.zeros(int(rays.starts[-1]), dtype=bool)
+        for p in pixel_sets:
+            covered[p] = True
+        where = np.zeros_like(covered)
+        for c, (camera, r, image) in enumerate(zip(cameras, rays.rays, images, strict=True)):
+            lo, hi = rays.starts[c], rays.starts[c + 1]
+            flat = np.flatnonzero(covered[lo:hi])
+            if len(flat):
+                # views, not copies: the frame is read before the robot's pixels are marked
+                wanted = robot_where(self._frame(camera, r, image), flat)
+                where[lo + flat[np.asarray(wanted, dtype=bool)]] = True
+        return where
 
     def render(self, camera: Camera) -> RGBDFrame:
         """One camera's frame."""

@@ -32,7 +32,7 @@ from studio.perception import (
 )
 from studio.perception.raycast import ROBOT_MASK_LINK, _nearest_per_pixel, raycaster
 from studio.scene import Camera, Scene, SceneObject, Task, load_named
-from studio.world import World
+from studio.world import GRASP_LINK, World
 
 FACE_X = 0.95  # the wall's front face (its centre at x = 1.0, 0.1 thick)
 EYE = (0.3, 0.0, 0.4)  # the camera, level with the wall's centre, looking along +x
@@ -215,6 +215,76 @@ def test_the_robot_cast_for_its_mask_only_leaves_every_other_pixel_as_the_full_c
                 borders += int(np.sum(mine[:, 1:] & arm[:, :-1]) + np.sum(mine[1:] & arm[:-1]))
         assert caster.still_builds >= 2  # the cube was cast as a moving part
         assert borders > 0  # somewhere the cube and the arm meet on the image
+
+
+def test_the_robot_looked_for_only_where_asked_is_the_full_cast_there() -> None:
+    """robot_where: the robot is marked exactly where the full cast has it among the pixels
+    asked for (a checkerboard of them here), and the rest shows what lies behind it."""
+    with World(load_named("tabletop", seed=0)) as world:
+        asked: list[int] = []
+
+        def checkerboard(frame, flat: np.ndarray) -> np.ndarray:
+            asked.append(len(flat))
+            rows, cols = np.divmod(flat, frame.depth.shape[1])
+            return (rows + cols) % 2 == 0
+
+        q0, finger = world.joint_state()
+        world.set_configuration(q0 + 0.2, finger)
+        full = render_all(world)
+        some = render_all(world, robot_mask=True, robot_where=checkerboard)
+        for a, b in zip(full, some, strict=True):
+            arm = (a.body_id == world.robot) & (a.link_index >= 0)
+            rows, cols = np.indices(arm.shape)
+            even = (rows + cols) % 2 == 0
+            np.testing.assert_array_equal(b.link_index == ROBOT_MASK_LINK, arm & even)
+            behind = arm & ~even  # what the robot hides there: never the robot's moving links
+            assert behind.sum() > 50 and not np.any(b.link_index[behind] >= 0)
+            np.testing.assert_array_equal(b.depth[~arm], a.depth[~arm])
+        assert len(asked) == len(full) and min(asked) > 100
+
+
+@pytest.mark.parametrize("name", ["clutter_pick", "shelf_reach"])
+def test_perceive_with_the_robot_looked_for_where_it_matters_is_perceive_on_full_frames(
+    name: str,
+) -> None:
+    """perceive() casts the robot only where hiding a pixel can change the cloud or the target;
+    its cloud and target are the same bits as from fully rendered frames, for arm poses over
+    the objects and a lifted target (a moving part)."""
+    with World(load_named(name, seed=0)) as world:
+        config = default_config(name)
+        bounds = Region(config.field.lower, config.field.upper)
+        instruction, voxel = world.scene.task.instruction, config.field.voxel_size
+        _, finger = world.joint_state()
+        down = pb.getQuaternionFromEuler((math.pi, 0.0, 0.0))
+        places = [np.asarray(o.position) for o in world.scene.objects[:3]]
+        target = world.scene.target
+        if target is not None:  # lifted out of the field's box: only its colour counts there
+            lifted = world.object_position(target.name)
+            lifted[2] = bounds.upper[2] + 0.05
+            places.append(lifted)
+        for trial, place in enumerate(places):
+            if trial == 3 and target is not None:  # a moving part from now on
+                pb.resetBasePositionAndOrientation(
+                    world.bodies[target.name], place, (0, 0, 0, 1), physicsClientId=world.client
+                )
+            # the hand just above the place: the arm hides what is there from a camera
+            q = pb.calculateInverseKinematics(
+                world.robot, GRASP_LINK, place + (0.0, 0.0, 0.1), down, physicsClientId=world.client
+            )
+            world.set_configuration(np.asarray(q[:7]), finger)
+            fast = perceive(world, bounds, voxel, instruction)
+            slow = perceive(world, bounds, voxel, instruction, frames=render_all(world))
+            assert len(slow.points) > 50
+            np.testing.assert_array_equal(fast.points, slow.points)
+            assert fast.target_pixels == slow.target_pixels
+            if slow.target is None:
+                assert fast.target is None
+            else:
+                assert fast.target is not None and fast.target_box is not None
+                np.testing.assert_array_equal(fast.target, slow.target)
+                assert slow.target_box is not None
+                np.testing.assert_array_equal(fast.target_box[0], slow.target_box[0])
+                np.testing.assert_array_equal(fast.target_box[1], slow.target_box[1])
 
 
 def test_an_unknown_renderer_is_refused(tabletop: World) -> None:
