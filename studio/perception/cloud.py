@@ -147,13 +147,17 @@ def _height_slope(shape: tuple[int, ...], K: np.ndarray, T_world_camera: np.ndar
     return _SLOPES[key]
 
 
-def maybe_within(frame: RGBDFrame, flat: np.ndarray, within: Region) -> np.ndarray:
-    """(N,) bool: whether the points of pixels `flat` (N,) may lie inside `within` (False:
-    surely above or below it). Their height is a per-pixel slope times the depth, off the
-    back-projection's by rounding only, far less than the SURELY_OUTSIDE margin."""
+def maybe_within(frame: RGBDFrame, flat: np.ndarray | None, within: Region) -> np.ndarray:
+    """(N,) bool: whether the points of pixels `flat` (N,) (None: every pixel, row-major) may
+    lie inside `within` (False: surely above or below it). Their height is a per-pixel slope
+    times the depth, off the back-projection's by rounding only, far less than the
+    SURELY_OUTSIDE margin."""
     T = frame.T_world_camera
     slope = _height_slope(frame.depth.shape, frame.K, T)
-    height = np.take(frame.depth, flat).astype(np.float64) * np.take(slope, flat) + T[2, 3]
+    depth = frame.depth.reshape(-1)
+    if flat is not None:
+        depth, slope = np.take(depth, flat), np.take(slope, flat)
+    height = depth.astype(np.float64) * slope + T[2, 3]
     low, high = within.lower[2], within.upper[2]
     return (height >= low - SURELY_OUTSIDE * max(1.0, abs(low))) & (
         height <= high + SURELY_OUTSIDE * max(1.0, abs(high))
@@ -175,12 +179,12 @@ def frame_cloud(
     without = list(without)
     if without:
         keep &= ~np.isin(frame.body_id, without)
-    flat = np.flatnonzero(keep)
-    T = frame.T_world_camera
     if within is not None:
         # The table is most of a view: pixels surely above or below the box are never
         # back-projected.
-        flat = flat[maybe_within(frame, flat, within)]
+        keep &= maybe_within(frame, None, within).reshape(keep.shape)
+    flat = np.flatnonzero(keep)
+    T = frame.T_world_camera
     points = _to_world(*_camera_xyz(frame.depth, frame.K, flat), T).astype(np.float32)
     if within is not None:
         inside = within.contains(points)
