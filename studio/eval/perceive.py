@@ -119,7 +119,8 @@ def perceive(
     def robot_matters(frame: RGBDFrame, flat: np.ndarray) -> np.ndarray:
         """Where hiding a pixel can change the cloud or the target: where what lies behind the
         robot has a depth and may be in the box or is of the named colour."""
-        valid = np.take(frame.valid, flat)
+        depth = np.take(frame.depth, flat)
+        valid = np.isfinite(depth) & (depth > 0.0) & (depth < np.float32(frame.far))  # .valid's
         wanted = maybe_within(frame, flat, box)
         if colour is not None:
             wanted |= colour_close(np.take(frame.rgb.reshape(-1, 3), flat, axis=0), colour)

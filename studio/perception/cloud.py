@@ -176,9 +176,8 @@ def frame_cloud(
     keep = frame.valid
     if max_depth is not None:
         keep &= frame.depth <= max_depth
-    without = list(without)
-    if without:
-        keep &= ~np.isin(frame.body_id, without)
+    for body in set(without):  # one comparison per body: np.isin's set-up costs more here
+        keep &= frame.body_id != body
     if within is not None:
         # The table is most of a view: pixels surely above or below the box are never
         # back-projected.
