@@ -156,8 +156,15 @@ def _clipped(
     if settings.clip_placement == "sum":
         return clip_gradient(grads[0], settings.clip, settings.clip_scope)
     g = torch.zeros_like(like)
-    for weight, own in zip(weights, grads, strict=True):
-        g = g + weight * clip_gradient(own, settings.clip, settings.clip_scope)
+    if not grads:
+        return g
+    # Every term's clip in one set of operations (each chunk's is its own, as one by one: the
+    # same bits), then the weighted sum term by term as before.
+    stacked = torch.stack(grads)  # (T, B, H, D)
+    clipped = clip_gradient(stacked.flatten(0, 1), settings.clip, settings.clip_scope)
+    scale = torch.tensor(weights, dtype=clipped.dtype, device=clipped.device)
+    for own in (clipped.view_as(stacked) * scale.view(-1, 1, 1, 1)).unbind(0):
+        g = g + own
     return g.detach()
 
 

@@ -180,3 +180,29 @@ def test_a_collision_term_over_an_empty_field_traces_zero_gradients(placement: s
     )
     torch.testing.assert_close(both.actions, alone.actions, atol=1e-12, rtol=0)
     assert all(float(s.gradients["collision"].sphere_centres.abs().max()) == 0 for s in both.trace)
+
+
+@pytest.mark.parametrize("scope", ["chunk", "waypoint", "entry"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_per_term_clip_done_together_is_the_term_by_term_clip_bit_for_bit(scope, dtype):
+    """_clipped clips all terms' gradients in one set of operations; each chunk's clip and the
+    weighted sum must be the bits of clipping and adding them one term at a time."""
+    from energies.sampler import _clipped
+
+    generator = torch.Generator().manual_seed(7)
+    for trial in range(60):
+        terms, batch, horizon = 1 + trial % 5, 1 + trial % 4, 3 + trial % 14
+        grads = [
+            torch.randn(batch, horizon, 8, generator=generator, dtype=dtype) * 10.0 ** (k - 2)
+            for k in range(terms)
+        ]
+        if trial % 6 == 0:
+            grads[0][0, 0, 0], grads[-1][-1, -1, -1] = float("nan"), float("inf")
+        weights = [float(w) for w in 30.0 * torch.rand(terms, generator=generator)]
+        settings = SamplerSettings(clip=0.5, clip_scope=scope, clip_placement="term")
+        expected = torch.zeros_like(grads[0])
+        for weight, own in zip(weights, grads, strict=True):
+            expected = expected + weight * clip_gradient(own, 0.5, scope)
+        got = _clipped(grads, weights, settings, grads[0])
+        assert torch.equal(got, expected) and torch.equal(got.signbit(), expected.signbit())
+        assert torch.isfinite(got).all()
