@@ -42,7 +42,8 @@ class RGBDFrame:
 
     rgb (H, W, 3) uint8; depth (H, W) float32 metres, `far` where nothing was hit;
     body_id (H, W) int32, -1 for background; link_index (H, W) int32, -1 for a body's base and
-    for background; K (3, 3); T_world_camera (4, 4) in the OpenCV camera convention.
+    for background (-2: a robot pixel cast for its mask only, render_all's robot_mask);
+    K (3, 3); T_world_camera (4, 4) in the OpenCV camera convention.
     """
 
     name: str

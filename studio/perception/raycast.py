@@ -18,7 +18,8 @@ images are those of one cast against everything at its current pose.
 
 Perception wants the robot only to take it out: with `robot_mask` its links are cast by an
 any-hit test bounded by what else each pixel sees (Embree's occlusion query, no nearest part, no
-normals, no shading), and their pixels carry the robot's id and nothing else.
+normals, no shading), and their pixels carry the robot's id and nothing else; with `robot_where`
+only at the pixels the caller says can matter.
 
 Rays start on the near plane, as TinyRenderer clips there; a direction has unit z in the camera
 frame, so t + near is the depth along the optical axis. PyBullet's quaternions are xyzw.
