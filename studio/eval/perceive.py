@@ -16,7 +16,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from studio.perception.cameras import DEFAULT_RENDERER, Renderer, RGBDFrame, render_all
+from studio.perception.cameras import (
+    DEFAULT_RENDERER,
+    Renderer,
+    RGBDFrame,
+    depth_valid,
+    render_all,
+)
 from studio.perception.cloud import Region, maybe_within, pixel_points, scene_cloud
 from studio.world import World
 
@@ -119,8 +125,7 @@ def perceive(
     def robot_matters(frame: RGBDFrame, flat: np.ndarray) -> np.ndarray:
         """Where hiding a pixel can change the cloud or the target: where what lies behind the
         robot has a depth and may be in the box or is of the named colour."""
-        depth = np.take(frame.depth, flat)
-        valid = np.isfinite(depth) & (depth > 0.0) & (depth < np.float32(frame.far))  # .valid's
+        valid = depth_valid(np.take(frame.depth, flat), frame.far)
         wanted = maybe_within(frame, flat, box)
         if colour is not None:
             wanted |= colour_close(np.take(frame.rgb.reshape(-1, 3), flat, axis=0), colour)

@@ -59,7 +59,12 @@ class RGBDFrame:
     @property
     def valid(self) -> np.ndarray:
         """(H, W) bool: pixels whose depth hit something between the near and far planes."""
-        return np.isfinite(self.depth) & (self.depth > 0.0) & (self.depth < np.float32(self.far))
+        return depth_valid(self.depth, self.far)
+
+
+def depth_valid(depth: np.ndarray, far: float) -> np.ndarray:
+    """Per depth (any shape): whether it hit something between the near and far planes."""
+    return np.isfinite(depth) & (depth > 0.0) & (depth < np.float32(far))
 
 
 def intrinsics(camera: Camera) -> np.ndarray:

@@ -485,7 +485,6 @@ class Raycaster:
 
     def _occluded(
         self,
-        cameras: tuple[Camera, ...],
         rays: _CameraSet,
         poses,
         t: np.ndarray,
@@ -498,8 +497,7 @@ class Raycaster:
         nearer than `t` and the camera's range, among the rays `where` (bool, all rays; None:
         every ray): an any-hit test, neither the nearest part nor its colour. Each ray's own
         bound is its direction's length: the direction times the bound, and a bound of 1."""
-        if self._moving_scene is None or not members:
-            return np.zeros(0, np.int64)
+        assert self._moving_scene is not None and members
         pixels = np.concatenate(pixel_sets)
         bound = np.minimum(t[pixels], rays.limits[pixels])
         live = bound > 0.0  # nothing lies nearer than a hit at the near plane
@@ -570,7 +568,7 @@ class Raycaster:
                 where = None
                 if robot_where is not None:
                     where = self._robot_where(cameras, rays, images, pixel_sets, robot_where)
-                masked = self._occluded(cameras, rays, poses, nearest, robot, pixel_sets, where)
+                masked = self._occluded(rays, poses, nearest, robot, pixel_sets, where)
                 for c, (camera, image) in enumerate(zip(cameras, images, strict=True)):
                     lo, hi = np.searchsorted(masked, rays.starts[c : c + 2])
                     at = masked[lo:hi] - rays.starts[c]
