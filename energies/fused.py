@@ -328,7 +328,19 @@ class FusedGuidance:
         host = self.host
         assert host is not None
         decoded = host.decode(actions)
-        ee_pos, ee_rot, energies, gradients = host.evaluate(decoded, grad)
+        evaluated = host.evaluate(decoded, grad)
+        return decoded, evaluated[3], self._host_value(decoded, *evaluated)
+
+    def _host_value(
+        self,
+        decoded: HostDecoded,
+        ee_pos: np.ndarray,
+        ee_rot: np.ndarray,
+        energies: list[np.ndarray],
+        gradients: list[HostGradient],
+    ) -> FusedValue:
+        host = self.host
+        assert host is not None
         b, h = decoded.ee_shape
         view = torch.from_numpy
         trajectory = RobotTrajectory(
@@ -354,7 +366,7 @@ class FusedGuidance:
             if term.weight != 0.0:  # as Guidance.__call__ sums them
                 total = total + term.weight * energy
         value = GuidanceValue(view(total), terms)
-        return decoded, gradients, FusedValue(trajectory, value, cartesian)
+        return FusedValue(trajectory, value, cartesian)
 
     def _on_host(self, actions: Tensor) -> bool:
         if self.host is None or actions.device.type != "cpu":
@@ -383,21 +395,37 @@ class FusedGuidance:
     def term_gradients(self, actions: Tensor, names: list[str]) -> tuple[FusedValue, list[Tensor]]:
         """The value and each named term's own ∇_actions L_i (unweighted), from one pass back
         through the kinematics for all of them."""
-        if self._on_host(actions):
-            assert self.host is not None
-            host_decoded, parts, fused = self._host_evaluate(actions, grad=True)
-            if not names:
-                return fused, []
-            terms = self.guidance.terms
-            per_term = [[1.0 if t.name == name else 0.0 for t in terms] for name in names]
-            grads = self.host.action_gradients(host_decoded, parts, per_term)
-            return fused, [torch.from_numpy(g) for g in grads]
+        on_host = self.host_term_gradients(actions, names)
+        if on_host is not None:
+            fused, stacked = on_host
+            assert fused is not None
+            return fused, [torch.from_numpy(g) for g in stacked]
         decoded = self._decode(actions)
         fused = self._evaluate(decoded, grad=True)
         if not names:
             return fused, []
         grads = self._action_gradients(decoded, fused, [{name: 1.0} for name in names])
         return fused, list(grads.unbind(0))
+
+    def host_term_gradients(
+        self, actions: Tensor, names: list[str], value: bool = True
+    ) -> tuple[FusedValue | None, np.ndarray] | None:
+        """term_gradients' results with the gradients stacked (T, B, H, D) as one NumPy array
+        (and the value only if asked: a step without a trace reads none of it), when the step
+        runs on the NumPy path; else None."""
+        if not self._on_host(actions):
+            return None
+        host = self.host
+        assert host is not None
+        decoded = host.decode(actions)
+        evaluated = host.evaluate(decoded, grad=True)
+        fused = self._host_value(decoded, *evaluated) if value else None
+        terms = self.guidance.terms
+        if not names:
+            b, h = decoded.ee_shape
+            return fused, np.zeros((0, b, h, actions.shape[-1]), dtype=host.dtype)
+        per_term = [[1.0 if t.name == name else 0.0 for t in terms] for name in names]
+        return fused, host.action_gradients(decoded, evaluated[3], per_term)
 
     def _cartesian(
         self, fused: FusedValue, weights: dict[str, float]

@@ -22,7 +22,7 @@ import ctypes
 import importlib.machinery
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -108,7 +108,13 @@ def _double_array(a: Array) -> Array:
 
 
 def _address(a: Array | None) -> int | None:
-    return None if a is None else a.ctypes.data
+    """The address of a C-contiguous array's first element (None: None). A ctypes view of a
+    writable array costs a third of ndarray.ctypes.data (~1 µs against ~3; a step takes ~20)."""
+    if a is None:
+        return None
+    if a.flags.writeable and a.nbytes > 0:  # an ndarray is a buffer; its stubs do not say so
+        return ctypes.addressof(ctypes.c_char.from_buffer(cast(Any, a)))
+    return a.ctypes.data
 
 
 class NativeKinematics:

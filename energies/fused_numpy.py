@@ -498,6 +498,17 @@ def _host_voxels(field: VoxelDistanceField) -> _HostVoxels:
     return _VOXELS[field]
 
 
+def _weighted(weights: list[float], gradients: list[HostGradient], name: str) -> Array | None:
+    """Σ weight · gradient.name over the terms that have one (None: none has)."""
+    total: Array | None = None
+    for weight, part in zip(weights, gradients, strict=True):
+        g = getattr(part, name)
+        if weight == 0.0 or g is None:
+            continue
+        total = weight * g if total is None else total + weight * g
+    return total
+
+
 class HostStep:
     """The fused step on the CPU in NumPy; FusedGuidance calls it (see the module docstring)."""
 
@@ -587,29 +598,24 @@ class HostStep:
         handler), all in one vector-Jacobian product."""
         n = decoded.pos.shape[0]
         count = len(combinations)
-        stacked: dict[str, list[Array | None]] = {"ee_pos": [], "ee_rot": [], "centres": []}
-        for weights in combinations:
-            for name in stacked:
-                total: Array | None = None
-                for weight, part in zip(weights, gradients, strict=True):
-                    g = getattr(part, name)
-                    if weight == 0.0 or g is None:
-                        continue
-                    total = weight * g if total is None else total + weight * g
-                stacked[name].append(total)
-
-        def gather(name: str, shape: tuple[int, ...]) -> Array | None:
-            parts = stacked[name]
-            if all(p is None for p in parts):
-                return None
-            zero = np.zeros(shape, dtype=self.dtype)
-            return np.stack([zero if p is None else p.reshape(shape) for p in parts])
-
-        grad_pos = gather("ee_pos", (n, 3))
-        grad_rot = gather("ee_rot", (n, 3, 3))
         spheres = self.radii.shape[0]
-        centres = gather("centres", (3, n, spheres))
-        grad_points = None if centres is None else centres.transpose(0, 2, 1, 3)  # (T, N, 3, S)
+        # Each weighted sum in the terms' dtype, as before; written straight into the layout
+        # the vjp reads (float64 for the C loops, which would convert it anyway).
+        layout = np.float64 if self.native else self.dtype
+        shapes = {"ee_pos": (n, 3), "ee_rot": (n, 3, 3), "centres": (n, 3, spheres)}
+        stacked: dict[str, Array | None] = dict.fromkeys(shapes)
+        for t, weights in enumerate(combinations):
+            for name, shape in shapes.items():
+                total = _weighted(weights, gradients, name)
+                if total is None:
+                    continue
+                buffer = stacked[name]
+                if buffer is None:
+                    buffer = stacked[name] = np.zeros((count, *shape), dtype=layout)
+                if name == "centres":  # (3, N, S) -> (N, 3, S)
+                    total = total.transpose(1, 0, 2)
+                buffer[t] = total.reshape(shape)
+        grad_pos, grad_rot, grad_points = stacked["ee_pos"], stacked["ee_rot"], stacked["centres"]
         if grad_pos is None and grad_rot is None and grad_points is None:
             joints = np.zeros((count, n, self.kinematics.axis.shape[0]), dtype=self.dtype)
         else:

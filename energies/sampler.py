@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -37,6 +38,7 @@ ClipScope = Literal["chunk", "waypoint", "entry"]
 ClipPlacement = Literal["sum", "term"]
 CLIP_SCOPES: tuple[ClipScope, ...] = ("chunk", "waypoint", "entry")
 CLIP_PLACEMENTS: tuple[ClipPlacement, ...] = ("sum", "term")
+HOST_CLIP_SCOPES: tuple[ClipScope, ...] = ("waypoint", "entry")  # clip_gradient_host's
 JacobianMode = Literal["identity", "policy"]
 
 
@@ -138,6 +140,47 @@ def clip_gradient(g: Tensor, alpha: float, scope: ClipScope) -> Tensor:
     else:
         raise ValueError(f"clip scope must be one of {CLIP_SCOPES}, got {scope!r}")
     return g * torch.clamp(alpha / norm.clamp(min=1e-30), max=1.0)
+
+
+def _row_norms(g: np.ndarray) -> np.ndarray:
+    """‖row‖₂ over the last axis (…, 1), summed in the order torch's CPU norm kernel sums a short
+    row on AVX2 (32-byte lanes: 8 floats or 4 doubles, each lane in order, then the lanes in
+    order), so clip_gradient_host gives clip_gradient's bits there; elsewhere, to rounding."""
+    square = g * g
+    lanes = min(square.shape[-1], max(1, 32 // square.itemsize))
+    partial = [square[..., lane::lanes] for lane in range(lanes)]
+    sums = [p[..., 0] for p in partial]
+    for lane, p in enumerate(partial):
+        for k in range(1, p.shape[-1]):
+            sums[lane] = sums[lane] + p[..., k]
+    total = sums[0]
+    for s in sums[1:]:
+        total = total + s
+    return np.sqrt(total)[..., None]
+
+
+def clip_gradient_host(g: np.ndarray, alpha: float, scope: ClipScope) -> np.ndarray:
+    """clip_gradient on a NumPy array for the scopes "waypoint" and "entry" (the step's CPU
+    path: a dozen operations on a few hundred entries cost ~20 µs each in torch, ~1 µs here)."""
+    g = np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
+    if scope == "entry":
+        return np.clip(g, -alpha, alpha)
+    if scope != "waypoint":
+        raise ValueError(f"clip_gradient_host clips per waypoint or entry, got {scope!r}")
+    one = np.ones((), dtype=g.dtype)
+    # torch's alpha / t is t.reciprocal() * alpha: the same two roundings
+    scale = np.reciprocal(np.maximum(_row_norms(g), g.dtype.type(1e-30))) * g.dtype.type(alpha)
+    return g * np.minimum(scale, one)
+
+
+def _clipped_host(grads: np.ndarray, weights: list[float], settings: SamplerSettings) -> Tensor:
+    """_clipped with placement "term" for the terms' gradients stacked (T, B, H, D) in NumPy."""
+    clipped = clip_gradient_host(grads, settings.clip, settings.clip_scope)
+    scale = np.asarray(weights, dtype=clipped.dtype)
+    g = np.zeros(grads.shape[1:], dtype=grads.dtype)
+    for own, weight in zip(clipped, scale, strict=True):
+        g = g + own * weight
+    return torch.from_numpy(g)
 
 
 def _gradient(energy: Tensor, leaf: Tensor, retain: bool) -> Tensor:
@@ -335,8 +378,18 @@ def _fused_step(
                 grads, term_weights = [total], [1.0]
             else:
                 active = [t for t in guidance.terms if t.weight != 0.0]
-                fused, grads = fast.term_gradients(clean, [t.name for t in active])
-                term_weights = [t.weight for t in active]
+                names, term_weights = [t.name for t in active], [t.weight for t in active]
+                on_host = None
+                if not through_policy and settings.clip_scope in HOST_CLIP_SCOPES:
+                    on_host = fast.host_term_gradients(clean, names, value=want_trace)
+                if on_host is not None:  # the clip too in NumPy, on the arrays as they are
+                    value, stacked = on_host
+                    g = _clipped_host(stacked, term_weights, settings)
+                    new_actions = (actions + delta * (v.detach() - g)).detach()
+                    if value is None:
+                        return new_actions, None
+                    return new_actions, _fused_trace(guidance, clean, value, g, tau, want_trace)
+                fused, grads = fast.term_gradients(clean, names)
         if through_policy:
             assert leaf is not None and clean_graph is not None
             grads = [
@@ -345,9 +398,15 @@ def _fused_step(
             ]
         g = _clipped(grads, term_weights, settings, actions).detach()
     new_actions = (actions + delta * (v.detach() - g)).detach()
-    if not want_trace:
-        return new_actions, None
-    trace = StepTrace(
+    return new_actions, _fused_trace(guidance, clean, fused, g, tau, want_trace)
+
+
+def _fused_trace(
+    guidance: Guidance, clean: Tensor, fused: FusedValue, g: Tensor, tau: float, want: bool
+) -> StepTrace | None:
+    if not want:
+        return None
+    return StepTrace(
         tau=tau,
         clean=clean,
         trajectory=fused.trajectory,
@@ -356,7 +415,6 @@ def _fused_step(
         gradients=_fused_trace_gradients(guidance, fused),
         action_gradient=g,
     )
-    return new_actions, trace
 
 
 def _unguided_trace(

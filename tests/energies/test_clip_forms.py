@@ -206,3 +206,37 @@ def test_the_per_term_clip_done_together_is_the_term_by_term_clip_bit_for_bit(sc
         got = _clipped(grads, weights, settings, grads[0])
         assert torch.equal(got, expected) and torch.equal(got.signbit(), expected.signbit())
         assert torch.isfinite(got).all()
+
+
+@pytest.mark.parametrize("scope", ["waypoint", "entry"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_numpy_clip_of_the_fused_step_is_the_torch_clip(scope, dtype):
+    """_clipped_host (the CPU step's clip, on the stacked NumPy gradients) against _clipped on
+    the same gradients: equal to rounding, NaN and ±inf zeroed, each clipped row within α."""
+    from energies.sampler import _clipped, _clipped_host, clip_gradient_host
+
+    generator = torch.Generator().manual_seed(11)
+    tolerance = 1e-6 if dtype == torch.float32 else 1e-14
+    for trial in range(40):
+        terms, batch, horizon = 1 + trial % 4, 1 + trial % 3, 2 + trial % 15
+        stacked = torch.randn(terms, batch, horizon, 8, generator=generator, dtype=dtype)
+        stacked *= 10.0 ** torch.randint(-4, 4, (terms, batch, horizon, 1), generator=generator)
+        stacked[..., trial % horizon, :] *= trial % 2  # a zero row every other trial
+        if trial % 5 == 0:
+            stacked[0, 0, 0, 1], stacked[-1, -1, -1, 2] = float("nan"), float("-inf")
+        weights = [float(w) for w in 20.0 * torch.rand(terms, generator=generator)]
+        settings = SamplerSettings(clip=0.5, clip_scope=scope, clip_placement="term")
+        expected = _clipped(list(stacked.unbind(0)), weights, settings, stacked[0])
+        got = _clipped_host(stacked.numpy(), weights, settings)
+        assert got.dtype == dtype and torch.isfinite(got).all()
+        torch.testing.assert_close(got, expected, atol=1e-30, rtol=tolerance)
+
+        own = torch.from_numpy(clip_gradient_host(stacked[0].numpy(), 0.5, scope))
+        if trial % 5 == 0:
+            assert float(own[0, 0, 1]) == 0.0
+        clean = torch.nan_to_num(stacked[0], nan=0.0, posinf=0.0, neginf=0.0)
+        torch.testing.assert_close(own, reference_clip(clean, 0.5, scope), atol=0, rtol=tolerance)
+        if scope == "waypoint":
+            assert float(own.norm(dim=-1).max()) <= 0.5 * (1 + tolerance)
+    with pytest.raises(ValueError, match="waypoint or entry"):
+        clip_gradient_host(stacked[0].numpy(), 0.5, "chunk")

@@ -371,3 +371,33 @@ def test_float32_fused_sampling_matches_the_reference_to_rounding():
     a = sample(policy, decode, guidance, None, 2, settings, noise=noise, fused=True)
     b = sample(policy, decode, guidance, None, 2, settings, noise=noise, fused=False)
     torch.testing.assert_close(a.actions, b.actions, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("scope", ["waypoint", "entry"])
+def test_the_step_clipped_in_numpy_gives_one_chunk_with_or_without_a_trace(
+    robot, scope, monkeypatch
+):
+    """On the CPU the per-term clip of the waypoint and entry scopes runs on the NumPy arrays, and
+    a step without a trace skips the value: the same chunk either way, the autograd one to 1e-6."""
+    import energies.sampler
+
+    calls = []
+    numpy_clip = energies.sampler._clipped_host
+    monkeypatch.setattr(
+        energies.sampler, "_clipped_host", lambda *a: calls.append(1) or numpy_clip(*a)
+    )
+    policy = TinyPolicy()
+    guidance = term_kinds(robot, 1)["all_together"]
+    decode = decoder(robot)
+    settings = SamplerSettings(
+        steps=4, init_candidates=3, init_steps=1, clip=0.5, clip_scope=scope, clip_placement="term"
+    )
+    noise = random_actions(5, batch=9).reshape(3, 3, 6, 8)
+    plain, traced, eager = (
+        sample(policy, decode, guidance, None, 3, settings, noise=noise, trace=t, fused=f)
+        for t, f in ((False, True), (True, True), (False, False))
+    )
+    assert len(calls) == 2 * settings.steps  # the fused runs; the autograd one clips in torch
+    assert torch.equal(plain.actions, traced.actions)
+    close(plain.actions, eager.actions)
+    close(plain.energy, eager.energy)
