@@ -53,7 +53,7 @@ class BuildExtWithOpenMP(build_ext):
 KERNEL = Extension(
     "energies._fused_kernel",
     ["energies/fused_kernel.c"],
-    extra_compile_args=["-O3"],
+    extra_compile_args=["-O3", "-ffp-contract=off"],  # no fused multiply-adds: NumPy's bits
     libraries=["m"],
     optional=True,
 )

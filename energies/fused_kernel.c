@@ -395,3 +395,49 @@ int align(long batch, long horizon, long count, const double *points, const doub
     }
     return 0;
 }
+
+/* The sampler's per-term clip and weighted sum (energies/sampler.py _clipped_host):
+ * out (R, D) = sum over t of weights[t] * clip(grads[t]), grads (T, R, D), R rows of D entries.
+ * Non-finite entries count as 0; per_entry clamps each to [-alpha, alpha], else each row is
+ * scaled to L2 norm at most alpha. In the type of the gradients and in sampler.py's order of
+ * operations (a row's squares summed in 32-byte lanes, then the lanes in order), so the result
+ * is NumPy's bits. Rows wider than MAX_CLIP_WIDTH return -1. */
+#define MAX_CLIP_WIDTH 64
+#define CLIP_SUM(NAME, REAL, SQRT)                                                              \
+    int NAME(long count, long rows, long width, const REAL *grads, const double *weights,      \
+             double alpha, int per_entry, REAL *out) {                                          \
+        if (width > MAX_CLIP_WIDTH || width < 1) return -1;                                     \
+        const long lanes = width < (long)(32 / sizeof(REAL)) ? width : (long)(32 / sizeof(REAL)); \
+        const REAL a = (REAL)alpha, tiny = (REAL)1e-30, one = (REAL)1;                          \
+        for (long i = 0; i < rows * width; ++i) out[i] = (REAL)0;                               \
+        for (long t = 0; t < count; ++t) {                                                      \
+            const REAL w = (REAL)weights[t];                                                    \
+            for (long r = 0; r < rows; ++r) {                                                   \
+                const REAL *g = grads + (t * rows + r) * width;                                 \
+                REAL *o = out + r * width;                                                      \
+                REAL clean[MAX_CLIP_WIDTH];                                                     \
+                for (long k = 0; k < width; ++k) clean[k] = isfinite(g[k]) ? g[k] : (REAL)0;    \
+                if (per_entry) {                                                                \
+                    for (long k = 0; k < width; ++k) {                                          \
+                        REAL c = clean[k] < -a ? -a : (clean[k] > a ? a : clean[k]);            \
+                        o[k] = o[k] + c * w;                                                    \
+                    }                                                                           \
+                    continue;                                                                   \
+                }                                                                               \
+                REAL total = (REAL)0;                                                           \
+                for (long lane = 0; lane < lanes; ++lane) {                                     \
+                    REAL sum = clean[lane] * clean[lane];                                       \
+                    for (long k = lane + lanes; k < width; k += lanes) sum = sum + clean[k] * clean[k]; \
+                    total = lane == 0 ? sum : total + sum;                                      \
+                }                                                                               \
+                REAL norm = SQRT(total);                                                        \
+                REAL scale = (one / (norm > tiny ? norm : tiny)) * a;                           \
+                if (scale > one) scale = one;                                                   \
+                for (long k = 0; k < width; ++k) o[k] = o[k] + (clean[k] * scale) * w;          \
+            }                                                                                   \
+        }                                                                                       \
+        return 0;                                                                               \
+    }
+
+CLIP_SUM(clip_sum_float, float, sqrtf)
+CLIP_SUM(clip_sum_double, double, sqrt)

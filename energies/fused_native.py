@@ -32,6 +32,7 @@ _long, _double, _pointer = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 # fused_kernel.c's scratch sizes: frames (and joints) of a tree, fields of one collision term
 MAX_FRAMES = 64
 MAX_FIELDS = 16
+MAX_CLIP_WIDTH = 64  # the widest row clip_sum takes
 _LONG = np.dtype(f"i{ctypes.sizeof(_long)}")  # the C side's `long` (8 bytes on Linux and macOS)
 
 
@@ -75,8 +76,11 @@ def _load() -> Any:
     ) + [_double, _double, _pointer, _pointer, _pointer, threads]
     library.align.argtypes = [_long] * 3 + [_pointer] * 3 + [_long, _double, ctypes.c_int]
     library.align.argtypes += [_pointer] * 2
+    clip = [_long] * 3 + [_pointer] * 2 + [_double, ctypes.c_int, _pointer]
+    library.clip_sum_float.argtypes = library.clip_sum_double.argtypes = clip
     library.built_with_openmp.argtypes = []
-    for function in (library.fk_evaluate, library.fk_vjp, library.collision, library.align):
+    functions = (library.fk_evaluate, library.fk_vjp, library.collision, library.align)
+    for function in (*functions, library.clip_sum_float, library.clip_sum_double):
         function.restype = ctypes.c_int
     library.built_with_openmp.restype = ctypes.c_int
     return library
@@ -282,3 +286,17 @@ def align(
     )  # fmt: skip
     _check(status)
     return index.astype(np.int64, copy=False), matched.view(bool)
+
+
+def clip_sum(grads: Array, weights: Array, alpha: float, per_entry: bool) -> Array:
+    """sampler._clipped_host's Σ_t weights[t] · clip(grads[t]) in C: grads (T, ..., D), float32
+    or float64 and C-contiguous; weights (T,) float64. The same bits as the NumPy code."""
+    width = grads.shape[-1]
+    out = np.empty(grads.shape[1:], dtype=grads.dtype)
+    clip = _LIBRARY.clip_sum_double if grads.dtype == np.float64 else _LIBRARY.clip_sum_float
+    status = clip(
+        grads.shape[0], out.size // width, width, _address(grads), _address(weights),
+        float(alpha), int(per_entry), _address(out),
+    )  # fmt: skip
+    _check(status)
+    return out

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from energies import fused_native
 from energies.decoders import Decoder
 from energies.fused import FusedGuidance, FusedValue, fuse
 from energies.guidance import Guidance, GuidanceValue
@@ -174,7 +175,21 @@ def clip_gradient_host(g: np.ndarray, alpha: float, scope: ClipScope) -> np.ndar
 
 
 def _clipped_host(grads: np.ndarray, weights: list[float], settings: SamplerSettings) -> Tensor:
-    """_clipped with placement "term" for the terms' gradients stacked (T, B, H, D) in NumPy."""
+    """_clipped with placement "term" for the terms' gradients stacked (T, B, H, D) in NumPy
+    (in C where the fused step's loops are built: the same operations in the same order)."""
+    native = fused_native.available() and grads.dtype in (np.float32, np.float64)
+    if native and grads.flags.c_contiguous and grads.shape[-1] <= fused_native.MAX_CLIP_WIDTH:
+        scale = np.asarray(weights, dtype=np.float64)
+        per_entry = settings.clip_scope == "entry"
+        if not per_entry and settings.clip_scope != "waypoint":
+            raise ValueError(
+                f"_clipped_host clips per waypoint or entry, got {settings.clip_scope!r}"
+            )
+        return torch.from_numpy(fused_native.clip_sum(grads, scale, settings.clip, per_entry))
+    return _clipped_numpy(grads, weights, settings)
+
+
+def _clipped_numpy(grads: np.ndarray, weights: list[float], settings: SamplerSettings) -> Tensor:
     clipped = clip_gradient_host(grads, settings.clip, settings.clip_scope)
     scale = np.asarray(weights, dtype=clipped.dtype)
     g = np.zeros(grads.shape[1:], dtype=grads.dtype)

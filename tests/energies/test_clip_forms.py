@@ -3,6 +3,7 @@ reference written out on the Gaussian-mixture flow."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from flow_fixtures import (
@@ -208,28 +209,44 @@ def test_the_per_term_clip_done_together_is_the_term_by_term_clip_bit_for_bit(sc
         assert torch.isfinite(got).all()
 
 
+def stacked_gradients(trial: int, dtype: torch.dtype, generator: torch.Generator):
+    """(T, B, H, D) gradients over eight decades, a zero row every other trial, NaN and -inf
+    every fifth, and T weights."""
+    terms, batch, horizon = 1 + trial % 4, 1 + trial % 3, 2 + trial % 15
+    width = (8, 8, 3, 13)[trial % 4]
+    stacked = torch.randn(terms, batch, horizon, width, generator=generator, dtype=dtype)
+    stacked *= 10.0 ** torch.randint(-4, 4, (terms, batch, horizon, 1), generator=generator)
+    stacked[..., trial % horizon, :] *= trial % 2
+    if trial % 5 == 0:
+        stacked[0, 0, 0, 1], stacked[-1, -1, -1, 2] = float("nan"), float("-inf")
+    return stacked, [float(w) for w in 20.0 * torch.rand(terms, generator=generator)]
+
+
+@pytest.mark.parametrize("loops", ["c", "numpy"])
 @pytest.mark.parametrize("scope", ["waypoint", "entry"])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_the_numpy_clip_of_the_fused_step_is_the_torch_clip(scope, dtype):
-    """_clipped_host (the CPU step's clip, on the stacked NumPy gradients) against _clipped on
-    the same gradients: equal to rounding, NaN and ±inf zeroed, each clipped row within α."""
+def test_the_numpy_clip_of_the_fused_step_is_the_torch_clip(scope, dtype, loops, monkeypatch):
+    """_clipped_host (the CPU step's clip, on the stacked NumPy gradients, in C or NumPy)
+    against _clipped on the same gradients: equal to rounding, NaN and ±inf zeroed, each
+    clipped row within α."""
+    from energies import fused_native
     from energies.sampler import _clipped, _clipped_host, clip_gradient_host
 
+    if loops == "numpy":
+        monkeypatch.setattr(fused_native, "_LIBRARY", None)
+    elif not fused_native.available():
+        pytest.skip("the C loops are not built (test_fused_numpy.py says why)")
     generator = torch.Generator().manual_seed(11)
     tolerance = 1e-6 if dtype == torch.float32 else 1e-14
     for trial in range(40):
-        terms, batch, horizon = 1 + trial % 4, 1 + trial % 3, 2 + trial % 15
-        stacked = torch.randn(terms, batch, horizon, 8, generator=generator, dtype=dtype)
-        stacked *= 10.0 ** torch.randint(-4, 4, (terms, batch, horizon, 1), generator=generator)
-        stacked[..., trial % horizon, :] *= trial % 2  # a zero row every other trial
-        if trial % 5 == 0:
-            stacked[0, 0, 0, 1], stacked[-1, -1, -1, 2] = float("nan"), float("-inf")
-        weights = [float(w) for w in 20.0 * torch.rand(terms, generator=generator)]
+        stacked, weights = stacked_gradients(trial, dtype, generator)
         settings = SamplerSettings(clip=0.5, clip_scope=scope, clip_placement="term")
         expected = _clipped(list(stacked.unbind(0)), weights, settings, stacked[0])
         got = _clipped_host(stacked.numpy(), weights, settings)
         assert got.dtype == dtype and torch.isfinite(got).all()
-        torch.testing.assert_close(got, expected, atol=1e-30, rtol=tolerance)
+        # every clipped entry is at most α: the sum's rounding is relative to α Σ λ
+        scale = 0.5 * sum(weights)
+        torch.testing.assert_close(got, expected, atol=tolerance * scale, rtol=tolerance)
 
         own = torch.from_numpy(clip_gradient_host(stacked[0].numpy(), 0.5, scope))
         if trial % 5 == 0:
@@ -240,3 +257,27 @@ def test_the_numpy_clip_of_the_fused_step_is_the_torch_clip(scope, dtype):
             assert float(own.norm(dim=-1).max()) <= 0.5 * (1 + tolerance)
     with pytest.raises(ValueError, match="waypoint or entry"):
         clip_gradient_host(stacked[0].numpy(), 0.5, "chunk")
+
+
+@pytest.mark.parametrize("scope", ["waypoint", "entry"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_c_clip_gives_the_numpy_clips_bits(scope, dtype):
+    """fused_kernel.c's clip_sum does sampler.py's NumPy operations in their order: equal bits,
+    zeros' signs too, at every row width it takes."""
+    from energies import fused_native
+    from energies.sampler import _clipped_numpy
+
+    if not fused_native.available():
+        pytest.skip("the C loops are not built (test_fused_numpy.py says why)")
+    generator = torch.Generator().manual_seed(12)
+    settings = SamplerSettings(clip=0.5, clip_scope=scope, clip_placement="term")
+    for trial in range(40):
+        stacked, weights = stacked_gradients(trial, dtype, generator)
+        grads = stacked.numpy()
+        expected = _clipped_numpy(grads, weights, settings)
+        got = torch.from_numpy(
+            fused_native.clip_sum(grads, np.asarray(weights), 0.5, scope == "entry")
+        )
+        assert torch.equal(got, expected) and torch.equal(got.signbit(), expected.signbit())
+    with pytest.raises(RuntimeError, match="refused"):  # wider than the kernel's scratch row
+        fused_native.clip_sum(np.zeros((1, 2, 65)), np.ones(1), 0.5, False)
