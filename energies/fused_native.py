@@ -241,34 +241,48 @@ def voxels(field: Any) -> tuple[Voxels, list[Array]]:
     return view, arrays
 
 
+class CollisionFields:
+    """The fields of one collision term as the C loops take them: the grids (Voxels views),
+    sphere repellers (K, 4: centre, radius) and planes (L,: heights), their addresses read once."""
+
+    def __init__(self, grids: list[Voxels], spheres: Array, planes: Array) -> None:
+        self.grids = (Voxels * len(grids))(*grids)
+        self.spheres, self.planes = _double_array(spheres).reshape(-1, 4), _double_array(planes)
+        self.arguments = (
+            len(grids), ctypes.addressof(self.grids) if len(grids) else None,
+            self.spheres.shape[0], _address(self.spheres),
+            self.planes.shape[0], _address(self.planes),
+        )  # fmt: skip
+
+
 def collision(
     points: Array,
     spheres: int,
     per_batch: int,
     batch: int,
-    grids: Any,
-    sphere_fields: Array,
-    planes: Array,
+    fields: CollisionFields,
     constants: CollisionConstants,
     grad: bool,
+    dtype: Any,
 ) -> tuple[Array, Array | None]:
-    """_HostCollision's energy (B,) and slope (3, P) at points (3, P) in C. grids: a ctypes
-    array of Voxels; sphere_fields (K, 4), planes (L,)."""
-    dtype = points.dtype
-    points = _double_array(points)
+    """_HostCollision's energy (B,) and slope (3, P) in `dtype` at points (3, P), float64 and
+    C-contiguous, in C."""
     total = points.shape[1]
-    energy = np.zeros(batch)
-    per_point = np.empty(total)  # the C loops' scratch: each point's energy
-    slope = np.empty((3, total)) if grad else None
+    # one block: the energy (B,), each point's energy (the loops' scratch) and the slope (3, P)
+    block = np.empty(batch + total + (3 * total if grad else 0))
+    block[:batch] = 0.0
+    start = block.ctypes.data
     status = _LIBRARY.collision(
-        total, spheres, per_batch, _address(points),
-        len(grids), ctypes.addressof(grids) if len(grids) else None,
-        sphere_fields.shape[0], _address(sphere_fields), planes.shape[0], _address(planes),
+        total, spheres, per_batch, _address(points), *fields.arguments,
         *constants.addresses, constants.floor, constants.no_obstacle,
-        _address(per_point), _address(energy), _address(slope), torch.get_num_threads(),
+        start + 8 * batch, start, start + 8 * (batch + total) if grad else None,
+        torch.get_num_threads(),
     )  # fmt: skip
     _check(status)
-    return energy.astype(dtype, copy=False), None if slope is None else slope.astype(dtype)
+    energy = block[:batch].astype(dtype, copy=False)
+    if not grad:
+        return energy, None
+    return energy, block[batch + total :].reshape(3, total).astype(dtype)
 
 
 def align(

@@ -16,6 +16,7 @@ from __future__ import annotations
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -73,6 +74,17 @@ class HostDecoded:
     @property
     def ee_shape(self) -> tuple[int, int]:
         return self.batch, self.horizon
+
+    @cached_property
+    def flat_points(self) -> Array:
+        """(3, N·S), point p = n·S + s: the centres as the collision terms read them (made once
+        for all of them)."""
+        return self.points.transpose(1, 0, 2).reshape(3, -1)
+
+    @cached_property
+    def flat_points_double(self) -> Array:
+        """flat_points in float64, as the C loops read them."""
+        return np.ascontiguousarray(self.flat_points, dtype=np.float64)
 
 
 class HostKinematics:
@@ -333,12 +345,12 @@ class _HostCollision:
 
     def __call__(self, decoded: HostDecoded, grad: bool) -> tuple[Array, HostGradient]:
         n, _, spheres = decoded.points.shape
-        points = decoded.points.transpose(1, 0, 2).reshape(3, -1)  # (3, P), p = n·S + s
         if self.native is not None:
-            energy, slope = self.native(points, spheres, decoded.batch, grad)
+            energy, slope = self.native(decoded, spheres, grad)
             if slope is None:
                 return energy, HostGradient()
             return energy, HostGradient(centres=slope.reshape(3, n, spheres))
+        points = decoded.flat_points  # (3, P), p = n·S + s
         dtype = points.dtype
         queries = [(v, *v.bounded(points)) for v in self.voxels]
         analytic = [_analytic(f, points) for f in self.analytic]
@@ -401,21 +413,25 @@ class _NativeCollision:
         double = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
         views = [v.native() for v in host.voxels]
         self.keep = [arrays for _, arrays in views]  # the grids the C views point into
-        self.grids = (fused_native.Voxels * len(views))(*[view for view, _ in views])
         spheres = [f for f in host.analytic if isinstance(f, SphereRepeller)]
-        self.spheres = double([[*f.centre, f.radius] for f in spheres]).reshape(-1, 4)
-        self.planes = double([f.height for f in host.analytic if isinstance(f, PlaneField)])
+        self.fields = fused_native.CollisionFields(
+            [view for view, _ in views],
+            double([[*f.centre, f.radius] for f in spheres]),
+            double([f.height for f in host.analytic if isinstance(f, PlaneField)]),
+        )
+        self.dtype = host.radii.dtype
         self.constants = fused_native.CollisionConstants(
             host.radii, host.barrier, host.weights, host.reach, host.floor, NO_OBSTACLE_DISTANCE
         )
 
     def __call__(
-        self, points: Array, spheres: int, batch: int, grad: bool
+        self, decoded: HostDecoded, spheres: int, grad: bool
     ) -> tuple[Array, Array | None]:
-        per_batch = points.shape[1] // batch
+        points = decoded.flat_points_double
+        per_batch = points.shape[1] // decoded.batch
         return fused_native.collision(
-            points, spheres, per_batch, batch, self.grids, self.spheres, self.planes,
-            self.constants, grad,
+            points, spheres, per_batch, decoded.batch, self.fields, self.constants, grad,
+            self.dtype,
         )  # fmt: skip
 
 
@@ -498,12 +514,12 @@ def _host_voxels(field: VoxelDistanceField) -> _HostVoxels:
     return _VOXELS[field]
 
 
-def _weighted(weights: list[float], gradients: list[HostGradient], name: str) -> Array | None:
-    """Σ weight · gradient.name over the terms that have one (None: none has)."""
+def _weighted(chosen: list[tuple[float, HostGradient]], name: str) -> Array | None:
+    """Σ weight · gradient.name over the (weight, gradient) pairs that have one (None: none)."""
     total: Array | None = None
-    for weight, part in zip(weights, gradients, strict=True):
+    for weight, part in chosen:
         g = getattr(part, name)
-        if weight == 0.0 or g is None:
+        if g is None:
             continue
         total = weight * g if total is None else total + weight * g
     return total
@@ -605,8 +621,9 @@ class HostStep:
         shapes = {"ee_pos": (n, 3), "ee_rot": (n, 3, 3), "centres": (n, 3, spheres)}
         stacked: dict[str, Array | None] = dict.fromkeys(shapes)
         for t, weights in enumerate(combinations):
+            chosen = [(w, g) for w, g in zip(weights, gradients, strict=True) if w != 0.0]
             for name, shape in shapes.items():
-                total = _weighted(weights, gradients, name)
+                total = _weighted(chosen, name)
                 if total is None:
                     continue
                 buffer = stacked[name]
