@@ -39,7 +39,7 @@ ClipScope = Literal["chunk", "waypoint", "entry"]
 ClipPlacement = Literal["sum", "term"]
 CLIP_SCOPES: tuple[ClipScope, ...] = ("chunk", "waypoint", "entry")
 CLIP_PLACEMENTS: tuple[ClipPlacement, ...] = ("sum", "term")
-HOST_CLIP_SCOPES: tuple[ClipScope, ...] = ("waypoint", "entry")  # clip_gradient_host's
+HOST_CLIP_SCOPES: tuple[ClipScope, ...] = ("waypoint", "entry")  # what _clipped_host clips
 JacobianMode = Literal["identity", "policy"]
 
 
@@ -175,16 +175,16 @@ def clip_gradient_host(g: np.ndarray, alpha: float, scope: ClipScope) -> np.ndar
 
 
 def _clipped_host(grads: np.ndarray, weights: list[float], settings: SamplerSettings) -> Tensor:
-    """_clipped with placement "term" for the terms' gradients stacked (T, B, H, D) in NumPy
-    (in C where the fused step's loops are built: the same operations in the same order)."""
-    native = fused_native.available() and grads.dtype in (np.float32, np.float64)
-    if native and grads.flags.c_contiguous and grads.shape[-1] <= fused_native.MAX_CLIP_WIDTH:
+    """_clipped with placement "term" for the terms' gradients stacked (T, B, H, D) as NumPy
+    arrays: in C where the fused step's loops are built (fused_kernel.c clip_sum, the NumPy
+    code's operations in their order), else in NumPy."""
+    if settings.clip_scope not in HOST_CLIP_SCOPES:
+        raise ValueError(f"_clipped_host clips per waypoint or entry, got {settings.clip_scope!r}")
+    width = grads.shape[-1]
+    in_c = fused_native.available() and grads.dtype in (np.float32, np.float64)
+    if in_c and grads.flags.c_contiguous and width <= fused_native.MAX_CLIP_WIDTH:
         scale = np.asarray(weights, dtype=np.float64)
         per_entry = settings.clip_scope == "entry"
-        if not per_entry and settings.clip_scope != "waypoint":
-            raise ValueError(
-                f"_clipped_host clips per waypoint or entry, got {settings.clip_scope!r}"
-            )
         return torch.from_numpy(fused_native.clip_sum(grads, scale, settings.clip, per_entry))
     return _clipped_numpy(grads, weights, settings)
 
@@ -397,13 +397,13 @@ def _fused_step(
                 on_host = None
                 if not through_policy and settings.clip_scope in HOST_CLIP_SCOPES:
                     on_host = fast.host_term_gradients(clean, names, value=want_trace)
-                if on_host is not None:  # the clip too in NumPy, on the arrays as they are
+                if on_host is not None:  # the clip too on the host, on the arrays as they are
                     value, stacked = on_host
                     g = _clipped_host(stacked, term_weights, settings)
                     new_actions = (actions + delta * (v.detach() - g)).detach()
-                    if value is None:
+                    if value is None:  # no trace asked
                         return new_actions, None
-                    return new_actions, _fused_trace(guidance, clean, value, g, tau, want_trace)
+                    return new_actions, _fused_trace(guidance, clean, value, g, tau, True)
                 fused, grads = fast.term_gradients(clean, names)
         if through_policy:
             assert leaf is not None and clean_graph is not None

@@ -257,6 +257,9 @@ def test_the_numpy_clip_of_the_fused_step_is_the_torch_clip(scope, dtype, loops,
             assert float(own.norm(dim=-1).max()) <= 0.5 * (1 + tolerance)
     with pytest.raises(ValueError, match="waypoint or entry"):
         clip_gradient_host(stacked[0].numpy(), 0.5, "chunk")
+    chunk = SamplerSettings(clip=0.5, clip_scope="chunk", clip_placement="term")
+    with pytest.raises(ValueError, match="waypoint or entry"):  # the sampler clips those in torch
+        _clipped_host(stacked.numpy(), weights, chunk)
 
 
 @pytest.mark.parametrize("scope", ["waypoint", "entry"])
