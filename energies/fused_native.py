@@ -271,11 +271,11 @@ def collision(
     # one block: the energy (B,), each point's energy (the loops' scratch) and the slope (3, P)
     block = np.empty(batch + total + (3 * total if grad else 0))
     block[:batch] = 0.0
-    start = block.ctypes.data
+    start, size = block.ctypes.data, block.itemsize
     status = _LIBRARY.collision(
         total, spheres, per_batch, _address(points), *fields.arguments,
         *constants.addresses, constants.floor, constants.no_obstacle,
-        start + 8 * batch, start, start + 8 * (batch + total) if grad else None,
+        start + size * batch, start, start + size * (batch + total) if grad else None,
         torch.get_num_threads(),
     )  # fmt: skip
     _check(status)
