@@ -71,6 +71,7 @@ def _train(args: argparse.Namespace) -> int:
         args.grasp_faces,
         args.modes,
         args.target_first,
+        args.reach,
     )
 
 
@@ -211,6 +212,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --modes: also move the mode's object into the observation's first place, so "
         "the network reads its target there in every task (studio.policies.observation."
         "target_first)",
+    )
+    train.add_argument(
+        "--reach",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --styles: N more demonstrations of a reach (single_pick's table, the hand "
+        "held at the cube), half of them from the front, the approach a target under a board "
+        "needs (studio.demos.REACH_MIX)",
     )
     train.set_defaults(run=_train)
 

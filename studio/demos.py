@@ -5,7 +5,7 @@ from __future__ import annotations
 import multiprocessing
 import random
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -18,13 +18,19 @@ from studio.expert import (
     demonstrate,
     draw_style,
 )
+from studio.policies.modes import FRONT
 from studio.policies.observation import observe
-from studio.scene import load_named
+from studio.scene import Scene, load_named
 from studio.world import World
 
 # Obstacle-free skills: a single cube, several candidates (the expert picks one at random),
 # and the cabinet (the expert opens either drawer at random).
 DEFAULT_MIX = {"single_pick": 300, "multi_choice": 300, "drawer": 240}
+# A mix entry "reach:NAME" is scene NAME with its task made a reach of the same target (the
+# hand held at the cube, tolerance 3 cm), every episode from the front (studio.expert's "front"
+# approach, a target under a board's); the top-down approach is the picks'.
+REACH_PREFIX = "reach:"
+REACH_MIX = REACH_PREFIX + "single_pick"  # `omniguide train --reach N` adds N of these
 HORIZON = 16
 
 
@@ -35,7 +41,8 @@ class ChunkDataset:
     episodes: int
     failed: int
     # (N, 2) each chunk's episode mode: the choice's slot (candidate index, or drawer top 0 /
-    # bottom 1) and the grasp face's index in YAW_FACES; None for data made before modes
+    # bottom 1) and the grasp face's index in YAW_FACES (FRONT for a reach from the front);
+    # None for data made before modes
     modes: np.ndarray | None = None
 
 
@@ -56,16 +63,36 @@ def _one(job: Job) -> Demonstration:
     faces = GRASP_FACES[job[3] if len(job) > 3 else "all"]
     ik = _worker_ik()
     rng = random.Random(seed)
-    with World(load_named(name, seed)) as world:
+    with World(demo_scene(name, seed)) as world:
         start = np.asarray(world.scene.start_q) + [
             rng.uniform(-1, 1) * START_JITTER for _ in range(7)
         ]
         world.set_configuration(start, world.scene.start_gripper)
         perturbation = PERTURBATION if seed % 2 else 0.0  # half the episodes perturbed
-        style = draw_style(rng, world.scene.task, faces=faces) if styled else None
-        demo = demonstrate(world, rng, ik, observe, perturbation, style=style)
+        # A reach demonstration always comes in from the front: its top-down approach would be
+        # a pick's (the same observation, the same mode) without the close and lift.
+        front = name.startswith(REACH_PREFIX)
+        style = draw_style(rng, world.scene.task, front, faces) if styled else None
+        try:
+            demo = demonstrate(world, rng, ik, observe, perturbation, style=style)
+        except ValueError:  # no IK solution for a pose of the drawn style: the episode fails
+            if style is None:
+                raise
+            empty = np.zeros((0, 8))
+            demo = Demonstration(world.scene.name, seed, "", empty, empty, False)
     demo.seed = seed
     return demo
+
+
+def demo_scene(name: str, seed: int) -> Scene:
+    """The shipped scene `name` drawn with `seed`; for "reach:NAME" with its task a reach."""
+    if not name.startswith(REACH_PREFIX):
+        return load_named(name, seed)
+    scene = load_named(name.removeprefix(REACH_PREFIX), seed)
+    if scene.task.kind != "pick":
+        raise ValueError(f"{name}: a reach is made from a pick scene, not a {scene.task.kind}")
+    reach = replace(scene.task, kind="reach", instruction="reach the {colour} cube")
+    return replace(scene, task=reach)
 
 
 _IK: InverseKinematics | None = None
@@ -117,7 +144,8 @@ def generate(
                 obs, windows = chunks_of(demo)
                 observations.append(obs)
                 chunks.append(windows)
-                modes.append(np.tile([demo.slot, YAW_FACES.index(demo.face)], (len(obs), 1)))
+                face = FRONT if demo.front else YAW_FACES.index(demo.face)
+                modes.append(np.tile([demo.slot, face], (len(obs), 1)))
             else:
                 failed += 1
             if progress is not None:

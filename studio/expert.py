@@ -454,6 +454,7 @@ class Demonstration:
     success: bool
     face: int = 0  # the grasp face drawn (ApproachStyle.yaw_face; 0 for unstyled and drawers)
     slot: int = 0  # the choice's index: among the scene's candidates, or top 0 / bottom 1
+    front: bool = False  # whether it came in from the front (ApproachStyle.approach "front")
 
 
 def demonstrate(
@@ -515,6 +516,15 @@ def demonstrate(
         slot = ("top", "bottom").index(choice)
     else:
         slot = [o.name for o in world.scene.candidates()].index(choice)
+    front = style is not None and style.approach == "front" and task.kind != "drawer"
     return Demonstration(
-        world.scene.name, -1, choice, np.array(observations), actions, bool(succeeded), face, slot
+        world.scene.name,
+        -1,
+        choice,
+        np.array(observations),
+        actions,
+        bool(succeeded),
+        face,
+        slot,
+        front,
     )

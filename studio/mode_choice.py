@@ -1,7 +1,7 @@
 """Which mode a mode-conditioned base policy commits to in an episode (studio.policies.modes).
 
 Unguided, the mode is drawn once, at the first re-plan, from the demonstrators' distribution
-(uniform over the task's modes, studio.policies.modes.task_modes) and kept: the prior's own
+(studio.policies.modes.task_modes, weighted by mode_weights) and kept: the prior's own
 hierarchical sample. Guided, every re-plan scores all the task's modes by the guidance energy of
 a look-ahead: each mode's policy is rolled
 out in imagination for a few chunks (executing `execute` actions of each, as eval does, the next
@@ -26,7 +26,7 @@ from energies import JointPositionDecoder, Panda
 from energies.decoders import Unnormalizer
 from energies.guidance import Guidance
 from energies.sampler import integrate
-from studio.policies.modes import Mode, task_modes
+from studio.policies.modes import Mode, mode_weights, task_modes
 from studio.policies.network import BasePolicy
 from studio.policies.observation import CANDIDATE_SLOTS, imagined
 from studio.world import CONTROL_HZ, World
@@ -58,13 +58,19 @@ def slot_count(world: World) -> int:
     return min(len(world.scene.candidates()), CANDIDATE_SLOTS)
 
 
-def modes_of(world: World) -> list[Mode]:
-    return task_modes(world.scene.task.kind, slot_count(world))
+def modes_of(world: World, front: bool = False) -> list[Mode]:
+    """The task's modes; a reach's front ones with `front` (a policy that knows them)."""
+    return task_modes(world.scene.task.kind, slot_count(world), front)
 
 
 def draw_mode(modes: list[Mode], generator: torch.Generator) -> Mode:
-    """One of `modes`, uniformly (the demonstrators draw object and face uniformly)."""
-    return modes[int(torch.randint(len(modes), (1,), generator=generator))]
+    """One of `modes` with the demonstrators' probabilities (mode_weights: uniform over objects
+    and faces; a reach from the front in half the draws)."""
+    weights = mode_weights(modes)
+    if len(set(weights)) == 1:  # uniform: one randint, the draw the shipped figures were made by
+        return modes[int(torch.randint(len(modes), (1,), generator=generator))]
+    chosen = torch.multinomial(torch.tensor(weights), 1, generator=generator)
+    return modes[int(chosen)]
 
 
 def imagine(
@@ -132,9 +138,10 @@ class ModeChooser:
         self.mode: Mode | None = None
         self.history: list[tuple[Mode, dict[Mode, float]]] = []  # per guided choice
 
-    def drawn(self, world: World, generator: torch.Generator) -> Mode:
+    def drawn(self, world: World, generator: torch.Generator, front: bool = False) -> Mode:
+        """The episode's mode, drawn at the first call (`front`: the policy knows FRONT)."""
         if self.mode is None:
-            self.mode = draw_mode(modes_of(world), generator)
+            self.mode = draw_mode(modes_of(world, front), generator)
         return self.mode
 
     def chosen(
@@ -146,7 +153,7 @@ class ModeChooser:
         guidance: Guidance,
         generator: torch.Generator,
     ) -> Mode:
-        options = modes_of(world)
+        options = modes_of(world, policy.knows_front)
         chunks = imagine(policy, robot, context, options, generator, self.settings)
         energy = lookahead_energies(chunks, robot, guidance, self.settings.samples)
         scores = {m: float(e) for m, e in zip(options, energy, strict=True)}

@@ -189,7 +189,7 @@ class GuidedPlanner:
         if self.policy.conditioned:
             start = time.perf_counter()
             if self.lookahead is None:
-                mode = self.modes.drawn(world, generator)
+                mode = self.modes.drawn(world, generator, self.policy.knows_front)
             else:
                 mode = self.modes.chosen(
                     self.policy, world, context, decoder.robot, guidance, generator

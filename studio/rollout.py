@@ -108,7 +108,7 @@ class BasePlanner:
 
     def plan(self, world, context, decoder, generator) -> Plan:
         if self.policy.conditioned:
-            mode = self.modes.drawn(world, generator)
+            mode = self.modes.drawn(world, generator, self.policy.knows_front)
             context = self.policy.with_mode(context, mode)
         with torch.no_grad():
             result = sample(

@@ -8,7 +8,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from studio import paths
-from studio.demos import DEFAULT_MIX, generate
+from studio.demos import DEFAULT_MIX, REACH_MIX, generate
 from studio.policies.checkpoint import BUNDLED, save_policy
 from studio.policies.network import Architecture
 from studio.policies.train import TrainSettings, summary, train
@@ -26,6 +26,7 @@ def main(
     grasp_faces: str = "all",
     modes: bool = False,
     target_first: bool = False,
+    reach: int = 0,
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
@@ -34,6 +35,8 @@ def main(
         raise ValueError("--modes needs --styles (the unstyled demonstrations have one mode each)")
     if target_first and not modes:
         raise ValueError("--target-first needs --modes (it moves the mode's object first)")
+    if reach < 0 or (reach and not styles):
+        raise ValueError("--reach takes a count ≥ 0, and needs --styles (the front approach)")
     settings = TrainSettings(
         iterations=iterations,
         seed=seed,
@@ -43,7 +46,8 @@ def main(
     )
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
-    mix = {name: max(1, round(count * scale)) for name, count in DEFAULT_MIX.items()}
+    counts = {**DEFAULT_MIX, **({REACH_MIX: reach} if reach else {})}
+    mix = {name: max(1, round(count * scale)) for name, count in counts.items()}
     start = time.perf_counter()
     with tqdm(total=sum(mix.values()), desc="demonstrations", unit="episode") as bar:
         data = generate(

@@ -79,16 +79,19 @@ def load_policy(path: str | os.PathLike[str] | None = None) -> BasePolicy:
     shape_type = TransformerShape if architecture == "transformer" else NetworkShape
     network = build_network(architecture, shape_type(**payload["shape"]))
     network.load_state_dict(payload["state_dict"])
-    return BasePolicy(
-        network,
-        payload["observation_mean"],
-        payload["observation_std"],
-        payload["action_mean"],
-        payload["action_std"],
-        steps=int(payload["steps"]),
-        modes=bool(payload.get("modes", False)),
-        target_first=bool(payload.get("target_first", False)),
-    )
+    try:
+        return BasePolicy(
+            network,
+            payload["observation_mean"],
+            payload["observation_std"],
+            payload["action_mean"],
+            payload["action_std"],
+            steps=int(payload["steps"]),
+            modes=bool(payload.get("modes", False)),
+            target_first=bool(payload.get("target_first", False)),
+        )
+    except ValueError as error:  # say which file (say, a mode one-hot of an unknown size)
+        raise ValueError(f"{source}: {error}") from error
 
 
 def checkpoint_meta(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:

@@ -22,7 +22,15 @@ from torch import Tensor, nn
 
 from energies.decoders import Unnormalizer
 from energies.policy import PolicySpec
-from studio.policies.modes import MODE_SIZE, SLOTS, Mode, mode_rows, mode_vector, one_hot
+from studio.policies.modes import (
+    FACES,
+    MODE_SIZE,
+    SLOTS,
+    Mode,
+    mode_rows,
+    mode_vector,
+    one_hot,
+)
 from studio.policies.observation import target_first
 
 
@@ -239,7 +247,17 @@ class BasePolicy:
         self.spec = PolicySpec(shape.horizon, shape.action_dim, "joint_position", steps)
         self.conditioned = modes  # whether the network takes a mode (studio.policies.modes)
         self.target_first = target_first
-        raw_dim = shape.observation_dim - (MODE_SIZE if modes else 0)
+        # a mode one-hot of MODE_SIZE values, or one fewer in checkpoints made before FRONT
+        raw_dim = observation_mean.shape[0] if observation_mean is not None else None
+        if raw_dim is None:
+            raw_dim = shape.observation_dim - (MODE_SIZE if modes else 0)
+        self.mode_size = shape.observation_dim - raw_dim if modes else 0
+        if modes and self.mode_size not in (SLOTS + FACES, MODE_SIZE):
+            raise ValueError(
+                f"a mode-conditioned network's input is the observation plus {SLOTS + FACES} or "
+                f"{MODE_SIZE} mode values; got {shape.observation_dim} for {raw_dim}"
+            )
+        self.knows_front = self.mode_size == MODE_SIZE  # can be told a reach from the front
 
         def given(value: Tensor | None, fill: float, size: int) -> Tensor:
             return torch.full((size,), fill) if value is None else value.float()
@@ -269,7 +287,8 @@ class BasePolicy:
         if self.target_first:
             raw = target_first(raw, modes[:, 0])
         normalised = (raw - self.observation_mean) / self.observation_std
-        return torch.cat([normalised, one_hot(modes.cpu()).to(raw.device)], -1)
+        hot = one_hot(modes.cpu(), self.mode_size).to(raw.device)
+        return torch.cat([normalised, hot], -1)
 
     def unnormalizer(self, context: Tensor) -> Unnormalizer:
         offset = self.proprioception(context) + self.action_mean
@@ -311,7 +330,8 @@ class BasePolicy:
         if self.target_first:  # the observation's order depends on the mode
             return self.condition(self.raw_observation(context), mode_rows(mode, len(context)))
         raw = context[:, : self.observation_mean.shape[0]]
-        return torch.cat([raw, mode_vector(mode, context.device).expand(len(raw), -1)], -1)
+        told = mode_vector(mode, context.device, self.mode_size).expand(len(raw), -1)
+        return torch.cat([raw, told], -1)
 
     def velocity(self, actions: Tensor, tau: Tensor, context: Tensor) -> Tensor:
         """One context (1, ·) for every chunk, or one per chunk (B, ·)."""

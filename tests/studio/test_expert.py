@@ -9,7 +9,9 @@ from collections import Counter
 
 import numpy as np
 import pytest
+import torch
 
+from studio.demos import demo_scene
 from studio.expert import (
     GRASP_FACES,
     HOVERS,
@@ -149,3 +151,31 @@ def test_generated_chunks_carry_their_episodes_mode() -> None:
             assert demo.slot == slot
             expected.append(np.tile([slot, YAW_FACES.index(face)], (len(chunks_of(demo)[0]), 1)))
     np.testing.assert_array_equal(data.modes, np.concatenate(expected))
+
+
+def test_reach_demonstrations_come_from_the_front_and_hold_the_hand_at_the_cube() -> None:
+    """Real physics, single_pick's table as a reach ("reach:single_pick"): every episode comes
+    in from the front (a top-down reach would be a pick's approach without the grasp); seeds 0,
+    1 and 10 end with the grasp frame within the task's tolerance of the cube, pitched about
+    FRONT_PITCH below horizontal (the grasp axis' z near −sin 0.6; a top-down hand's is −1),
+    and their chunks carry the mode FRONT."""
+    from studio.demos import _one, generate
+    from studio.expert import FRONT_PITCH
+    from studio.policies.modes import FRONT
+
+    demos = {seed: _one(("reach:single_pick", seed, True, "all")) for seed in (0, 1, 10)}
+    robot = InverseKinematics().robot
+    for seed, demo in demos.items():
+        assert demo.front and demo.success, seed
+        with World(demo_scene("reach:single_pick", seed)) as world:
+            cube = world.object_position("red_cube")
+        final = robot.forward(torch.as_tensor(demo.actions[-1:, :7], dtype=torch.float64))
+        assert float(np.linalg.norm(final.ee_pos[0].numpy() - cube)) < 0.03, seed
+        # pitched down about FRONT_PITCH (the step-wise IK gives up a little orientation for
+        # position near the joint limits): far from straight down
+        axis_z = float(final.ee_rot[0, 2, 2])
+        assert -math.sin(FRONT_PITCH) - 0.15 < axis_z < -math.sin(FRONT_PITCH) + 0.15, seed
+    data = generate({"reach:single_pick": 2}, seed=0, workers=1, styles=True)
+    assert data.modes is not None
+    np.testing.assert_array_equal(data.modes, np.tile([0, FRONT], (len(data.modes), 1)))
+    assert len(data.modes) == len(demos[0].actions) + len(demos[1].actions)

@@ -27,7 +27,16 @@ from studio.mode_choice import (
 )
 from studio.planner import table_top
 from studio.policies.checkpoint import load_policy, save_policy
-from studio.policies.modes import DRAWER_FACE, MODE_SIZE, one_hot, task_modes
+from studio.policies.modes import (
+    DRAWER_FACE,
+    FACES,
+    FRONT,
+    MODE_SIZE,
+    SLOTS,
+    mode_weights,
+    one_hot,
+    task_modes,
+)
 from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
 from studio.policies.observation import OBSERVATION_DIM, imagined, observe, target_first
 from studio.policies.train import TrainSettings, train
@@ -60,10 +69,36 @@ def test_one_hot_puts_slot_then_face_and_zeros_for_no_mode() -> None:
     assert torch.equal(hot, expected)
 
 
+def test_a_front_reach_is_the_last_one_hot_value_and_an_older_size_refuses_it() -> None:
+    """FRONT lights the value after the four faces; a one-hot of the size made before FRONT
+    (SLOTS + FACES) is the same without that value, and cannot say FRONT."""
+    hot = one_hot(torch.tensor([[1, FRONT], [0, 2]]))
+    assert MODE_SIZE == SLOTS + FACES + 1
+    assert hot[0].nonzero().flatten().tolist() == [1, SLOTS + FACES]
+    old = one_hot(torch.tensor([[0, 2]]), SLOTS + FACES)
+    assert torch.equal(old[0], hot[1, :-1])
+    with pytest.raises(ValueError, match="front"):
+        one_hot(torch.tensor([[0, FRONT]]), SLOTS + FACES)
+    with pytest.raises(ValueError, match="values"):
+        one_hot(torch.tensor([[0, 0]]), 7)
+
+
 def test_task_modes_are_the_demonstrators_draws() -> None:
-    """Picks: every candidate with every face; the drawer: each drawer with its one face."""
+    """Picks: every candidate with every face; the drawer: each drawer with its one face; a
+    reach, for a policy that knows FRONT, each candidate from the front as well, weighing as
+    much as its four top-down faces together (half the reach demonstrations come from the
+    front)."""
     assert task_modes("pick", 3) == [(s, f) for s in range(3) for f in range(4)]
+    assert task_modes("pick", 3, front=True) == task_modes("pick", 3)
     assert task_modes("drawer", 2) == [(0, DRAWER_FACE), (1, DRAWER_FACE)]
+    assert task_modes("reach", 1) == [(0, f) for f in range(4)]
+    reach = task_modes("reach", 2, front=True)
+    assert reach == [(s, f) for s in range(2) for f in (0, 1, 2, 3, FRONT)]
+    weights = mode_weights(reach)
+    assert sum(w for m, w in zip(reach, weights, strict=True) if m[1] == FRONT) == pytest.approx(
+        0.5
+    )
+    assert mode_weights(task_modes("pick", 3)) == [1 / 12] * 12
 
 
 def test_conditioned_checkpoint_round_trip_and_seeded_sampling(tmp_path: Path) -> None:
@@ -242,6 +277,48 @@ def test_unguided_mode_is_drawn_uniformly_once_and_kept() -> None:
         first = chooser.drawn(world, generator)
         assert all(chooser.drawn(world, generator) == first for _ in range(5))
         assert first in task_modes("pick", 3)
+
+
+def test_a_reach_is_drawn_from_the_front_half_the_time() -> None:
+    """With FRONT among the modes the unguided draw follows mode_weights: front in half of 1200
+    draws (binomial sd 17), the four faces evenly in the other half."""
+    generator = torch.Generator().manual_seed(0)
+    modes = task_modes("reach", 1, front=True)
+    drawn = [draw_mode(modes, generator) for _ in range(1200)]
+    assert abs(sum(m[1] == FRONT for m in drawn) - 600) < 60
+    faces = np.array([drawn.count((0, f)) for f in range(4)])
+    assert ((faces - 150) ** 2 / 150).sum() < 16.3  # chi-square, 3 df, 99.9%
+
+
+OLD_FORMAT_MODES = 8  # the one-hot size of checkpoints made before FRONT (SLOTS + FACES)
+
+
+def test_a_policy_reads_its_one_hot_size_from_the_checkpoint(tmp_path: Path) -> None:
+    """A network trained on 8-value modes (made before FRONT) keeps them after a round trip, its
+    prepared context has OBSERVATION_DIM + 8 values and it cannot be told FRONT; one trained now
+    has 9 and can."""
+    rng = np.random.default_rng(0)
+    observations = rng.normal(size=(64, OBSERVATION_DIM)).astype(np.float32)
+    now = tiny_conditioned_policy()
+    assert now.mode_size == MODE_SIZE and now.knows_front
+    assert now.prepare(observations[0], (0, FRONT)).shape == (1, OBSERVATION_DIM + MODE_SIZE)
+    shape = NetworkShape(observation_dim=OBSERVATION_DIM + OLD_FORMAT_MODES, width=32, blocks=1)
+    old = BasePolicy(
+        FlowMatchingMLP(shape),
+        torch.zeros(OBSERVATION_DIM),
+        torch.ones(OBSERVATION_DIM),
+        modes=True,
+        target_first=True,
+    )
+    path = tmp_path / "old.pt"
+    save_policy(old, path, {"modes": True})
+    again = load_policy(path)
+    assert again.mode_size == OLD_FORMAT_MODES and not again.knows_front
+    context = again.prepare(observations[0], (0, 3))
+    assert context.shape == (1, OBSERVATION_DIM + OLD_FORMAT_MODES)
+    assert context[0, OBSERVATION_DIM:].nonzero().flatten().tolist() == [0, SLOTS + 3]
+    with pytest.raises(ValueError, match="front"):
+        again.prepare(observations[0], (0, FRONT))
 
 
 MODES_CHECKPOINT = Path(__file__).resolve().parents[2] / "studio/policies/checkpoints/modes_mlp.pt"
