@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         metavar="N",
         help="with --styles: N more demonstrations of a reach (single_pick's table, the hand "
-        "held at the cube), half of them from the front, the approach a target under a board "
+        "held at the cube), every one from the front, the approach a target under a board "
         "needs (studio.demos.REACH_MIX)",
     )
     train.set_defaults(run=_train)

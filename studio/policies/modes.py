@@ -44,7 +44,10 @@ def one_hot(modes: Tensor, size: int = MODE_SIZE) -> Tensor:
     if size not in (SLOTS + FACES, MODE_SIZE):
         raise ValueError(f"a mode one-hot has {SLOTS + FACES} or {MODE_SIZE} values, not {size}")
     if bool((modes[:, 1] >= size - SLOTS).any()):
-        raise ValueError(f"face index {FRONT} (front) needs a one-hot of {MODE_SIZE} values")
+        raise ValueError(
+            f"a face index must be below {size - SLOTS} in a one-hot of {size} values "
+            f"(FRONT, {FRONT}, needs {MODE_SIZE})"
+        )
     out = torch.zeros(modes.shape[0], size)
     given = modes[:, 0] >= 0
     rows = torch.nonzero(given).flatten()

@@ -77,7 +77,7 @@ def test_a_front_reach_is_the_last_one_hot_value_and_an_older_size_refuses_it() 
     assert hot[0].nonzero().flatten().tolist() == [1, SLOTS + FACES]
     old = one_hot(torch.tensor([[0, 2]]), SLOTS + FACES)
     assert torch.equal(old[0], hot[1, :-1])
-    with pytest.raises(ValueError, match="front"):
+    with pytest.raises(ValueError, match="FRONT"):
         one_hot(torch.tensor([[0, FRONT]]), SLOTS + FACES)
     with pytest.raises(ValueError, match="values"):
         one_hot(torch.tensor([[0, 0]]), 7)
@@ -317,7 +317,7 @@ def test_a_policy_reads_its_one_hot_size_from_the_checkpoint(tmp_path: Path) -> 
     context = again.prepare(observations[0], (0, 3))
     assert context.shape == (1, OBSERVATION_DIM + OLD_FORMAT_MODES)
     assert context[0, OBSERVATION_DIM:].nonzero().flatten().tolist() == [0, SLOTS + 3]
-    with pytest.raises(ValueError, match="front"):
+    with pytest.raises(ValueError, match="FRONT"):
         again.prepare(observations[0], (0, FRONT))
 
 
@@ -340,3 +340,26 @@ def test_shipped_mode_policy_lifts_the_cube_with_the_face_it_is_told() -> None:
             wrists.append(world.joint_state()[0][6])
         assert result.success, face
     assert abs(wrists[0] - wrists[1]) > 1.5, wrists
+
+
+REACH_CHECKPOINT = MODES_CHECKPOINT.with_name("modes_reach.pt")
+
+
+def test_shipped_reach_policy_reaches_under_the_shelf_from_the_front_when_guided() -> None:
+    """The shipped reach checkpoint in shelf_reach (seed 1): told a top-down face it comes down
+    on the board (unsafe, no reach); under `full` guidance with collision_narrow.json the
+    look-ahead picks FRONT and the episode reaches the cube without touching the shelf."""
+    from studio.eval.conditions import make_planner
+    from studio.rollout import EXECUTE
+
+    policy = load_policy(REACH_CHECKPOINT)
+    assert policy.knows_front
+    top = BasePlanner(policy)
+    top.modes.mode = (0, 1)
+    result = run_episode(load_named("shelf_reach", 1), 1, policy, planner=top)
+    assert not result.success and not result.safe
+    config = load_config(CONFIGS / "collision_narrow.json")
+    guided = make_planner("full", policy, config, None, EXECUTE)
+    result = run_episode(load_named("shelf_reach", 1), 1, policy, planner=guided)
+    assert result.success and result.safe, (result.success, result.contacts)
+    assert guided.modes.mode == (0, FRONT)  # type: ignore[attr-defined]
