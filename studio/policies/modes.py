@@ -32,6 +32,7 @@ SLOTS = 4  # studio.policies.observation.CANDIDATE_SLOTS; the drawer uses the fi
 FACES = 4  # len(studio.expert.YAW_FACES)
 FRONT = FACES  # the face index of a reach from the front (studio.expert's "front" approach)
 MODE_SIZE = SLOTS + FACES + 1  # slot one-hot, face one-hot, front
+MODE_SIZES = (SLOTS + FACES, MODE_SIZE)  # a network's one-hot: made before FRONT, or now
 MODE_DROPOUT = 0.2
 DRAWER_FACE = 1  # YAW_FACES.index(0): a drawer episode's face label
 
@@ -41,7 +42,7 @@ Mode = tuple[int, int]  # (slot, face index)
 def one_hot(modes: Tensor, size: int = MODE_SIZE) -> Tensor:
     """(N, 2) integer (slot, face) -> (N, size) float; a negative slot gives zeros. `size` is the
     network's (SLOTS + FACES for checkpoints made before FRONT, which cannot be told FRONT)."""
-    if size not in (SLOTS + FACES, MODE_SIZE):
+    if size not in MODE_SIZES:
         raise ValueError(f"a mode one-hot has {SLOTS + FACES} or {MODE_SIZE} values, not {size}")
     if bool((modes[:, 1] >= size - SLOTS).any()):
         raise ValueError(

@@ -25,6 +25,7 @@ from energies.policy import PolicySpec
 from studio.policies.modes import (
     FACES,
     MODE_SIZE,
+    MODE_SIZES,
     SLOTS,
     Mode,
     mode_rows,
@@ -252,7 +253,7 @@ class BasePolicy:
         if raw_dim is None:
             raw_dim = shape.observation_dim - (MODE_SIZE if modes else 0)
         self.mode_size = shape.observation_dim - raw_dim if modes else 0
-        if modes and self.mode_size not in (SLOTS + FACES, MODE_SIZE):
+        if modes and self.mode_size not in MODE_SIZES:
             raise ValueError(
                 f"a mode-conditioned network's input is the observation plus {SLOTS + FACES} or "
                 f"{MODE_SIZE} mode values; got {shape.observation_dim} for {raw_dim}"
