@@ -72,6 +72,7 @@ def _train(args: argparse.Namespace) -> int:
         args.modes,
         args.target_first,
         args.reach,
+        args.yaw_target,
     )
 
 
@@ -212,6 +213,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --modes: also move the mode's object into the observation's first place, so "
         "the network reads its target there in every task (studio.policies.observation."
         "target_first)",
+    )
+    train.add_argument(
+        "--yaw-target",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="with --modes: also give the network the hand's remaining turn to the mode's grasp "
+        "yaw, computed from the observation (studio.policies.yaw_target)",
     )
     train.add_argument(
         "--reach",

@@ -27,6 +27,7 @@ def main(
     modes: bool = False,
     target_first: bool = False,
     reach: int = 0,
+    yaw_target: bool = False,
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
@@ -35,6 +36,8 @@ def main(
         raise ValueError("--modes needs --styles (the unstyled demonstrations have one mode each)")
     if target_first and not modes:
         raise ValueError("--target-first needs --modes (it moves the mode's object first)")
+    if yaw_target and not modes:
+        raise ValueError("--yaw-target needs --modes (it reads the mode's grasp face)")
     if reach < 0 or (reach and not styles):
         raise ValueError("--reach takes a count ≥ 0, and needs --styles (the front approach)")
     settings = TrainSettings(
@@ -43,6 +46,7 @@ def main(
         architecture=architecture,
         modes=modes,
         target_first=target_first,
+        yaw_target=yaw_target,
     )
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
@@ -78,6 +82,7 @@ def main(
         "grasp_faces": grasp_faces if styles else None,
         "modes": modes,
         "target_first": target_first,
+        "yaw_target": yaw_target,
         "seed": seed,
         "mix": mix,
         "episodes": data.episodes,

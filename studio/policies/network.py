@@ -33,6 +33,7 @@ from studio.policies.modes import (
     one_hot,
 )
 from studio.policies.observation import target_first
+from studio.policies.yaw_target import YAW_SIZE, yaw_feature
 
 
 @dataclass(frozen=True)
@@ -228,6 +229,8 @@ class BasePolicy:
     normalised observation followed by a mode one-hot; prepare(observation, mode) appends it (no
     mode: zeros, the unconditioned mixture). With `target_first` as well, the mode's object is
     also moved into the observation's first place (studio.policies.observation.target_first).
+    With `yaw_target` the mode's input also carries the hand's remaining turn to the mode's grasp
+    yaw (studio.policies.yaw_target), after the one-hot.
     """
 
     def __init__(
@@ -240,19 +243,24 @@ class BasePolicy:
         steps: int = 10,
         modes: bool = False,
         target_first: bool = False,
+        yaw_target: bool = False,
     ) -> None:
         if target_first and not modes:
             raise ValueError("target_first needs a mode-conditioned network (modes=True)")
+        if yaw_target and not modes:
+            raise ValueError("yaw_target needs a mode-conditioned network (modes=True)")
         shape = network.shape
         self.network = network.eval()
         self.spec = PolicySpec(shape.horizon, shape.action_dim, "joint_position", steps)
         self.conditioned = modes  # whether the network takes a mode (studio.policies.modes)
         self.target_first = target_first
+        self.yaw_target = yaw_target
+        extra = YAW_SIZE if yaw_target else 0
         # a mode one-hot of MODE_SIZE values, or one fewer in checkpoints made before FRONT
         raw_dim = observation_mean.shape[0] if observation_mean is not None else None
         if raw_dim is None:
-            raw_dim = shape.observation_dim - (MODE_SIZE if modes else 0)
-        self.mode_size = shape.observation_dim - raw_dim if modes else 0
+            raw_dim = shape.observation_dim - (MODE_SIZE + extra if modes else 0)
+        self.mode_size = shape.observation_dim - raw_dim - extra if modes else 0
         if modes and self.mode_size not in MODE_SIZES:
             raise ValueError(
                 f"a mode-conditioned network's input is the observation plus {SLOTS + FACES} or "
@@ -285,11 +293,13 @@ class BasePolicy:
     def condition(self, raw: Tensor, modes: Tensor) -> Tensor:
         """The network inputs (N, ·) of raw observations (N, O) told modes (N, 2) (a negative
         slot: no mode) for a mode-conditioned policy."""
+        parts = [one_hot(modes.cpu(), self.mode_size).to(raw.device)]
+        if self.yaw_target:  # read in the scene's order, where the slot indices point
+            parts.append(yaw_feature(raw, modes))
         if self.target_first:
             raw = target_first(raw, modes[:, 0])
         normalised = (raw - self.observation_mean) / self.observation_std
-        hot = one_hot(modes.cpu(), self.mode_size).to(raw.device)
-        return torch.cat([normalised, hot], -1)
+        return torch.cat([normalised, *parts], -1)
 
     def unnormalizer(self, context: Tensor) -> Unnormalizer:
         offset = self.proprioception(context) + self.action_mean
@@ -328,7 +338,7 @@ class BasePolicy:
         """`context` (from prepare) conditioned on `mode` instead of the one it has."""
         if not self.conditioned:
             raise ValueError("this policy takes no mode (it was trained without modes)")
-        if self.target_first:  # the observation's order depends on the mode
+        if self.target_first or self.yaw_target:  # the inputs depend on the mode and the scene
             return self.condition(self.raw_observation(context), mode_rows(mode, len(context)))
         raw = context[:, : self.observation_mean.shape[0]]
         told = mode_vector(mode, context.device, self.mode_size).expand(len(raw), -1)

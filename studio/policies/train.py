@@ -31,6 +31,7 @@ from studio.policies.network import (
     build_network,
 )
 from studio.policies.observation import target_first
+from studio.policies.yaw_target import YAW_SIZE, yaw_feature
 
 STD_FLOOR = 1e-3  # constant features (flags) keep unit scale instead of dividing by zero
 
@@ -48,10 +49,15 @@ class TrainSettings:
     # with modes: also move the mode's object into the observation's first place
     # (studio.policies.observation.target_first)
     target_first: bool = False
+    # with modes: also give the hand's remaining turn to the mode's grasp yaw
+    # (studio.policies.yaw_target)
+    yaw_target: bool = False
 
     def __post_init__(self) -> None:
         if self.target_first and not self.modes:
             raise ValueError("TrainSettings.target_first needs modes=True")
+        if self.yaw_target and not self.modes:
+            raise ValueError("TrainSettings.yaw_target needs modes=True")
         if self.architecture not in ARCHITECTURES:
             raise ValueError(
                 f"TrainSettings.architecture must be one of {{{', '.join(ARCHITECTURES)}}}, "
@@ -90,6 +96,15 @@ def train(
     flat = chunks.reshape(-1, chunks.shape[-1])
     act_mean, act_std = flat.mean(0), flat.std(0).clamp(min=STD_FLOOR)
     first = None
+    yaws = None
+    if settings.yaw_target and data.modes is not None:  # from the raw observations, in batches
+        told = torch.as_tensor(data.modes, dtype=torch.long)
+        yaws = torch.cat(
+            [
+                yaw_feature(observations[k : k + 8192], told[k : k + 8192])
+                for k in range(0, len(observations), 8192)
+            ]
+        )
     if settings.target_first and data.modes is not None:  # the told rows' inputs
         slots = torch.as_tensor(data.modes[:, 0], dtype=torch.long)
         first = (target_first(observations, slots) - obs_mean) / obs_std
@@ -101,10 +116,13 @@ def train(
             raise ValueError("TrainSettings.modes needs data with modes (studio.demos.generate)")
         modes = torch.as_tensor(data.modes, dtype=torch.long)
         mode_inputs = one_hot(modes)
+        if yaws is not None:
+            mode_inputs = torch.cat([mode_inputs, yaws], -1)
+    extra = (MODE_SIZE + (YAW_SIZE if settings.yaw_target else 0)) if settings.modes else 0
     sizes = {
         "horizon": chunks.shape[1],
         "action_dim": chunks.shape[2],
-        "observation_dim": observations.shape[1] + (MODE_SIZE if settings.modes else 0),
+        "observation_dim": observations.shape[1] + extra,
     }
     network = build_network(settings.architecture, shape, **({} if shape is not None else sizes))
     optimiser = torch.optim.AdamW(
@@ -145,6 +163,7 @@ def train(
         act_std,
         modes=settings.modes,
         target_first=settings.target_first,
+        yaw_target=settings.yaw_target,
     )
     return policy, losses
 
