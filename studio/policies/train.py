@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from studio.demos import ChunkDataset
-from studio.policies.modes import MODE_DROPOUT, MODE_SIZE, one_hot
+from studio.policies.modes import FACES, FRONT, MODE_DROPOUT, MODE_SIZE, SLOTS, one_hot
 from studio.policies.network import (
     ARCHITECTURES,
     PROPRIOCEPTION,
@@ -111,14 +111,18 @@ def train(
     observations = (observations - obs_mean) / obs_std
     chunks = (chunks - act_mean) / act_std
     mode_inputs = None
+    mode_size = 0
     if settings.modes:
         if data.modes is None:
             raise ValueError("TrainSettings.modes needs data with modes (studio.demos.generate)")
         modes = torch.as_tensor(data.modes, dtype=torch.long)
-        mode_inputs = one_hot(modes)
+        # the FRONT value only where the data has reaches from the front: without them the
+        # network is the one made before FRONT (and a recipe's checkpoint stays reproducible)
+        mode_size = MODE_SIZE if bool((modes[:, 1] == FRONT).any()) else SLOTS + FACES
+        mode_inputs = one_hot(modes, mode_size)
         if yaws is not None:
             mode_inputs = torch.cat([mode_inputs, yaws], -1)
-    extra = (MODE_SIZE + (YAW_SIZE if settings.yaw_target else 0)) if settings.modes else 0
+    extra = mode_size + (YAW_SIZE if settings.yaw_target else 0)
     sizes = {
         "horizon": chunks.shape[1],
         "action_dim": chunks.shape[2],

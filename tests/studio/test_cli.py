@@ -243,28 +243,30 @@ def test_train_defaults_to_the_bundled_checkpoints_data() -> None:
     assert parse(["train", "--grasp-faces", "nearest"]).grasp_faces == "nearest"
     assert parse(["train", "--iterations", "7"]).iterations == 7
     assert parse(["train"]).modes is False
+    assert parse(["train"]).yaw_target is False
 
 
 def test_train_writes_a_loadable_checkpoint_that_records_its_data(tmp_path: Path) -> None:
-    """A tiny real run (one demonstration per scene, 100 iterations, mode-conditioned): the
-    checkpoint loads with its mode head, samples finite chunks for a mode and names the
-    demonstrations it came from."""
+    """A tiny real run (one demonstration per scene, 100 iterations, mode-conditioned, with the
+    remaining-turn input): the checkpoint loads with its mode head, samples finite chunks for a
+    mode and names the demonstrations it came from."""
     import torch
 
     from studio.policies.checkpoint import checkpoint_meta, load_policy
 
     out = tmp_path / "policy.pt"
     args = ["train", "--out", str(out), "--scale", "0.001", "--iterations", "100"]
-    styled = ["--styles", "--grasp-faces", "nearest", "--modes"]
+    styled = ["--styles", "--grasp-faces", "nearest", "--modes", "--yaw-target"]
     command = [sys.executable, "-m", "studio.cli", *args, "--workers", "1", *styled]
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     meta = checkpoint_meta(out)
     assert meta["styles"] is True and meta["grasp_faces"] == "nearest" and meta["modes"] is True
+    assert meta["yaw_target"] is True
     assert meta["mix"] == {"single_pick": 1, "multi_choice": 1, "drawer": 1}
     assert meta["iterations"] == 100 and meta["chunks"] > 0
     policy = load_policy(out)
-    assert policy.conditioned
+    assert policy.conditioned and policy.yaw_target
     context = policy.prepare(torch.zeros(policy.observation_mean.shape[0]), (0, 1))
     chunk = policy.velocity(torch.zeros(1, 16, 8), torch.zeros(1), context)
     assert torch.isfinite(chunk).all()

@@ -48,14 +48,15 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 CONFIGS = Path(__file__).resolve().parents[2] / "studio" / "eval" / "configs"
 
 
-def tiny_conditioned_policy(seed: int = 0, first: bool = False) -> BasePolicy:
+def tiny_conditioned_policy(seed: int = 0, first: bool = False, front: bool = False) -> BasePolicy:
     """A mode-conditioned policy trained for a few iterations on random data (its weights are
-    arbitrary; what is tested is the plumbing and the arithmetic around them)."""
+    arbitrary; what is tested is the plumbing and the arithmetic around them); with `front`
+    some of the data's modes are reaches from the front."""
     rng = np.random.default_rng(seed)
     count = 400
     observations = rng.normal(size=(count, OBSERVATION_DIM)).astype(np.float32)
     chunks = rng.normal(scale=0.1, size=(count, 16, 8)).astype(np.float32)
-    modes = np.stack([rng.integers(0, 3, count), rng.integers(0, 4, count)], 1)
+    modes = np.stack([rng.integers(0, 3, count), rng.integers(0, 5 if front else 4, count)], 1)
     data = ChunkDataset(observations, chunks, 4, 0, modes)
     settings = TrainSettings(iterations=20, batch=32, modes=True, target_first=first, seed=seed)
     policy, _ = train(data, settings)
@@ -121,7 +122,7 @@ def test_conditioned_checkpoint_round_trip_and_seeded_sampling(tmp_path: Path) -
     assert torch.equal(chunks[0], chunks[1]) and torch.equal(chunks[0], chunks[2])
     assert not torch.allclose(chunks[0], chunks[4], atol=1e-4)
     context = again.prepare(observation)
-    assert torch.equal(context[0, -MODE_SIZE:], torch.zeros(MODE_SIZE))
+    assert torch.equal(context[0, -again.mode_size :], torch.zeros(again.mode_size))
     assert torch.equal(again.with_mode(context, (2, 3)), again.prepare(observation, (2, 3)))
     plain = BasePolicy(FlowMatchingMLP(NetworkShape()))
     with pytest.raises(ValueError, match="takes no mode"):
@@ -295,11 +296,13 @@ OLD_FORMAT_MODES = 8  # the one-hot size of checkpoints made before FRONT (SLOTS
 
 def test_a_policy_reads_its_one_hot_size_from_the_checkpoint(tmp_path: Path) -> None:
     """A network trained on 8-value modes (made before FRONT) keeps them after a round trip, its
-    prepared context has OBSERVATION_DIM + 8 values and it cannot be told FRONT; one trained now
-    has 9 and can."""
+    prepared context has OBSERVATION_DIM + 8 values and it cannot be told FRONT; one trained on
+    data with reaches from the front has 9 and can, one trained on data without has 8 (the
+    network made before FRONT, so that recipe's checkpoint is the same)."""
     rng = np.random.default_rng(0)
     observations = rng.normal(size=(64, OBSERVATION_DIM)).astype(np.float32)
-    now = tiny_conditioned_policy()
+    assert tiny_conditioned_policy().mode_size == OLD_FORMAT_MODES
+    now = tiny_conditioned_policy(front=True)
     assert now.mode_size == MODE_SIZE and now.knows_front
     assert now.prepare(observations[0], (0, FRONT)).shape == (1, OBSERVATION_DIM + MODE_SIZE)
     shape = NetworkShape(observation_dim=OBSERVATION_DIM + OLD_FORMAT_MODES, width=32, blocks=1)

@@ -18,11 +18,13 @@ from studio.demos import ChunkDataset
 from studio.expert import YAW_FACES, InverseKinematics, grasp_yaw, top_down
 from studio.policies.checkpoint import load_policy, save_policy
 from studio.policies.modes import DRAWER_FACE, FRONT, MODE_SIZE
+from studio.policies.network import BasePolicy
 from studio.policies.observation import OBSERVATION_DIM, observe, target_first
 from studio.policies.train import TrainSettings, train
 from studio.policies.yaw_target import START_Q, YAW_SIZE, hand_yaw, yaw_feature
+from studio.rollout import BasePlanner, run_episode
 from studio.scene import load_named
-from studio.world import World
+from studio.world import StepReport, World
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
@@ -126,3 +128,46 @@ def test_a_yaw_target_policy_reads_the_scene_order_and_round_trips(tmp_path: Pat
     assert again.yaw_target and again.knows_front
     assert torch.equal(again.prepare(real, (2, 1)), context)
     assert torch.equal(again.with_mode(again.prepare(real), (2, 1)), context)
+
+
+CHECKPOINTS = Path(__file__).resolve().parents[2] / "studio" / "policies" / "checkpoints"
+
+
+def grasp_yaw_error(
+    policy: BasePolicy, scene_name: str, seed: int, face: int
+) -> tuple[bool, float]:
+    """(success, degrees) of one unguided episode told (0, face): how far the hand's yaw is
+    from the nearest of the cube's faces when the grasp frame first comes below 7.5 cm."""
+    scene = load_named(scene_name, seed)
+    planner = BasePlanner(policy)
+    planner.modes.mode = (0, face)
+    errors: list[float] = []
+    cube_yaw = scene.object(scene.task.target).yaw
+
+    def watch(report: StepReport) -> None:
+        if not errors and report.ee_pos[2] < 0.075:
+            w, x, y, z = report.ee_quat_wxyz
+            matrix = torch.as_tensor(Rotation.from_quat([x, y, z, w]).as_matrix())[None]
+            yaw = float(hand_yaw(matrix)[0])
+            off = abs(math.remainder(yaw - cube_yaw, math.pi / 2))
+            errors.append(math.degrees(off))
+
+    result = run_episode(scene, seed, policy, planner=planner, on_action=watch)
+    return result.success, errors[0] if errors else 90.0
+
+
+def test_shipped_yaw_policy_turns_the_hand_onto_the_cube_where_the_face_only_policy_jams() -> None:
+    """single_pick seed 113, told face +90°: the target-first checkpoint without the turn input
+    comes down 42° off the cube's faces, lands a finger on it and never lifts it; the one with
+    it (modes_yaw.pt) comes down within 10° and lifts the cube. Three more (face, seed) pairs
+    where the first failed on calibration seeds: the second lifts each within 15°."""
+    plain = load_policy(CHECKPOINTS / "modes_mlp.pt")
+    lifted, error = grasp_yaw_error(plain, "single_pick", 113, 2)
+    assert not lifted and error > 30.0, (lifted, error)
+    policy = load_policy(CHECKPOINTS / "modes_yaw.pt")
+    assert policy.yaw_target and not policy.knows_front
+    lifted, error = grasp_yaw_error(policy, "single_pick", 113, 2)
+    assert lifted and error < 10.0, (lifted, error)
+    for face, seed in ((2, 106), (0, 127), (3, 148)):
+        lifted, error = grasp_yaw_error(policy, "single_pick", seed, face)
+        assert lifted and error < 15.0, (face, seed, lifted, error)
