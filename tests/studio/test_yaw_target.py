@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from studio.demos import ChunkDataset
 from studio.expert import YAW_FACES, InverseKinematics, grasp_yaw, top_down
 from studio.policies.checkpoint import load_policy, save_policy
-from studio.policies.modes import DRAWER_FACE, FRONT, MODE_SIZE
+from studio.policies.modes import DRAWER_FACE, FACES, FRONT, SLOTS
 from studio.policies.network import BasePolicy
 from studio.policies.observation import OBSERVATION_DIM, observe, target_first
 from studio.policies.train import TrainSettings, train
@@ -114,7 +114,7 @@ def test_a_yaw_target_policy_reads_the_scene_order_and_round_trips(tmp_path: Pat
         iterations=20, batch=16, modes=True, target_first=True, yaw_target=True
     )
     policy, _ = train(data, settings)
-    assert policy.network.shape.observation_dim == OBSERVATION_DIM + MODE_SIZE + YAW_SIZE
+    assert policy.network.shape.observation_dim == OBSERVATION_DIM + SLOTS + FACES + YAW_SIZE
     raw = torch.as_tensor(real)[None]
     told = torch.tensor([[2, 1]])
     context = policy.prepare(real, (2, 1))
@@ -125,7 +125,7 @@ def test_a_yaw_target_policy_reads_the_scene_order_and_round_trips(tmp_path: Pat
     path = tmp_path / "yaw.pt"
     save_policy(policy, path, {})
     again = load_policy(path)
-    assert again.yaw_target and again.knows_front
+    assert again.yaw_target and not again.knows_front  # no reaches from the front in the data
     assert torch.equal(again.prepare(real, (2, 1)), context)
     assert torch.equal(again.with_mode(again.prepare(real), (2, 1)), context)
 
