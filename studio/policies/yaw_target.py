@@ -4,10 +4,10 @@ A mode's face (studio.policies.modes) is a multiple of 90° from the target cube
 yaw nearest the hand's start (studio.expert.grasp_yaw). To turn the wrist there, a network told
 only the face has to work out that yaw from the cube's (cos 4ψ, sin 4ψ) and the hand's yaw from
 its seven joints; the target-first MLP did so to a median 12–23° by face on single_pick (the
-scripted expert: 0–5°), and a hand 30–45° off the cube's faces lands a finger on the cube and jams
-(7 of the 12 failures on calibration seeds 100–149). With `yaw_target`, the mode's input carries
+scripted expert: 0–5°), and a hand far off the cube's faces lands a finger on the cube and jams it
+(9 of the 12 failures on calibration seeds 100–149, 7 of them over 24° off; README). With `yaw_target`, the mode's input carries
 (sin r, cos r) of the remaining turn r = θ* − φ, computed exactly from the observation:
-  θ* = ψ₀ + YAW_FACES[face] · 90°, ψ₀ the cube's face-aligned yaw nearest START_HAND_YAW
+  θ* = ψ₀ + YAW_FACES[face] · 90°, ψ₀ the cube's face-aligned yaw nearest start_hand_yaw()
   φ  = the grasp frame's yaw, forward kinematics of the observed joints (robot base at the origin,
        as in every shipped scene)
 For a drawer, a reach from the front, or no mode, both values are 0.
@@ -20,6 +20,7 @@ the two agree unless the cube's faces are near 45° from the hand, which no ship
 from __future__ import annotations
 
 import math
+from functools import cache
 
 import torch
 from torch import Tensor
@@ -48,20 +49,20 @@ def hand_yaw(rotation: Tensor) -> Tensor:
     return torch.atan2(rotation[:, 1, 0], rotation[:, 0, 0])
 
 
-def _start_hand_yaw() -> float:
+@cache
+def start_hand_yaw() -> float:
+    """The hand's yaw at START_Q (computed once, when first needed: not at import)."""
     state = _robot(torch.device("cpu")).forward(torch.tensor([START_Q], dtype=torch.float64))
     return float(hand_yaw(state.ee_rot)[0])
-
-
-START_HAND_YAW = _start_hand_yaw()
 
 
 def target_yaw(cos4: Tensor, sin4: Tensor, faces: Tensor) -> Tensor:
     """θ* (N,) of a cube seen as (cos 4ψ, sin 4ψ) (N,) grasped on face indices `faces` (N,)."""
     psi = torch.atan2(sin4, cos4) / 4  # one of the four equivalent yaws
     quarter = math.pi / 2
-    fold = torch.remainder(psi - START_HAND_YAW + quarter / 2, quarter) - quarter / 2
-    nearest = START_HAND_YAW + fold
+    start = start_hand_yaw()
+    fold = torch.remainder(psi - start + quarter / 2, quarter) - quarter / 2
+    nearest = start + fold
     offsets = torch.tensor(YAW_FACES, dtype=cos4.dtype, device=cos4.device)
     return nearest + offsets[faces.clamp(0, FACES - 1)] * quarter
 
