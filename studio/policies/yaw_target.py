@@ -5,8 +5,9 @@ yaw nearest the hand's start (studio.expert.grasp_yaw). To turn the wrist there,
 only the face has to work out that yaw from the cube's (cos 4ψ, sin 4ψ) and the hand's yaw from
 its seven joints; the target-first MLP did so to a median 12–23° by face on single_pick (the
 scripted expert: 0–5°), and a hand far off the cube's faces lands a finger on the cube and jams it
-(9 of the 12 failures on calibration seeds 100–149, 7 of them over 24° off; README). With `yaw_target`, the mode's input carries
-(sin r, cos r) of the remaining turn r = θ* − φ, computed exactly from the observation:
+(9 of the 12 failures on calibration seeds 100–149, 7 of them over 24° off; README). With
+`yaw_target`, the mode's input carries (sin r, cos r) of the remaining turn r = θ* − φ, computed
+exactly from the observation:
   θ* = ψ₀ + YAW_FACES[face] · 90°, ψ₀ the cube's face-aligned yaw nearest start_hand_yaw()
   φ  = the grasp frame's yaw, forward kinematics of the observed joints (robot base at the origin,
        as in every shipped scene)
