@@ -58,7 +58,7 @@ def imagined(
     out = observation.clone()
     out[:, 0:7], out[:, 7], out[:, 8:11], out[:, 11:14] = q, finger, ee, velocity
     for i in range(CANDIDATE_SLOTS):
-        base = 14 + 9 * i
+        base = SLOTS_AT + SLOT_SIZE * i
         present = out[:, base + 8 : base + 9]
         out[:, base + 3 : base + 6] = (out[:, base : base + 3] - ee) * present
     cabinet = out[:, 62:63]
@@ -68,6 +68,7 @@ def imagined(
 
 
 SLOT_SIZE = 9
+SLOTS_AT = 14  # where the candidate slots begin
 HANDLE_SIZE = 6  # a handle's (x, y, z, offset from ee)
 DRAWER_KIND = 64  # the task kind one-hot's drawer entry
 
@@ -83,10 +84,10 @@ def target_first(observation: Tensor, slots: Tensor) -> Tensor:
     out = observation.clone()
     slots = slots.to(observation.device)
     drawer = observation[:, DRAWER_KIND] > 0.5
-    first = slice(14, 14 + SLOT_SIZE)
+    first = slice(SLOTS_AT, SLOTS_AT + SLOT_SIZE)
     for k in range(1, CANDIDATE_SLOTS):
         rows = (slots == k) & ~drawer
-        other = slice(14 + SLOT_SIZE * k, 14 + SLOT_SIZE * (k + 1))
+        other = slice(SLOTS_AT + SLOT_SIZE * k, SLOTS_AT + SLOT_SIZE * (k + 1))
         out[rows, first], out[rows, other] = observation[rows, other], observation[rows, first]
     rows = (slots == 1) & drawer
     top, bottom = slice(50, 50 + HANDLE_SIZE), slice(56, 56 + HANDLE_SIZE)

@@ -29,19 +29,16 @@ from torch import Tensor
 from energies.robot import Panda
 from studio.expert import YAW_FACES
 from studio.policies.modes import FACES, SLOTS
-from studio.policies.observation import DRAWER_KIND, SLOT_SIZE
+from studio.policies.observation import DRAWER_KIND, SLOT_SIZE, SLOTS_AT
 
 YAW_SIZE = 2  # (sin r, cos r)
 START_Q = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)  # every shipped scene's start pose
-_SLOTS_AT = 14  # studio.policies.observation: where the candidate slots begin
-_ROBOTS: dict[str, Panda] = {}
 
 
-def _robot(device: torch.device) -> Panda:
-    key = str(device)
-    if key not in _ROBOTS:
-        _ROBOTS[key] = Panda(device=device)
-    return _ROBOTS[key]
+@cache
+def _robot(device: str) -> Panda:
+    """One robot model per device, built when first needed."""
+    return Panda(device=device)
 
 
 def hand_yaw(rotation: Tensor) -> Tensor:
@@ -53,7 +50,7 @@ def hand_yaw(rotation: Tensor) -> Tensor:
 @cache
 def start_hand_yaw() -> float:
     """The hand's yaw at START_Q (computed once, when first needed: not at import)."""
-    state = _robot(torch.device("cpu")).forward(torch.tensor([START_Q], dtype=torch.float64))
+    state = _robot("cpu").forward(torch.tensor([START_Q], dtype=torch.float64))
     return float(hand_yaw(state.ee_rot)[0])
 
 
@@ -78,11 +75,11 @@ def yaw_feature(raw: Tensor, modes: Tensor) -> Tensor:
     rows = torch.nonzero(given).flatten()
     if len(rows) == 0:
         return out
-    base = _SLOTS_AT + SLOT_SIZE * slot[rows]
+    base = SLOTS_AT + SLOT_SIZE * slot[rows]
     cos4 = raw[rows, base + 6].double()
     sin4 = raw[rows, base + 7].double()
     theta = target_yaw(cos4, sin4, face[rows])
-    robot = _robot(device)
+    robot = _robot(str(device))
     with torch.no_grad():
         phi = hand_yaw(robot.forward(raw[rows, :7].to(robot.dtype)).ee_rot)
     remaining = theta - phi.to(theta.dtype)
