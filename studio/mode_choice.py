@@ -11,6 +11,14 @@ guidance. A mode is kept until another one's look-ahead energy falls below `swit
 own, so an episode does not flip between near-equal modes; ties (say, every energy 0 before any
 obstacle is near) go to a uniform draw among the tied modes.
 
+The look-ahead leaves the support term unscored (`unscored`). Imagined chunks are the policy's
+commanded joint targets fed back as observations: at the grasp the policy commands the fingers
+below the surface the real arm rests on, and the error compounds over six chunks, so imagined
+hands sink under the table (the grasp frame down to z = -0.25 m in a traced no_harm episode).
+Scored, that artefact outweighed the obstacles there (support 41,635 against collision ≤ 274 at
+one re-plan) and flipped the face from re-plan to re-plan. The support term still guides every
+sampled chunk.
+
 This is initial-noise selection one level up: the paper's best-of-N picks a noise sample by its
 energy, this picks the behaviour the noise is decoded into, by the energy of where it leads.
 """
@@ -23,6 +31,7 @@ import torch
 from torch import Tensor
 
 from energies import JointPositionDecoder, Panda
+from energies.config import TERM_KINDS, TermConfig
 from energies.decoders import Unnormalizer
 from energies.guidance import Guidance
 from energies.sampler import integrate
@@ -40,12 +49,23 @@ class LookaheadSettings:
     samples: int = 4  # imagined rollouts per mode, their energies averaged
     execute: int = 8  # of each imagined chunk, as eval executes (studio.rollout.EXECUTE)
     switch_ratio: float = 0.5  # another mode must score below this fraction of the current one
+    unscored: tuple[str, ...] = ("support",)  # term kinds the look-ahead leaves out (see above)
 
     def __post_init__(self) -> None:
         if self.chunks < 1 or self.samples < 1 or not 2 <= self.execute <= 16:
             raise ValueError("LookaheadSettings: chunks ≥ 1, samples ≥ 1 and 2 ≤ execute ≤ 16")
         if not 0.0 < self.switch_ratio <= 1.0:
             raise ValueError("LookaheadSettings.switch_ratio must be in (0, 1]")
+        unknown = set(self.unscored) - set(TERM_KINDS)
+        if unknown:
+            raise ValueError(
+                f"LookaheadSettings.unscored: unknown term kinds {sorted(unknown)}; "
+                f"kinds are {TERM_KINDS}"
+            )
+
+    def scored(self, terms: tuple[TermConfig, ...]) -> tuple[TermConfig, ...]:
+        """The re-plan's guidance terms that score the look-ahead."""
+        return tuple(t for t in terms if t.kind not in self.unscored)
 
 
 LOOKAHEAD = LookaheadSettings()

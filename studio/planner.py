@@ -182,17 +182,18 @@ class GuidedPlanner:
         obstacles = cloud if cloud is not None and len(cloud) else None
         field = self.fields.build(self.config, obstacles, device=device)
         field_ms = (time.perf_counter() - start) * 1e3
-        guidance = build_guidance(
-            replace(self.config, terms=self._terms(world, seen)), field, table_top(world)
-        )
+        terms = self._terms(world, seen)
+        guidance = build_guidance(replace(self.config, terms=terms), field, table_top(world))
         mode_ms: dict[str, float] = {}
         if self.policy.conditioned:
             start = time.perf_counter()
             if self.lookahead is None:
                 mode = self.modes.drawn(world, generator, self.policy.knows_front)
             else:
+                scored = replace(self.config, terms=self.lookahead.scored(terms))
+                judge = build_guidance(scored, field, table_top(world))
                 mode = self.modes.chosen(
-                    self.policy, world, context, decoder.robot, guidance, generator
+                    self.policy, world, context, decoder.robot, judge, generator
                 )
             context = self.policy.with_mode(context, mode)
             mode_ms = {"modes": (time.perf_counter() - start) * 1e3}  # the look-ahead's share
