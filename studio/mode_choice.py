@@ -15,9 +15,9 @@ The look-ahead leaves the support term unscored (`unscored`). Imagined chunks ar
 commanded joint targets fed back as observations: at the grasp the policy commands the fingers
 below the surface the real arm rests on, and the error compounds over six chunks, so imagined
 hands sink under the table (the grasp frame down to z = -0.25 m in a traced no_harm episode).
-Scored, that artefact outweighed the obstacles there (support 41,635 against collision ≤ 274 at
-one re-plan) and flipped the face from re-plan to re-plan. The support term still guides every
-sampled chunk.
+Scored, that artefact outweighed the obstacles there (one re-plan's four faces: support 146, 0,
+313 and 14,405 against collision 0.26, 0, 0 and 694) and flipped the face from re-plan to re-plan.
+The support term still guides every sampled chunk.
 
 This is initial-noise selection one level up: the paper's best-of-N picks a noise sample by its
 energy, this picks the behaviour the noise is decoded into, by the energy of where it leads.

@@ -359,9 +359,9 @@ def test_shipped_reach_policy_reaches_under_the_shelf_from_the_front_when_guided
     it comes down on the board (unsafe, no reach); under `full` guidance with
     collision_narrow.json the look-ahead's first choice is FRONT, every top-down face scoring
     over ten times its energy, and the episode reaches the cube without touching the shelf.
-    (Later re-plans may turn to a face: here to (0, 3) at step 8 and for good from step 24.
-    Seed 1, this test's before the look-ahead left the support term unscored, now reaches from
-    the front with a finger on the table at step 73.)"""
+    (Later re-plans may turn to a top-down face; in this seed the last choice is (0, 3). Seed 1,
+    this test's before the look-ahead left the support term unscored, now reaches from the front
+    with a finger on the table at step 73.)"""
     from studio.eval.conditions import make_planner
     from studio.rollout import EXECUTE
 
