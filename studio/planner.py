@@ -183,15 +183,18 @@ class GuidedPlanner:
         field = self.fields.build(self.config, obstacles, device=device)
         field_ms = (time.perf_counter() - start) * 1e3
         terms = self._terms(world, seen)
-        guidance = build_guidance(replace(self.config, terms=terms), field, table_top(world))
+        table = table_top(world)
+        guidance = build_guidance(replace(self.config, terms=terms), field, table)
         mode_ms: dict[str, float] = {}
         if self.policy.conditioned:
             start = time.perf_counter()
             if self.lookahead is None:
                 mode = self.modes.drawn(world, generator, self.policy.knows_front)
             else:
-                scored = replace(self.config, terms=self.lookahead.scored(terms))
-                judge = build_guidance(scored, field, table_top(world))
+                scored = self.lookahead.scored(terms)
+                judge = guidance  # the same terms unless the config has an unscored one
+                if scored != terms:
+                    judge = build_guidance(replace(self.config, terms=scored), field, table)
                 mode = self.modes.chosen(
                     self.policy, world, context, decoder.robot, judge, generator
                 )
