@@ -20,8 +20,9 @@ from studio.scene import load_named
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 ROOT = Path(__file__).resolve().parents[2]
 CHECKPOINT = ROOT / "studio" / "policies" / "checkpoints" / "modes_yaw.pt"
-# The zone is measured to the perceived box (the cube's pixels' axis-aligned box, the cube yawed,
-# 2 cm voxels); this test measures to the cube's own box, so it leaves 2 cm either side.
+# The zone is measured to the perceived box (the axis-aligned box of the cube's pixels, the cube
+# yawed, 2 cm voxels); this test measures to an unrotated 5 cm box at the cube's centre, so it
+# leaves 2 cm either side.
 MARGIN = 0.02
 
 
