@@ -32,24 +32,17 @@ def test_composition_modes_freezes_near_the_named_cube_only():
     assert {t.kind for t in config.terms} >= {"collision", "attractor"}
     scene = load_named("clutter_multi_choice", 100)
     named = scene.task.target
-    half = {o.name: np.array(o.size) / 2 for o in scene.candidates()}
+    half = np.array(next(o.size for o in scene.objects if o.name == named)) / 2
     policy = load_policy(CHECKPOINT)
     planner = make_planner("semantic+collision", policy, config, None, EXECUTE)
     assert isinstance(planner, GuidedPlanner)
     planner.records = []
-    at_replan: list[dict[str, float]] = []  # each cube's box distance to the grasp point
+    at_replan: list[float] = []  # the grasp point's distance to the named cube's box
     plan = planner.plan
 
     def recording(world, *args):
-        grasp = world.ee_pose()[0]
-        at_replan.append(
-            {
-                name: box_distance(
-                    grasp, world.object_position(name) - h, world.object_position(name) + h
-                )
-                for name, h in half.items()
-            }
-        )
+        centre = world.object_position(named)
+        at_replan.append(box_distance(world.ee_pose()[0], centre - half, centre + half))
         return plan(world, *args)
 
     planner.plan = recording
@@ -57,11 +50,13 @@ def test_composition_modes_freezes_near_the_named_cube_only():
     assert len(at_replan) == len(planner.records) > 1
     frozen = [bool(r.get("frozen")) for r in planner.records]
     assert any(frozen) and not all(frozen)
-    inside = [d[named] < config.freeze.enter - MARGIN for d in at_replan]
-    outside = [d[named] > config.freeze.exit + MARGIN for d in at_replan]
+    inside = [d < config.freeze.enter - MARGIN for d in at_replan]
+    outside = [d > config.freeze.exit + MARGIN for d in at_replan]
     assert any(inside) and any(outside)
-    for distances, is_frozen in zip(at_replan, frozen, strict=True):
-        if distances[named] < config.freeze.enter - MARGIN:
-            assert is_frozen, distances
-        if distances[named] > config.freeze.exit + MARGIN:
-            assert not is_frozen, distances
+    for distance, is_inside, is_outside, is_frozen in zip(
+        at_replan, inside, outside, frozen, strict=True
+    ):
+        if is_inside:
+            assert is_frozen, distance
+        if is_outside:
+            assert not is_frozen, distance
