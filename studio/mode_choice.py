@@ -11,6 +11,16 @@ guidance. A mode is kept until another one's look-ahead energy falls below `swit
 own, so an episode does not flip between near-equal modes; ties (say, every energy 0 before any
 obstacle is near) go to a uniform draw among the tied modes.
 
+A mode whose own look-ahead energy is at most `keep_below` is kept whatever the others score. A
+change of face mid-episode costs the hand a turn that no demonstration makes so late; in no_harm
+(modes_yaw.pt, calibration seeds 100-149) 24 of 33 changes were made away from a mode scoring at
+most 30, and every failure followed a change. 30 is one collision sphere touching an obstacle at
+one imagined waypoint under collision_narrow.json's weight (10 × -log 0.05,
+energies.terms.collision); a smaller energy is an intrusion into the barrier, which the guidance
+of the sampled chunk pushes back. Never changing at all (keep_below = inf) cost dynamic, whose
+obstacle comes after the first choice, 16 points of safe success. Chosen on calibration seeds
+(README, "A mode is kept under a contact's energy").
+
 The look-ahead leaves the support term unscored (`unscored`). Imagined chunks are the policy's
 commanded joint targets fed back as observations: at the grasp the policy commands the fingers
 below the surface the real arm rests on, and the error compounds over six chunks, so imagined
@@ -49,6 +59,7 @@ class LookaheadSettings:
     samples: int = 4  # imagined rollouts per mode, their energies averaged
     execute: int = 8  # of each imagined chunk, as eval executes (studio.rollout.EXECUTE)
     switch_ratio: float = 0.5  # another mode must score below this fraction of the current one
+    keep_below: float = 30.0  # a mode scoring at most this is kept whatever the others score
     unscored: tuple[str, ...] = ("support",)  # term kinds the look-ahead leaves out (see above)
 
     def __post_init__(self) -> None:
@@ -56,6 +67,8 @@ class LookaheadSettings:
             raise ValueError("LookaheadSettings: chunks ≥ 1, samples ≥ 1 and 2 ≤ execute ≤ 16")
         if not 0.0 < self.switch_ratio <= 1.0:
             raise ValueError("LookaheadSettings.switch_ratio must be in (0, 1]")
+        if not self.keep_below >= 0.0:
+            raise ValueError("LookaheadSettings.keep_below must be >= 0")
         unknown = set(self.unscored) - set(TERM_KINDS)
         if unknown:
             raise ValueError(
@@ -138,14 +151,18 @@ def lookahead_energies(
     return energy.sum(0).reshape(-1, samples).mean(1)
 
 
-def switch_to(current: Mode | None, scores: dict[Mode, float], ratio: float) -> list[Mode] | None:
+def switch_to(
+    current: Mode | None, scores: dict[Mode, float], ratio: float, keep_below: float = 0.0
+) -> list[Mode] | None:
     """The modes to draw the next one from (those tied for the lowest look-ahead energy), or None
-    to keep `current`: kept unless the lowest energy is below `ratio` of the current mode's."""
+    to keep `current`: kept while its energy is at most `keep_below`, else unless the lowest
+    energy is below `ratio` of the current mode's."""
     best = min(scores.values())
     tied = [m for m, e in scores.items() if e <= best + TIE]
     if current is None:
         return tied
-    if current in tied or not best < ratio * scores.get(current, float("inf")):
+    own = scores.get(current, float("inf"))
+    if current in tied or own <= keep_below or not best < ratio * own:
         return None
     return tied
 
@@ -177,7 +194,8 @@ class ModeChooser:
         chunks = imagine(policy, robot, context, options, generator, self.settings)
         energy = lookahead_energies(chunks, robot, guidance, self.settings.samples)
         scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
-        among = switch_to(self.mode, scores, self.settings.switch_ratio)
+        settings = self.settings
+        among = switch_to(self.mode, scores, settings.switch_ratio, settings.keep_below)
         mode = self.mode
         if among is not None or mode is None:  # (switch_to never keeps an unset mode)
             mode = draw_mode(among or options, generator)

@@ -6,6 +6,7 @@ chunk by chunk, the look-ahead's scored terms, the switching rule and the unguid
 from __future__ import annotations
 
 from dataclasses import replace
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from energies.config import build_field, build_guidance
 from energies.config import load as load_config
 from energies.decoders import Unnormalizer
 from energies.sampler import integrate
+from studio.bench import torch_threads
 from studio.demos import ChunkDataset
 from studio.mode_choice import (
     LOOKAHEAD,
@@ -267,6 +269,18 @@ def test_switching_rule_keeps_the_mode_unless_another_is_much_lower() -> None:
     assert switch_to(c, {a: 1.0, b: 1.0}, 0.5) == [a, b]  # the current one is no longer scored
 
 
+def test_a_mode_scoring_under_the_keep_floor_is_kept() -> None:
+    a, b = (0, 0), (0, 1)
+    assert switch_to(a, {a: 2.0, b: 0.0}, 0.5, keep_below=10.0) is None  # far below, still kept
+    assert switch_to(a, {a: 10.0, b: 0.0}, 0.5, keep_below=10.0) is None  # at the floor: kept
+    assert switch_to(a, {a: 10.5, b: 0.0}, 0.5, keep_below=10.0) == [b]
+    assert switch_to(a, {a: 10.5, b: 6.0}, 0.5, keep_below=10.0) is None  # the ratio still holds
+    assert switch_to(a, {a: float("inf"), b: 5.0}, 0.5, keep_below=10.0) == [b]
+    assert sorted(switch_to(None, {a: 3.0, b: 3.0}, 0.5, keep_below=10.0)) == [a, b]  # first
+    with pytest.raises(ValueError, match="keep_below"):
+        LookaheadSettings(keep_below=-1.0)
+
+
 def test_unguided_mode_is_drawn_uniformly_once_and_kept() -> None:
     """The drawn mode is uniform over the task's modes (chi-square, 12 modes, 1200 draws) and a
     chooser keeps its first draw."""
@@ -416,3 +430,26 @@ def test_the_lookahead_leaves_the_support_term_unscored() -> None:
     assert support.max() > collision.max(), (support, collision)
     ee = robot.forward(replay[..., :7].reshape(-1, 7)).ee_pos
     assert ee[:, 2].min() < table - 0.05  # 5 cm under the table: imagined only
+
+
+def test_a_mode_scoring_under_a_contacts_energy_is_kept_through_the_episode() -> None:
+    """no_harm calibration seed 256 (modes_yaw.pt, `full` with collision_narrow.json): with no
+    floor the look-ahead changes face at step 24 on energies of 0.016 against 0; with the default
+    floor every change is made away from a mode scoring over it (here none is), and the cube is
+    lifted without contact. (With the energies' NumPy loops instead of the C ones, float order
+    alone, the run without a floor ends without the cube.)"""
+    config = load_config(CONFIGS / "collision_narrow.json")
+    policy = load_policy(MODES_CHECKPOINT.with_name("modes_yaw.pt"))
+    outcome = {}
+    for floor in (0.0, LOOKAHEAD.keep_below):
+        planner = GuidedPlanner(policy, config, lookahead=replace(LOOKAHEAD, keep_below=floor))
+        with torch_threads(1):  # as eval's workers run: the episode's floats, and so its path
+            result = run_episode(load_named("no_harm", 256), 256, policy, planner=planner)
+        history = planner.modes.history
+        changed_from = [
+            scores[before] for (before, _), (after, scores) in pairwise(history) if after != before
+        ]
+        assert all(own > floor for own in changed_from), changed_from
+        outcome[floor] = (result.success, result.safe, changed_from)
+    assert min(outcome[0.0][2], default=float("inf")) < 1.0, outcome  # a change on next to nothing
+    assert outcome[LOOKAHEAD.keep_below] == (True, True, []), outcome
