@@ -2,7 +2,7 @@
 
 Unguided, the mode is drawn once, at the first re-plan, from the demonstrators' distribution
 (studio.policies.modes.task_modes, weighted by mode_weights) and kept: the prior's own
-hierarchical sample. Guided, every re-plan scores the task's modes by the guidance energy of
+hierarchical sample. Guided, every re-plan scores all the task's modes by the guidance energy of
 a look-ahead: each mode's policy is rolled
 out in imagination for a few chunks (executing `execute` actions of each, as eval does, the next
 observation read off the chunk: joints, finger, grasp frame by forward kinematics, objects where
@@ -21,10 +21,6 @@ of the sampled chunk pushes back. Never changing at all (keep_below = inf) cost 
 obstacle comes after the first choice, 16 points of safe success. Chosen on calibration seeds
 (README, "A mode is kept under a contact's energy").
 
-So the current mode is imagined first, and the other modes only when it scores over the floor:
-most guided re-plans imagine one mode instead of all of them. A mode's imagined chunks are the
-same bits whichever modes share the batch, so the choices are those of scoring every mode.
-
 The look-ahead leaves the support term unscored (`unscored`). Imagined chunks are the policy's
 commanded joint targets fed back as observations: at the grasp the policy commands the fingers
 below the surface the real arm rests on, and the error compounds over six chunks, so imagined
@@ -39,7 +35,6 @@ energy, this picks the behaviour the noise is decoded into, by the energy of whe
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -111,15 +106,6 @@ def draw_mode(modes: list[Mode], generator: torch.Generator) -> Mode:
     return modes[int(chosen)]
 
 
-def lookahead_noise(
-    policy: BasePolicy, generator: torch.Generator, settings: LookaheadSettings = LOOKAHEAD
-) -> Tensor:
-    """The look-ahead's noise (chunks, S, H, A), drawn chunk by chunk; every mode uses it."""
-    spec = policy.spec
-    shape = (settings.samples, spec.horizon, spec.action_dim)
-    return torch.stack([torch.randn(shape, generator=generator) for _ in range(settings.chunks)])
-
-
 def imagine(
     policy: BasePolicy,
     robot: Panda,
@@ -131,30 +117,17 @@ def imagine(
     """Imagined chunks (chunks, M·S, H, 8) in robot units from `context`: S = settings.samples
     rollouts of each of the M modes, row m·S + k the k-th of mode m; the k-th rollouts of all
     modes share their noise (common random numbers, so modes differ by the mode, not the draw)."""
-    noise = lookahead_noise(policy, generator, settings)
-    return imagine_from(policy, robot, context, modes, noise, settings)
-
-
-def imagine_from(
-    policy: BasePolicy,
-    robot: Panda,
-    context: Tensor,
-    modes: list[Mode],
-    noise: Tensor,
-    settings: LookaheadSettings = LOOKAHEAD,
-) -> Tensor:
-    """`imagine` with its noise given (lookahead_noise's). A mode's rows do not depend on which
-    other modes share the batch (checked bit for bit in tests/studio/test_modes.py), so modes can
-    be imagined apart."""
+    spec = policy.spec
     count = settings.samples
     rows = len(modes) * count
     raw = policy.raw_observation(context).expand(rows, -1)
     told = torch.tensor(modes).repeat_interleave(count, 0)
     out = []
-    for step in range(settings.chunks):
-        noise_k = noise[step].to(context.device).repeat(len(modes), 1, 1)  # same for every mode
+    for _ in range(settings.chunks):
+        noise = torch.randn((count, spec.horizon, spec.action_dim), generator=generator)
+        noise = noise.to(context.device).repeat(len(modes), 1, 1)  # the same for every mode
         inputs = policy.condition(raw, told)
-        clean = integrate(policy, noise_k, policy.spec.default_steps, inputs)
+        clean = integrate(policy, noise, spec.default_steps, inputs)
         chunk = clean * policy.action_std + policy.action_mean + raw[:, None, :8]
         out.append(chunk)
         last = chunk[:, settings.execute - 2 : settings.execute]  # the last two executed targets
@@ -200,9 +173,7 @@ class ModeChooser:
     def __init__(self, settings: LookaheadSettings = LOOKAHEAD) -> None:
         self.settings = settings
         self.mode: Mode | None = None
-        # per guided choice: the mode and the scores of the modes imagined (the current one's
-        # alone where it was kept under the floor)
-        self.history: list[tuple[Mode, dict[Mode, float]]] = []
+        self.history: list[tuple[Mode, dict[Mode, float]]] = []  # per guided choice
 
     def drawn(self, world: World, generator: torch.Generator, front: bool = False) -> Mode:
         """The episode's mode, drawn at the first call (`front`: the policy knows FRONT)."""
@@ -219,24 +190,11 @@ class ModeChooser:
         guidance: Guidance,
         generator: torch.Generator,
     ) -> Mode:
-        settings = self.settings
         options = modes_of(world, policy.knows_front)
-        noise = lookahead_noise(policy, generator, settings)
-
-        def score(modes: list[Mode]) -> dict[Mode, float]:
-            chunks = imagine_from(policy, robot, context, modes, noise, settings)
-            energy = lookahead_energies(chunks, robot, guidance, settings.samples)
-            return {m: float(e) for m, e in zip(modes, energy, strict=True)}
-
-        # The current mode first: at or under the floor it is kept whatever the others score,
-        # so they are imagined only when it is over it (most guided re-plans need one mode's).
-        current = self.mode
-        scores: dict[Mode, float] = {}
-        if current is not None and current in options:
-            scores = score([current])
-        if current is None or scores.get(current, math.inf) > settings.keep_below:
-            scores |= score([m for m in options if m not in scores])
-        scores = {m: scores[m] for m in options if m in scores}  # the task's order, as before
+        chunks = imagine(policy, robot, context, options, generator, self.settings)
+        energy = lookahead_energies(chunks, robot, guidance, self.settings.samples)
+        scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
+        settings = self.settings
         among = switch_to(self.mode, scores, settings.switch_ratio, settings.keep_below)
         mode = self.mode
         if among is not None or mode is None:  # (switch_to never keeps an unset mode)

@@ -432,47 +432,6 @@ def test_the_lookahead_leaves_the_support_term_unscored() -> None:
     assert ee[:, 2].min() < table - 0.05  # 5 cm under the table: imagined only
 
 
-def test_the_current_mode_is_imagined_alone_while_under_the_floor() -> None:
-    """The chooser imagines the current mode first and the others only when it scores over
-    `keep_below`; a mode's imagined rows are the same bits whichever modes share the batch, so
-    this makes the same choices as scoring every mode at every re-plan. no_harm seed 104's first
-    re-plan (modes_yaw.pt, look-ahead noise seed 5): face (0, 0) scores 0, (0, 1) 75 (over the
-    floor), (0, 2) 3.2 and (0, 3) 1.7."""
-    config = load_config(CONFIGS / "collision_narrow.json")
-    policy = load_policy(MODES_CHECKPOINT.with_name("modes_yaw.pt"))
-    scene = load_named("no_harm", 104)
-    robot = robot_model(scene)
-    planner = GuidedPlanner(policy, config)
-    with World(scene) as world:
-        context = policy.prepare(observe(world))
-        seen = planner._perceive(world)
-        field = planner.fields.build(config, planner._obstacles(world, seen))
-        terms = LOOKAHEAD.scored(planner._terms(world, seen))
-        judge = build_guidance(replace(config, terms=terms), field, table_top(world))
-        modes = modes_of(world)
-        every = imagine(policy, robot, context, modes, torch.Generator().manual_seed(5))
-        rows = LOOKAHEAD.samples
-        for k, mode in enumerate(modes):  # batch-independent, bit for bit
-            alone = imagine(policy, robot, context, [mode], torch.Generator().manual_seed(5))
-            assert torch.equal(alone, every[:, k * rows : (k + 1) * rows]), mode
-        energy = lookahead_energies(every, robot, judge, LOOKAHEAD.samples)
-        scores = {m: float(e) for m, e in zip(modes, energy, strict=True)}
-        low, high = min(scores, key=scores.__getitem__), max(scores, key=scores.__getitem__)
-        assert scores[low] <= LOOKAHEAD.keep_below < scores[high], scores
-        for current in (low, high):
-            chooser = ModeChooser()
-            chooser.mode = current
-            generator = torch.Generator().manual_seed(5)
-            chosen = chooser.chosen(policy, world, context, robot, judge, generator)
-            imagined_scores = chooser.history[-1][1]
-            if current == low:  # kept, and nothing else imagined
-                assert (chosen, imagined_scores) == (low, {low: scores[low]})
-            else:  # every mode imagined, with the scores of one batch of all of them
-                assert imagined_scores == scores
-                among = switch_to(high, scores, LOOKAHEAD.switch_ratio, LOOKAHEAD.keep_below)
-                assert among is not None and chosen in among
-
-
 def test_a_mode_scoring_under_a_contacts_energy_is_kept_through_the_episode() -> None:
     """no_harm calibration seed 256 (modes_yaw.pt, `full` with collision_narrow.json): with no
     floor the look-ahead changes face at step 24 on energies of 0.016 against 0; with the default
