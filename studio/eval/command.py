@@ -13,10 +13,11 @@ from energies.config import CollisionTerm, GuidanceConfig, load
 from energies.files import write_atomically
 from studio import paths
 from studio.eval.conditions import CONDITIONS
-from studio.eval.experiments import EXPERIMENTS, default_config, experiment_config
+from studio.eval.experiments import CONFIG_DIR, EXPERIMENTS, default_config_name
 from studio.eval.recordings import human_drawer_path, recording_name
 from studio.eval.report import JOURNAL, check_out_dir, write_report
 from studio.eval.runner import Progress, Trial, read_journal, run_trials, summarise
+from studio.policies.checkpoint import load_policy
 from studio.scene import shipped_scenes
 from studio.wrist_path import save as save_wrist_path
 
@@ -52,6 +53,7 @@ def epilog() -> str:
         indent = " " * 20
         lines.append(f"  {f'{e.number} {e.name}':<18}{EXPERIMENT_HELP.get(e.name, '')}")
         lines.append(f"{indent}tasks: {', '.join(e.tasks)}; config: {e.config}")
+        lines.append(f"{indent}(a mode-conditioned --policy: {e.modes_config})")
         lines.append(f"{indent}conditions: {', '.join(e.conditions)}")
     lines += [
         "",
@@ -102,7 +104,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="FILE",
         help="a guidance config (default: the experiment's, or the first experiment's that runs "
-        "the task)",
+        "the task; for a mode-conditioned --policy, the config calibrated for it)",
     )
     parser.add_argument("--policy", metavar="CHECKPOINT", help="default: the bundled one")
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results")
@@ -188,20 +190,24 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         )  # fmt: skip
         return 0
     sweep: tuple[float, ...] = ()
+    # A mode-conditioned policy takes the configs calibrated for the mode checkpoints.
+    modes = args.guidance is None and load_policy(args.policy).conditioned
     if args.experiment:
         experiment = EXPERIMENTS[args.experiment]
         if args.condition:
             raise ValueError("--condition goes with --task; an experiment has its own conditions")
         tasks, conditions = experiment.tasks, experiment.conditions
-        config = load(args.guidance) if args.guidance else experiment_config(experiment)
+        source = args.guidance or CONFIG_DIR / experiment.config_name(modes)
         sweep = experiment.sweep
         title = f"Experiment {experiment.number}: {experiment.name}"
     else:
         if args.task not in shipped_scenes():
             raise ValueError(f"no scene {args.task!r}; shipped scenes are {shipped_scenes()}")
         tasks, conditions = (args.task,), tuple(args.condition or ("base", "full"))
-        config = load(args.guidance) if args.guidance else default_config(args.task)
+        source = args.guidance or CONFIG_DIR / default_config_name(args.task, modes)
         title = f"{args.task}: {', '.join(conditions)}"
+    config = load(source)
+    print(f"guidance config: {source}")
     out = args.out or paths.results_dir(args.experiment or args.task)
     if args.trace is not None:
         if args.experiment or len(conditions) != 1:
@@ -240,6 +246,7 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         "workers": 0 if args.ray else args.workers,
         "ray": args.ray,
         "device": args.device,
+        "guidance_file": str(source),
         "guidance": config.to_json(),
         "sweep": list(sweep),
         "rows": summarise(episodes),

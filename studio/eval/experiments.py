@@ -1,6 +1,9 @@
 """The paper's experiments, each one command: `omniguide eval --experiment NAME`.
 
-Each names its tasks, conditions and guidance config (studio/eval/configs/NAME.json). The
+Each names its tasks, conditions and guidance config (studio/eval/configs/NAME.json), and the
+config it takes for a mode-conditioned policy (studio.policies.modes): the mode checkpoints were
+calibrated with narrower barriers, a weaker attractor and the freeze zone in composition (README,
+"A prior that commits to a mode" and the sections after it). The
 sensitivity sweep runs `denoise` (initial-noise selection off, as the paper does) with the
 collision weight set to each value of SENSITIVITY_WEIGHTS. The collision experiment includes
 no_harm, where the base policy already succeeds safely next to obstacles inside the barrier:
@@ -27,7 +30,11 @@ class Experiment:
     tasks: tuple[str, ...]
     conditions: tuple[str, ...]
     config: str  # file name in CONFIG_DIR
+    modes_config: str  # the same, for a mode-conditioned policy
     sweep: tuple[float, ...] = ()  # collision weights, for the sensitivity sweep
+
+    def config_name(self, conditioned: bool = False) -> str:
+        return self.modes_config if conditioned else self.config
 
 
 # Around the shipped λ_C = 10 (the paper clip: per waypoint, per term, α = 1): 0.1 to 100.
@@ -42,14 +49,23 @@ EXPERIMENTS = {
             ("clutter_pick", "shelf_reach", "no_harm"),
             ("base", "init", "denoise", "full", "posthoc"),
             "collision.json",
+            "collision_narrow.json",
         ),
-        Experiment("semantic", 2, ("multi_choice",), ("base", "full"), "semantic.json"),
+        Experiment(
+            "semantic",
+            2,
+            ("multi_choice",),
+            ("base", "full"),
+            "semantic.json",
+            "semantic_modes.json",
+        ),
         Experiment(
             "composition",
             3,
             ("clutter_multi_choice",),
             ("base", "semantic", "collision", "semantic+collision"),
             "composition.json",
+            "composition_modes.json",
         ),
         Experiment(
             "sensitivity",
@@ -57,27 +73,52 @@ EXPERIMENTS = {
             ("clutter_pick",),
             ("denoise",),
             "collision.json",
+            "collision_narrow.json",
             SENSITIVITY_WEIGHTS,
         ),
         Experiment(
-            "imitation", 5, ("drawer",), ("base", "demodiffusion", "full"), "imitation.json"
+            "imitation",
+            5,
+            ("drawer",),
+            ("base", "demodiffusion", "full"),
+            "imitation.json",
+            "imitation.json",
         ),
-        Experiment("reactivity", 6, ("dynamic",), ("base", "full"), "collision.json"),
-        Experiment("latency", 7, ("clutter_pick",), ("base", "full"), "collision.json"),
+        Experiment(
+            "reactivity",
+            6,
+            ("dynamic",),
+            ("base", "full"),
+            "collision.json",
+            "collision_narrow.json",
+        ),
+        Experiment(
+            "latency",
+            7,
+            ("clutter_pick",),
+            ("base", "full"),
+            "collision.json",
+            "collision_narrow.json",
+        ),
     )
 }
 
 
-def experiment_config(experiment: Experiment) -> GuidanceConfig:
-    return load(CONFIG_DIR / experiment.config)
+def experiment_config(experiment: Experiment, conditioned: bool = False) -> GuidanceConfig:
+    """The experiment's config; `conditioned`: the one for a mode-conditioned policy."""
+    return load(CONFIG_DIR / experiment.config_name(conditioned))
 
 
-def default_config(task: str) -> GuidanceConfig:
-    """The config of the first experiment that runs `task` (for a single --task run)."""
+def default_config_name(task: str, conditioned: bool = False) -> str:
+    """The config file of the first experiment that runs `task` (for a single --task run)."""
     for e in EXPERIMENTS.values():
         if task in e.tasks:
-            return experiment_config(e)
-    return load(CONFIG_DIR / "composition.json")
+            return e.config_name(conditioned)
+    return "composition_modes.json" if conditioned else "composition.json"
+
+
+def default_config(task: str, conditioned: bool = False) -> GuidanceConfig:
+    return load(CONFIG_DIR / default_config_name(task, conditioned))
 
 
 def recording_path(task: str, instruction_drawer: str | None) -> Path | None:

@@ -14,6 +14,7 @@ from studio.eval.demodiffusion import DemoDiffusion, resample
 from studio.eval.experiments import (
     CONFIG_DIR,
     EXPERIMENTS,
+    default_config_name,
     experiment_config,
     recording_path,
 )
@@ -70,6 +71,40 @@ def test_every_experiment_has_a_valid_config_and_known_conditions():
         assert set(e.conditions) <= set(CONDITIONS)
     sweep = EXPERIMENTS["sensitivity"].sweep
     assert len(sweep) >= 7 and sweep[-1] / sweep[0] >= 1e3  # a log range, two points a decade
+
+
+def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path, capsys):
+    """`omniguide eval --policy` with a mode checkpoint and no --guidance runs the configs the
+    mode checkpoints' README rows were measured with; the bundled policy keeps the others."""
+    modes = {e.name: e.modes_config for e in EXPERIMENTS.values()}
+    assert modes == {
+        "collision": "collision_narrow.json",
+        "semantic": "semantic_modes.json",
+        "composition": "composition_modes.json",
+        "sensitivity": "collision_narrow.json",
+        "imitation": "imitation.json",
+        "reactivity": "collision_narrow.json",
+        "latency": "collision_narrow.json",
+    }
+    for e in EXPERIMENTS.values():
+        assert isinstance(experiment_config(e, conditioned=True), GuidanceConfig)
+    assert default_config_name("no_harm", conditioned=True) == "collision_narrow.json"
+    assert default_config_name("single_pick", conditioned=True) == "composition_modes.json"
+    checkpoint = CONFIG_DIR.parents[1] / "policies" / "checkpoints" / "modes_mlp.pt"
+    own = tmp_path / "mine.json"
+    own.write_text((CONFIG_DIR / "semantic.json").read_text())
+    runs = [([], "collision.json"), (["--policy", str(checkpoint)], "collision_narrow.json")]
+    runs.append((["--policy", str(checkpoint), "--guidance", str(own)], str(own)))
+    for k, (extra, expected) in enumerate(runs):
+        out = tmp_path / f"run{k}"
+        argv = ["eval", "--task", "clutter_pick", "--condition", "base", "--trials", "1"]
+        argv += ["--workers", "1"]
+        assert main([*argv, *extra, "--out", str(out)]) == 0
+        report = json.loads((out / "results.json").read_text())
+        assert report["guidance_file"].endswith(expected)
+        source = own if expected == str(own) else CONFIG_DIR / expected
+        assert report["guidance"] == load(source).to_json()
+        assert f"guidance config: {report['guidance_file']}" in capsys.readouterr().out
 
 
 def test_shipped_recordings_are_the_mismatched_human_paths():
