@@ -190,11 +190,11 @@ class ModeChooser:
         guidance: Guidance,
         generator: torch.Generator,
     ) -> Mode:
-        options = modes_of(world, policy.knows_front)
-        chunks = imagine(policy, robot, context, options, generator, self.settings)
-        energy = lookahead_energies(chunks, robot, guidance, self.settings.samples)
-        scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
         settings = self.settings
+        options = modes_of(world, policy.knows_front)
+        chunks = imagine(policy, robot, context, options, generator, settings)
+        energy = lookahead_energies(chunks, robot, guidance, settings.samples)
+        scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
         among = switch_to(self.mode, scores, settings.switch_ratio, settings.keep_below)
         mode = self.mode
         if among is not None or mode is None:  # (switch_to never keeps an unset mode)

@@ -22,7 +22,7 @@ from studio.eval.recordings import human_drawer_path
 from studio.eval.runner import Trial, run_trial, run_trials, summarise
 from studio.paths import recordings_dir
 from studio.planner import GuidedPlanner
-from studio.policies.checkpoint import load_policy
+from studio.policies.checkpoint import BUNDLED, load_policy
 from studio.policies.observation import observe
 from studio.rollout import robot_model
 from studio.scene import load_named
@@ -90,7 +90,7 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
         assert isinstance(experiment_config(e, conditioned=True), GuidanceConfig)
     assert default_config_name("no_harm", conditioned=True) == "collision_narrow.json"
     assert default_config_name("single_pick", conditioned=True) == "composition_modes.json"
-    checkpoint = CONFIG_DIR.parents[1] / "policies" / "checkpoints" / "modes_mlp.pt"
+    checkpoint = BUNDLED.with_name("modes_mlp.pt")
     own = tmp_path / "mine.json"
     own.write_text((CONFIG_DIR / "semantic.json").read_text())
     runs = [([], "collision.json"), (["--policy", str(checkpoint)], "collision_narrow.json")]
