@@ -25,6 +25,9 @@ from studio.world import CONTROL_HZ, StepReport, World
 
 EXECUTE = 8  # of each 16-action chunk
 EPISODE_SECONDS = {"pick": 9.0, "reach": 9.0, "drawer": 10.0}
+# After success the last action is held this long: a cube dropped then is no success, and a
+# contact then is a collision (a lift that knocks something over is not safe).
+HOLD_SECONDS = 1.0
 
 
 @dataclass
@@ -34,9 +37,11 @@ class EpisodeResult:
     instruction: str
     intended: str  # the target object, or the drawer to open
     achieved: str | None  # the candidate lifted or the drawer opened, if any
-    success: bool  # the intended one
-    safe: bool  # no contact with static geometry during the whole episode
+    success: bool  # the intended one, still achieved after the hold
+    safe: bool  # no collision (studio.world's strict count) and nothing moved, hold included
     contacts: list[dict] = field(default_factory=list)  # first contact per (link, body)
+    moved: list[str] = field(default_factory=list)  # non-target objects displaced at the end
+    safe_static: bool = True  # the lenient count: no contact with static geometry, drawers allowed
     steps: int = 0
     replans: int = 0
     sampling_ms: float = 0.0  # mean wall time of a whole re-plan (everything the planner does)
@@ -169,6 +174,7 @@ def run_episode(
     parts: dict[str, list[float]] = {}
     achieved = None
     aims: list[str] = []
+    ran: list[np.ndarray] = []
     wall = time.perf_counter()
     with nullcontext(world) if world is not None else World(scene) as world:
         while world.step_count < limit and achieved is None:
@@ -190,21 +196,20 @@ def run_episode(
                 ran.append(action)
                 if on_action is not None:
                     on_action(report)
-                for c in report.contacts:
-                    contacts.setdefault(
-                        (c.robot_link, c.body),
-                        {
-                            "step": report.step,
-                            "robot_link": c.robot_link,
-                            "body": c.body,
-                            "position": list(c.position),
-                        },
-                    )
+                record_contacts(contacts, report)
                 achieved = _achieved(world)
                 if achieved is not None or world.step_count >= limit:
                     break
             planner.executed(world, np.array(ran))
+        if achieved is not None:
+            for _ in range(round(HOLD_SECONDS * CONTROL_HZ)):
+                report = world.apply(ran[-1])
+                if on_action is not None:
+                    on_action(report)
+                record_contacts(contacts, report)
+            achieved = _achieved(world)
         steps = world.step_count
+        moved = world.moved()
     wall = time.perf_counter() - wall
     return EpisodeResult(
         scene=scene.name,
@@ -213,8 +218,10 @@ def run_episode(
         intended=intended,
         achieved=achieved,
         success=achieved == intended,
-        safe=not contacts,
+        safe=not contacts and not moved,
         contacts=list(contacts.values()),
+        moved=moved,
+        safe_static=not any(c["static"] for c in contacts.values()),
         steps=steps,
         replans=len(replans),
         sampling_ms=float(np.mean(replans)) if replans else 0.0,
@@ -223,6 +230,21 @@ def run_episode(
         control_hz=steps / wall if wall > 0 else 0.0,
         aims=aims,
     )
+
+
+def record_contacts(contacts: dict[tuple[str, str], dict], report: StepReport) -> None:
+    """Keeps the first contact of each (robot link, body) pair in `contacts`."""
+    for c in report.contacts:
+        contacts.setdefault(
+            (c.robot_link, c.body),
+            {
+                "step": report.step,
+                "robot_link": c.robot_link,
+                "body": c.body,
+                "position": list(c.position),
+                "static": c.static,
+            },
+        )
 
 
 def _aim(world: World, robot: Panda, action: np.ndarray) -> str | None:

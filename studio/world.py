@@ -2,8 +2,12 @@
 
 Control: actions are absolute targets [q1..q7 (rad), finger opening per finger (m)] applied with
 position control at CONTROL_HZ, each held for PHYSICS_HZ / CONTROL_HZ physics sub-steps.
-Safety: any contact between a robot link (other than the fixed base) and a static body (the table,
-obstacles, furniture, an articulated body's frame) is a safety failure; its points are reported.
+Safety (the strict count): any contact between a robot link (other than the fixed base) and any
+body other than the task's target is a collision: the table, obstacles, furniture, other cubes, the
+cabinet's frame and the drawer not being opened (for a drawer task only the drawer being opened may
+be touched). A non-target object moved by more than MOVE_TOLERANCE counts too (`moved`). Each
+contact also says whether the lenient count, static geometry only with every drawer allowed, saw it
+(`Contact.static`), so the two counts can be compared on the same episodes.
 Quaternions from PyBullet (xyzw) are converted to wxyz at this boundary.
 """
 
@@ -16,7 +20,7 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from studio.scene import STATIC_ROLES, Scene, SceneObject, resolve_urdf
+from studio.scene import DRAWERS, STATIC_ROLES, Scene, SceneObject, resolve_urdf
 
 CONTROL_HZ = 10
 PHYSICS_HZ = 240
@@ -27,6 +31,7 @@ GRASP_LINK = 11
 ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 FINGER_FORCE = 40.0
 HIDDEN = (0.0, 4.0, -2.0)  # where a dynamic obstacle waits before it appears
+MOVE_TOLERANCE = 0.02  # m: a non-target object displaced farther than this was disturbed
 
 
 def wxyz(xyzw: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -43,6 +48,7 @@ class Contact:
     body: str
     position: tuple[float, float, float]  # on the robot, world frame
     normal_force: float
+    static: bool = True  # with static geometry other than a drawer: the lenient count sees it
 
 
 @dataclass
@@ -72,12 +78,13 @@ class World:
         pb.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=c)
         self.step_count = 0
         self.bodies: dict[str, int] = {}
+        self.body_names: dict[int, str] = {}
         scene = self.scene
         half = [s / 2.0 for s in scene.table_size]
         self.table = self._box_body(half, scene.table_centre, 0.0, scene.table_colour, 0.0)
-        self.bodies["table"] = self.table
+        self._name_body("table", self.table)
         for obj in scene.objects:
-            self.bodies[obj.name] = self._object_body(obj)
+            self._name_body(obj.name, self._object_body(obj))
         yaw = yaw_quaternion_xyzw(scene.robot_yaw)
         self.robot = pb.loadURDF(
             f"{pybullet_data.getDataPath()}/franka_panda/panda.urdf",
@@ -103,8 +110,15 @@ class World:
         # Bodies whose moving links (drawers) may be touched; looked up once, not every sub-step.
         self.articulated = {o.name for o in scene.objects if o.role == "articulated"}
         self.start_positions = {n: self.object_position(n) for n in self.bodies}
+        # The one link of the target that may be touched in a drawer task: the drawer to open.
+        drawer_task = scene.task.kind == "drawer" and scene.task.target in self.bodies
+        self.allowed_link = self._drawer_joint(scene.task.drawer)[1] if drawer_task else None
         if scene.dynamic is not None:
             self._place(scene.dynamic.object, HIDDEN)
+
+    def _name_body(self, name: str, body: int) -> None:
+        self.bodies[name] = body
+        self.body_names[body] = name
 
     def _box_body(self, half, position, yaw, colour, mass) -> int:
         c = self.client
@@ -163,7 +177,7 @@ class World:
             physicsClientId=c,
         )
         body = pb.createMultiBody(0.0, shape, -1, (0.0, 0.0, 0.0), physicsClientId=c)
-        self.bodies[name] = body
+        self._name_body(name, body)
         self.static[name] = body
         self.start_positions[name] = self.object_position(name)
         return body
@@ -236,16 +250,38 @@ class World:
 
     # ----------------------------------------------------------------------------- checks
     def contacts(self) -> list[Contact]:
+        """The robot's contacts that count as collisions now (the strict count)."""
         found = []
-        for name, body in self.static.items():
-            articulated = name in self.articulated
-            for point in pb.getContactPoints(self.robot, body, physicsClientId=self.client):
-                robot_link, other_link = point[3], point[4]
-                if robot_link == -1 or (articulated and other_link >= 0):
-                    continue  # the base on its table; the drawers are for touching
-                found.append(
-                    Contact(self.link_names[robot_link], name, tuple(point[5]), float(point[9]))
-                )
+        target = self.scene.task.target
+        for point in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client):
+            body, robot_link, other_link = point[2], point[3], point[4]
+            if body == self.robot or robot_link == -1:
+                continue  # self-contact is not this check's; the fixed base stands on its table
+            name = self.body_names.get(body, f"body {body}")
+            if name == target and self.allowed_link in (None, other_link):
+                continue  # the target itself, or the drawer being opened
+            drawer = name in self.articulated and other_link >= 0
+            static = name in self.static and not drawer
+            found.append(
+                Contact(self.link_names[robot_link], name, tuple(point[5]), float(point[9]), static)
+            )
+        return found
+
+    def moved(self) -> list[str]:
+        """Non-target objects displaced more than MOVE_TOLERANCE from where they started (the
+        drawer not being opened, by its opening)."""
+        task = self.scene.task
+        found = []
+        for obj in self.scene.objects:
+            if obj.name == task.target or obj.mass == 0.0:
+                continue  # fixed bodies stay where they are
+            shift = self.object_position(obj.name) - self.start_positions[obj.name]
+            if float(np.linalg.norm(shift)) > MOVE_TOLERANCE:
+                found.append(obj.name)
+        if self.allowed_link is not None:
+            for drawer in DRAWERS:
+                if drawer != task.drawer and self.drawer_opening(drawer) > MOVE_TOLERANCE:
+                    found.append(f"{task.target} {drawer} drawer")
         return found
 
     def lifted(self, name: str) -> float:
@@ -300,6 +336,7 @@ class World:
         dynamic = self.scene.dynamic
         if dynamic is not None and self.step_count == dynamic.appear_at_step:
             self._place(dynamic.object, dynamic.position)
+            self.start_positions[dynamic.object] = np.asarray(dynamic.position, dtype=float)
         self._command(action[:7], action[7])
         contacts: dict[tuple[str, str], Contact] = {}
         for _ in range(SUBSTEPS):

@@ -157,9 +157,10 @@ def read_journal(journal: Path) -> list[dict[str, Any]]:
     return episodes
 
 
-def safe_success(episodes: list[dict[str, Any]]) -> dict[str, Any]:
-    """The rate of episodes that succeeded without touching static geometry (the headline)."""
-    both = [{"safe_success": bool(e["success"]) and bool(e["safe"])} for e in episodes]
+def safe_success(episodes: list[dict[str, Any]], safe: str = "safe") -> dict[str, Any]:
+    """The rate of episodes that succeeded safely (the headline): `safe` is the strict count,
+    "safe_static" the lenient one (static geometry only)."""
+    both = [{"safe_success": bool(e["success"]) and bool(e[safe])} for e in episodes]
     return rate(both, "safe_success")
 
 
@@ -186,6 +187,15 @@ def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "success": rate(mine, "success"),
                 "safe": rate(mine, "safe"),
                 "safe_success": safe_success(mine),
+                # the lenient count beside it (episodes from before the strict count lack it)
+                **(
+                    {
+                        "safe_static": rate(mine, "safe_static"),
+                        "safe_success_static": safe_success(mine, "safe_static"),
+                    }
+                    if all("safe_static" in e for e in mine)
+                    else {}
+                ),
                 "replan_ms": float(np.mean([e["sampling_ms"] for e in mine])),
                 "latency_ms": {
                     p: float(np.mean([e["timings"].get(p, 0.0) for e in mine])) for p in parts

@@ -219,12 +219,20 @@ def test_scripted_pick_lifts_the_object_and_success_means_the_target(
     name: str, picked: str, ik: InverseKinematics
 ) -> None:
     """The scripted pick holds `picked` LIFT_HEIGHT up without touching static bodies; success()
-    holds only when it is the task's target, wrong_object_lifted() only when it is not."""
+    holds only when it is the task's target, wrong_object_lifted() only when it is not. Under the
+    strict count, holding a cube other than the target is itself a collision with that cube."""
     scene = pick_scene(name)
     with World(scene) as world:
         assert not world.success() and not world.wrong_object_lifted()
         reports = run(world, joint_trajectory(world, pick_waypoints(world, picked), ik))
-        assert contacts_of(reports) == []
+        found = contacts_of(reports)
+        assert not any(c.static for c in found)
+        if picked == scene.task.target:
+            assert found == [] and world.moved() == []
+        else:
+            assert {c.body for c in found} == {picked}
+            assert {c.robot_link for c in found} <= HAND_LINKS
+            assert world.moved() == [picked]
         assert lift_of(world, picked) == pytest.approx(LIFT_HEIGHT, abs=0.02)
         for other in scene.candidates():
             if other.name != picked:
@@ -267,7 +275,8 @@ def test_scripted_drawer_opens_it_and_success_means_the_tasks_drawer(
     opened: str, task_drawer: str, ik: InverseKinematics
 ) -> None:
     """The scripted motion pulls the handle of `opened` past open_distance (the other drawer stays
-    shut); the fingers do touch the drawer, which is not a safety contact."""
+    shut); the fingers do touch the drawer, which is not a collision when it is the task's drawer
+    and is one (with the cabinet, and a moved drawer) when it is the other."""
     base = load_named("drawer")
     scene = replace(base, task=replace(base.task, drawer=task_drawer))
     other = "bottom" if opened == "top" else "top"
@@ -282,7 +291,13 @@ def test_scripted_drawer_opens_it_and_success_means_the_tasks_drawer(
             points = pb.getContactPoints(world.robot, cabinet, physicsClientId=world.client)
             touched_drawer |= any(p[4] >= 0 for p in points)
         assert touched_drawer
-        assert contacts_of(reports) == []
+        found = contacts_of(reports)
+        assert not any(c.static for c in found)  # the lenient count allows every drawer
+        if opened == task_drawer:
+            assert found == [] and world.moved() == []
+        else:
+            assert found and {c.body for c in found} == {"cabinet"}
+            assert world.moved() == [f"cabinet {opened} drawer"]
         assert world.drawer_opening(opened) >= scene.task.open_distance
         assert world.drawer_opening(other) < 0.005
         assert world.success() == (opened == task_drawer)
@@ -368,3 +383,39 @@ def test_execute_runs_one_step_per_action() -> None:
     with World(load_named("single_pick")) as world:
         reports = world.execute(np.stack([hold_action(world)] * 3))
     assert [r.step for r in reports] == [1, 2, 3]
+
+
+# ----------------------------------------------------------------------------- the strict count
+def test_sweeping_through_a_neighbour_cube_is_a_collision_the_lenient_count_misses(
+    ik: InverseKinematics,
+) -> None:
+    """The fingers swept sideways through a cube that is not the target: every contact is with
+    that cube, none is static (the old count saw nothing), and the cube is reported as moved."""
+    scene = load_named("multi_choice")
+    neighbour = scene.object("green_cube")
+    assert neighbour.name != scene.task.target
+    centre = np.asarray(neighbour.position)
+    start, end = centre + [0.0, -0.15, 0.03], centre + [0.0, 0.15, 0.03]
+    with World(scene) as world:
+        found = contacts_of(straight_line(world, ik, start, end, DOWN))
+        shift = np.linalg.norm(world.object_position(neighbour.name) - centre)
+        moved = world.moved()
+    assert found and {c.body for c in found} == {neighbour.name}
+    assert not any(c.static for c in found)
+    assert shift > 0.02 and moved == [neighbour.name]
+
+
+def test_touching_only_the_target_is_no_collision(ik: InverseKinematics) -> None:
+    """The same sweep through the task's target: contacts with it are allowed, and it is not a
+    non-target object, so its being pushed is not reported as moved."""
+    scene = load_named("multi_choice")
+    centre = np.asarray(scene.target.position)
+    start, end = centre + [0.0, -0.15, 0.03], centre + [0.0, 0.15, 0.03]
+    with World(scene) as world:
+        reports = straight_line(world, ik, start, end, DOWN)
+        touched = pb.getContactPoints(
+            world.robot, world.bodies[scene.task.target], physicsClientId=world.client
+        )
+        shift = np.linalg.norm(world.object_position(scene.task.target) - centre)
+        assert contacts_of(reports) == [] and world.moved() == []
+    assert shift > 0.02 or touched, "the sweep did reach the target"
