@@ -90,6 +90,12 @@ def _eval(args: argparse.Namespace) -> int:
     return command.main(args, args.argv)
 
 
+def _report(args: argparse.Namespace) -> int:
+    from studio import report_command
+
+    return report_command.main(args.results, args.out, args.overwrite, args.check)
+
+
 def _studio(args: argparse.Namespace) -> int:
     from studio.app import command
 
@@ -272,6 +278,30 @@ def build_parser() -> argparse.ArgumentParser:
         "the sampler",
     )
     studio.set_defaults(run=_studio)
+
+    report = commands.add_parser(
+        "report",
+        help="render docs/experiments.md (and the README's headline table) from docs/results/",
+        formatter_class=HelpFormatter,
+    )
+    report.add_argument(
+        "--results", type=Path, metavar="DIR", help="the results files (default: docs/results/)"
+    )
+    report.add_argument(
+        "--out",
+        type=Path,
+        metavar="FILE",
+        help="write the page here instead (default: docs/experiments.md and the README's table)",
+    )
+    report.add_argument(
+        "--overwrite", action="store_true", help="replace an --out file not made by report"
+    )
+    report.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing; exit 1 if the page or the README's table differs from the rendering",
+    )
+    report.set_defaults(run=_report)
 
     from studio.eval.command import add_arguments, epilog
 
