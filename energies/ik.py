@@ -32,9 +32,8 @@ def rotation_error(current: Tensor, target: Tensor) -> Tensor:
     column, the sign fixed by the skew part where it still has one).
 
     Ours rather than pytorch_kinematics.transforms' matrix_to_quaternion -> standardize ->
-    quaternion_to_axis_angle (equal to 3e-14): that was 1.15-1.45x slower at the IK's batch
-    sizes (1 target, 50 seeds) over four runs, 0.84-1.04x at 256; roma's rotmat_to_rotvec
-    1.2-1.46x (`python -m studio.bench.rotations`)."""
+    quaternion_to_axis_angle (equal to rounding) or roma's rotmat_to_rotvec: both are slower at
+    the IK's small batches (`python -m studio.bench.rotations`; docs/calibration.md)."""
     relative = target @ current.transpose(-1, -2)
     cos = ((relative.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0).clamp(-1.0, 1.0)
     angle = torch.acos(cos)

@@ -1,11 +1,9 @@
 """Rotation helpers that stay smooth (and gradcheck-clean) at zero angle.
 
-Ours rather than a library's (measured by `python -m studio.bench.rotations`, 2 CPU cores, one
-thread, forward and backward on (64, 16, 3)): pytorch_kinematics.transforms.axis_angle_to_matrix
-has a NaN derivative at zero angle (its masked sin(θ/2)/θ branch is 0/0 there), and so3_exp_map
-clamps θ² at 1e-4, so its derivative at zero is off by 1.7e-5 and its values below 0.01 rad by
-3e-8; roma.rotvec_to_rotmat is exact at zero but is not a dependency and was no faster
-(0.94-1.15x ours over six runs; the pk maps 0.83-1.17x, within this machine's noise).
+Ours rather than a library's, because the gradient must be exact at zero angle:
+pytorch_kinematics.transforms.axis_angle_to_matrix has a NaN derivative there (its masked
+sin(θ/2)/θ branch is 0/0), so3_exp_map clamps θ² and so is slightly off near zero, and roma is
+not a dependency. None of them is faster (`python -m studio.bench.rotations`; docs/calibration.md).
 """
 
 from __future__ import annotations

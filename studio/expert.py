@@ -153,7 +153,8 @@ SPEEDS = (0.7, 1.3)
 HOVERS = (0.0, 0.5)  # s
 YAW_FACES = (-1, 0, 1, 2)  # multiples of 90° from the nearest face-aligned yaw
 # The grasp faces a styled demonstration may use: all four equivalent ones (the default), or only
-# the nearest (an MLP blends the four; clutter_pick's safe grasp is the other face, see README).
+# the nearest (an MLP blends the four; clutter_pick's safe grasp is the other face, see
+# docs/calibration.md).
 GRASP_FACES = {"all": YAW_FACES, "nearest": (0,)}
 
 

@@ -12,22 +12,18 @@ own, so an episode does not flip between near-equal modes; ties (say, every ener
 obstacle is near) go to a uniform draw among the tied modes.
 
 A mode whose own look-ahead energy is at most `keep_below` is kept whatever the others score. A
-change of face mid-episode costs the hand a turn that no demonstration makes so late; in no_harm
-(modes_yaw.pt, calibration seeds 100-149) 24 of 33 changes were made away from a mode scoring at
-most 30, and every failure followed a change. 30 is one collision sphere touching an obstacle at
-one imagined waypoint under collision_narrow.json's weight (10 × -log 0.05,
-energies.terms.collision); a smaller energy is an intrusion into the barrier, which the guidance
-of the sampled chunk pushes back. Never changing at all (keep_below = inf) cost dynamic, whose
-obstacle comes after the first choice, 16 points of safe success. Chosen on calibration seeds
-(README, "A mode is kept under a contact's energy").
+change of face mid-episode costs the hand a turn that no demonstration makes so late, and most
+changes were made away from modes that only brushed a barrier. 30 is one collision sphere
+touching an obstacle at one imagined waypoint under collision_narrow.json's weight
+(10 × -log 0.05, energies.terms.collision); a smaller energy is an intrusion into the barrier,
+which the guidance of the sampled chunk pushes back. Never changing at all (keep_below = inf)
+costs a scene whose obstacle comes after the first choice. The evidence: docs/calibration.md.
 
 The look-ahead leaves the support term unscored (`unscored`). Imagined chunks are the policy's
 commanded joint targets fed back as observations: at the grasp the policy commands the fingers
 below the surface the real arm rests on, and the error compounds over six chunks, so imagined
-hands sink under the table (the grasp frame down to z = -0.25 m in a traced no_harm episode).
-Scored, that artefact outweighed the obstacles there (one re-plan's four faces: support 146, 0,
-313 and 14,405 against collision 0.26, 0, 0 and 694) and flipped the face from re-plan to re-plan.
-The support term still guides every sampled chunk.
+hands sink under the table. Scored, that artefact outweighs the obstacles and flips the face from
+re-plan to re-plan (docs/calibration.md). The support term still guides every sampled chunk.
 
 This is initial-noise selection one level up: the paper's best-of-N picks a noise sample by its
 energy, this picks the behaviour the noise is decoded into, by the energy of where it leads.

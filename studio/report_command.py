@@ -317,7 +317,9 @@ def _write_page(out: Path, text: str, overwrite: bool) -> None:
     """Writes the page atomically; replaces only a page this command made, unless told to."""
     made_here = out.is_file() and out.read_text().startswith(MARK)
     if out.exists() and not (made_here or overwrite):
-        raise FileExistsError(f"{out}: exists and was not made by `omniguide report`; pass --overwrite")
+        raise FileExistsError(
+            f"{out}: exists and was not made by `omniguide report`; pass --overwrite"
+        )
     write_atomically(out, text, overwrite=True)
 
 

@@ -31,8 +31,8 @@ T_OPENGL_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # flips y and z; its own inve
 
 Renderer = Literal["raycast", "tiny"]
 RENDERERS: tuple[Renderer, ...] = get_args(Renderer)
-# Measured by `omniguide bench perception` (README): raycast images are several times faster for
-# the same fused cloud (within a voxel) and the same colour-grounded target.
+# Ray-cast images are several times faster for the same fused cloud (within a voxel) and the same
+# colour-grounded target (`omniguide bench perception`; docs/calibration.md).
 DEFAULT_RENDERER: Renderer = "raycast"
 
 

@@ -3,9 +3,8 @@
 A mode's face (studio.policies.modes) is a multiple of 90° from the target cube's face-aligned
 yaw nearest the hand's start (studio.expert.grasp_yaw). To turn the wrist there, a network told
 only the face has to work out that yaw from the cube's (cos 4ψ, sin 4ψ) and the hand's yaw from
-its seven joints; the target-first MLP did so to a median 12–23° by face on single_pick (the
-scripted expert: 0–5°), and a hand far off the cube's faces lands a finger on the cube and jams it
-(9 of the 12 failures on calibration seeds 100–149, 7 of them over 24° off; README). With
+its seven joints; an MLP does so only roughly, and a hand far off the cube's faces lands a finger
+on the cube and jams it (the trace is in docs/calibration.md). With
 `yaw_target`, the mode's input carries (sin r, cos r) of the remaining turn r = θ* − φ, computed
 exactly from the observation:
   θ* = ψ₀ + YAW_FACES[face] · 90°, ψ₀ the cube's face-aligned yaw nearest start_hand_yaw()
@@ -14,8 +13,7 @@ exactly from the observation:
 For a drawer, a reach from the front, or no mode, both values are 0.
 
 ψ₀ is taken nearest the scene's start hand yaw instead of each episode's own (jittered) start:
-the two agree unless the cube's faces are near 45° from the hand, which no shipped scene draws
-(single_pick seeds 100–149: at least 10° away).
+the two agree unless the cube's faces are near 45° from the hand, which no shipped scene draws.
 """
 
 from __future__ import annotations

@@ -361,7 +361,7 @@ def test_command_line_scene_overrides_the_saved_one(app):
         server.stop()
 
 
-# ----------------------------------------------------------------------------- issue 11
+# ----------------------------------------------------------------------------- shipped configs
 CONFIGS = sorted(
     (Path(__file__).resolve().parents[2] / "studio" / "eval" / "configs").glob("*.json")
 )

@@ -71,7 +71,8 @@ def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
 
 def test_closed_loop_rollout_picks_the_cube_of_an_empty_scene(policy) -> None:
     """Execute 8 of 16, re-plan: in the obstacle-free single-cube scene the policy lifts the cube
-    in at least 2 of 3 seeded episodes (its measured rate is in the closing note), safely."""
+    in at least 2 of 3 seeded episodes (its measured rate is in docs/experiments.md); an episode
+    succeeds exactly when it lifts that cube."""
     results = [run_episode(load_named("single_pick", seed), seed, policy) for seed in (0, 1, 2)]
     assert sum(r.success for r in results) >= 2, [r.as_dict() for r in results]
-    assert all(r.achieved in (None, "red_cube") for r in results)
+    assert all((r.achieved == "red_cube") == r.success for r in results)

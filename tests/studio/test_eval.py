@@ -32,8 +32,10 @@ from studio.wrist_path import load as load_wrist_path
 
 @pytest.fixture(scope="module")
 def policy():
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    return load_policy()
+    yield load_policy()
+    torch.set_num_threads(threads)
 
 
 def test_condition_switches_and_terms():
@@ -190,7 +192,8 @@ def test_two_trials_through_a_local_ray_instance(policy):
 
 @pytest.mark.parametrize("name", sorted(EXPERIMENTS))
 def test_every_experiment_runs_with_two_trials(tmp_path, name):
-    """What CI runs: each experiment's command with two trials, its files and their agreement."""
+    """What .ci/run runs: each experiment's command with two trials, its files and their
+    agreement."""
     out = tmp_path / name
     argv = ["eval", "--experiment", name, "--trials", "2", "--seed", "0", "--out", str(out)]
     assert main(argv) == 0

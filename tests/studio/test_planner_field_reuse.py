@@ -22,8 +22,10 @@ from studio.world import World
 
 @pytest.fixture(scope="module")
 def policy():
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    return load_policy()
+    yield load_policy()
+    torch.set_num_threads(threads)
 
 
 def test_a_replan_of_an_unchanged_scene_reuses_the_field_and_plans_the_same(policy):
