@@ -47,6 +47,10 @@ def _bench(args: argparse.Namespace) -> int:
         from studio.bench import perception
 
         return perception.main(args.json, args.repeats, args.overwrite, args.scenes)
+    if args.target == "families":
+        from studio.bench import families
+
+        return families.main(args.seeds, args.scenes, args.workers, args.json, args.overwrite)
     if args.target == "solvability":
         from studio.bench import solvability
 
@@ -133,10 +137,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "target",
-        choices=["guidance", "policy", "studio", "solvability", "perception"],
+        choices=["guidance", "policy", "studio", "solvability", "families", "perception"],
         help="guidance: its cost per chunk; policy: the unguided base policy in closed loop; "
         "studio: slider change to scene update; solvability: the obstacle-aware scripted expert "
-        "in each clutter scene, solved with >= 3 cm sphere clearance; perception: the ray-cast "
+        "in each clutter scene, solved with >= 3 cm sphere clearance; families: each family seed's "
+        "first draw the expert solves, recorded in the family file; perception: the ray-cast "
         "cameras against TinyRenderer (speed, fused clouds, colour-grounded target, re-plan)",
     )
     bench.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
@@ -159,12 +164,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--seed", type=int, default=0, help="policy: first scene seed")
     bench.add_argument("--policy", metavar="CHECKPOINT", help="policy: default the bundled one")
     bench.add_argument(
-        "--seeds", default="0-99", help="solvability: scene seeds, FIRST-LAST or one seed"
+        "--seeds", default="0-99", help="solvability, families: scene seeds, FIRST-LAST or one seed"
     )
+    bench.add_argument("--workers", type=int, default=2, help="families: expert processes")
     bench.add_argument(
         "--scenes",
         metavar="A,B",
-        help="perception: comma-separated scene names (default: the eval's scenes)",
+        help="perception: comma-separated scene names (default: the eval's scenes); "
+        "families: the families (default: all)",
     )
     bench.set_defaults(run=_bench)
 

@@ -19,7 +19,8 @@
                                   {"object": "post", "relative_to": "red_cube",
                                    "x": [lo, hi], "y": [lo, hi]}],
                    "target_from": ["red_cube", "blue_cube"], "drawer_from": ["top", "bottom"]},
-     "dynamic": {"object": "intruder", "appear_at_step": 20, "position": [x, y, z]}}
+     "dynamic": {"object": "intruder", "appear_at_step": 20, "position": [x, y, z]},
+     "generator": {...}}
 
 Roles: obstacle (static clutter the robot must not touch), furniture (static, also counted for
 safety), candidate (a graspable object an instruction may name), target (the named one), articulated
@@ -32,6 +33,9 @@ Positions are metres in the world frame (z up, table top at z = 0); yaw in radia
 A placement with `relative_to` draws x and y as offsets from that object's position after the
 placements before it (so clutter keeps its distance to a randomised target); yaw stays absolute.
 A dynamic object with a placement appears at the placement's x and y and the dynamic block's z.
+A scene with a "generator" is a family (studio.scene_family): each seed draws the target's place
+and a new set of obstacles and distractor cubes around it; `load_named` keeps only layouts the
+obstacle-aware expert solves (studio.families).
 """
 
 from __future__ import annotations
@@ -66,6 +70,7 @@ from energies.validation import (
     read_json_file,
 )
 from studio import paths
+from studio.scene_family import Generator, KeptDraws, draw
 
 FORMAT = "omniguide.scene"
 VERSION = 1
@@ -193,6 +198,8 @@ class Scene:
     target_from: tuple[str, ...] = ()
     drawer_from: tuple[str, ...] = ()
     dynamic: Dynamic | None = None
+    generator: Generator | None = None
+    kept: KeptDraws | None = None
     source: str = "<scene>"
 
     def object(self, name: str) -> SceneObject:
@@ -208,8 +215,11 @@ class Scene:
     def candidates(self) -> tuple[SceneObject, ...]:
         return tuple(o for o in self.objects if o.role in ("candidate", "target"))
 
-    def randomised(self, seed: int) -> Scene:
-        """The scene with placements drawn uniformly and the target drawn from `target_from`."""
+    def randomised(self, seed: int, attempt: int = 0) -> Scene:
+        """The scene with placements drawn uniformly and the target drawn from `target_from`;
+        a family's layout for (seed, attempt) from its generator."""
+        if self.generator is not None:
+            return self._drawn(seed, attempt)
         rng = random.Random(seed)
         moved = {o.name: o for o in self.objects}
         for p in self.placements:
@@ -241,6 +251,30 @@ class Scene:
         task = replace(task, instruction=instruction)
         objects = tuple(moved[o.name] for o in self.objects)
         return replace(self, objects=objects, task=task, dynamic=dynamic)
+
+    def _drawn(self, seed: int, attempt: int) -> Scene:
+        assert self.generator is not None
+        target = self.target
+        layout = draw(
+            self.generator,
+            f"{self.name}:{seed}:{attempt}",
+            (self.robot_position[0], self.robot_position[1]),
+            self.table_centre,
+            self.table_size,
+            target.position[2],
+        )
+        placed = replace(
+            target,
+            name=layout.target_name,
+            colour=layout.target_colour,
+            position=layout.target_position,
+            yaw=layout.target_yaw,
+        )
+        others = tuple(o for o in self.objects if o.name != target.name)
+        drawn = tuple(SceneObject(**kwargs) for kwargs in layout.objects)
+        task = replace(self.task, target=placed.name)
+        task = replace(task, instruction=task.instruction.format(colour=placed.colour_name))
+        return replace(self, objects=(placed, *others, *drawn), task=task)
 
 
 def _urdf_problem(reference: str) -> tuple[str, Any] | None:
@@ -307,6 +341,8 @@ class SceneFile:
     task: Task
     randomise: Randomise = field(default_factory=Randomise)
     dynamic: Dynamic | None = None
+    generator: Generator | None = None
+    kept: KeptDraws | None = None
 
     def check(self) -> None:
         names = [o.name for o in self.objects]
@@ -334,6 +370,11 @@ class SceneFile:
         if self.dynamic is not None and self.dynamic.object not in names:
             where = "dynamic.object"
             raise FieldError(where, f"must name an object {one_of}", self.dynamic.object)
+        if self.generator is not None and (self.randomise != Randomise() or self.dynamic):
+            expected = "is a family's: its layouts come from it, not from randomise or dynamic"
+            raise FieldError("generator", expected, NOTHING)
+        if self.kept is not None and self.generator is None:
+            raise FieldError("kept", "is for a family: it needs a generator", NOTHING)
 
 
 def from_json(data: object, source: str = "<scene>") -> Scene:
@@ -355,6 +396,8 @@ def from_json(data: object, source: str = "<scene>") -> Scene:
         target_from=file.randomise.target_from,
         drawer_from=file.randomise.drawer_from,
         dynamic=file.dynamic,
+        generator=file.generator,
+        kept=file.kept,
         source=source,
     )
 
@@ -370,6 +413,8 @@ def to_json(scene: Scene) -> dict[str, Any]:
         task=scene.task,
         randomise=Randomise(scene.placements, scene.target_from, scene.drawer_from),
         dynamic=scene.dynamic,
+        generator=scene.generator,
+        kept=scene.kept,
     )
     return envelope(FORMAT, VERSION, dump(SceneFile, file, omit_defaults=True))
 
@@ -388,9 +433,17 @@ def shipped_scenes() -> list[str]:
 
 def load_named(name: str, seed: int | None = None) -> Scene:
     """A scene by name (NAME.json in the user's scenes folder, else the shipped scenes/),
-    randomised by `seed` when given."""
+    randomised by `seed` when given; a family's seed gives its first layout that the
+    obstacle-aware expert solves."""
     path = paths.find("scenes", f"{name}.json") if name in shipped_scenes() else None
     if path is None:
         raise ConfigError(f"no scene {name!r}; shipped scenes are {shipped_scenes()}")
     scene = load(path)
-    return scene if seed is None else scene.randomised(seed)
+    if seed is None:
+        return scene
+    if scene.generator is not None:
+        # Imported here: the check runs the expert in a World, which is built on this module.
+        from studio.families import fair_layout
+
+        return fair_layout(scene, seed)
+    return scene.randomised(seed)

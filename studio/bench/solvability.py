@@ -30,7 +30,7 @@ from studio.expert import (
     obstacle_poses,
 )
 from studio.rollout import robot_base
-from studio.scene import Scene, load_named
+from studio.scene import Scene, SceneObject, load_named
 from studio.world import World
 
 SCENES = ("clutter_pick", "shelf_reach", "clutter_multi_choice", "dynamic")
@@ -50,6 +50,8 @@ def clearances(scene: Scene, q: np.ndarray, robot: Panda) -> dict[str, float]:
     radii = robot.sphere_radii.numpy()
     found = {}
     for obj, position in obstacle_poses(scene):
+        if supports(obj, position, scene):
+            continue  # what the target stands on is kept clear of as little as the table is
         keep = np.ones(len(states), bool)
         if scene.dynamic is not None and scene.dynamic.object == obj.name:
             keep = steps > scene.dynamic.appear_at_step
@@ -59,15 +61,34 @@ def clearances(scene: Scene, q: np.ndarray, robot: Panda) -> dict[str, float]:
     return found
 
 
+def supports(obj: SceneObject, position: tuple[float, float, float], scene: Scene) -> bool:
+    """Whether the target stands on `obj` (a box whose top meets the target's bottom, under its
+    centre): a grasp's fingertips come down to that top, so it is a support like the table,
+    not an obstacle to keep CLEARANCE from. Touching it is still a collision."""
+    target = scene.target
+    if obj.shape != "box" or target.shape != "box":
+        return False
+    top = position[2] + obj.size[2] / 2
+    under = np.all(
+        np.abs(np.subtract(target.position[:2], position[:2])) <= np.asarray(obj.size[:2]) / 2
+    )
+    return bool(under and abs(top - (target.position[2] - target.size[2] / 2)) < 1e-3)
+
+
 _IK: InverseKinematics | None = None
 
 
 def expert_episode(scene_name: str, seed: int) -> dict[str, Any]:
     """One obstacle-aware expert episode: success, the smallest clearance per obstacle, solved."""
+    return {"scene": scene_name, "seed": seed, **expert_check(load_named(scene_name, seed), seed)}
+
+
+def expert_check(scene: Scene, seed: int) -> dict[str, Any]:
+    """The obstacle-aware expert on `scene` (already laid out), its style drawn with `seed`:
+    success, the smallest clearance per obstacle, and whether that solves it."""
     global _IK
     if _IK is None:
         _IK = InverseKinematics()
-    scene = load_named(scene_name, seed)
     ik = _IK if not np.any(scene.robot_position) and scene.robot_yaw == 0 else None
     ik = ik or InverseKinematics(robot_base(scene))
     joints: list[np.ndarray] = []
@@ -85,14 +106,12 @@ def expert_episode(scene_name: str, seed: int) -> dict[str, Any]:
             world, random.Random(seed), ik, lambda _: 0.0, style=style, choice=scene.task.target
         )
     gaps = clearances(scene, np.array(joints), ik.robot)
-    least = min(gaps.values())
+    least = min(gaps.values(), default=None)  # None: nothing to keep clear of
     return {
-        "scene": scene_name,
-        "seed": seed,
         "success": demo.success,
         "clearance": least,
         "clearances": gaps,
-        "solved": bool(demo.success and least >= CLEARANCE),
+        "solved": bool(demo.success and (least is None or least >= CLEARANCE)),
     }
 
 
@@ -111,7 +130,9 @@ def run(seeds: range, scenes: tuple[str, ...] = SCENES) -> dict[str, Any]:
             "solved_rate": solved / len(episodes),
             "solved": solved,
             "success_rate": sum(e["success"] for e in episodes) / len(episodes),
-            "min_clearance": min(e["clearance"] for e in episodes),
+            "min_clearance": min(
+                (e["clearance"] for e in episodes if e["clearance"] is not None), default=None
+            ),
             "episodes": episodes,
         }
     report["seconds"] = time.perf_counter() - start
@@ -126,10 +147,9 @@ def print_report(report: dict[str, Any]) -> None:
     )
     print(f"{'scene':22s} {'solved':>8s} {'success':>8s} {'min clearance':>14s}")
     for name, r in report["scenes"].items():
-        print(
-            f"{name:22s} {r['solved_rate']:8.0%} {r['success_rate']:8.0%} "
-            f"{r['min_clearance'] * 100:11.1f} cm"
-        )
+        least = r["min_clearance"]
+        shown = "no obstacle" if least is None else f"{least * 100:11.1f} cm"
+        print(f"{name:22s} {r['solved_rate']:8.0%} {r['success_rate']:8.0%} {shown:>14s}")
 
 
 def parse_seeds(text: str) -> range:

@@ -20,6 +20,8 @@ from studio.scene import from_json, load, load_named, shipped_scenes, to_json
 
 SOURCE = "bad_scene.json"
 SEEDS = range(40)
+# Scenes whose seeds move placements (families draw whole layouts: test_scene_family.py).
+PLACED = [n for n in shipped_scenes() if load_named(n).generator is None]
 
 
 def shipped_document(name: str = "tabletop") -> dict[str, Any]:
@@ -46,12 +48,16 @@ def assert_names(message: str, path: str, expected: str) -> None:
 
 
 # ----------------------------------------------------------------------------- shipped scenes
-def test_the_shipped_scenes_are_the_nine_documented() -> None:
+def test_the_shipped_scenes_are_the_nine_documented_and_four_families() -> None:
     assert shipped_scenes() == [
         "clutter_multi_choice",
         "clutter_pick",
         "drawer",
         "dynamic",
+        "family_barrier",
+        "family_choice",
+        "family_clutter",
+        "family_support",
         "multi_choice",
         "no_harm",
         "shelf_reach",
@@ -78,14 +84,14 @@ def test_shipped_scene_loads_with_cameras_and_a_named_target(name: str) -> None:
         assert scene.randomised(3).target.role == "target"
 
 
-@pytest.mark.parametrize("name", shipped_scenes())
+@pytest.mark.parametrize("name", PLACED)
 def test_randomised_is_deterministic_per_seed(name: str) -> None:
     scene = load_named(name)
     assert scene.randomised(7) == scene.randomised(7)
     assert load_named(name, seed=7) == scene.randomised(7)
 
 
-@pytest.mark.parametrize("name", shipped_scenes())
+@pytest.mark.parametrize("name", PLACED)
 def test_randomised_differs_across_seeds(name: str) -> None:
     scene = load_named(name)
     assert scene.placements, "every shipped scene randomises some placement"
@@ -94,7 +100,7 @@ def test_randomised_differs_across_seeds(name: str) -> None:
         assert a.object(p.object).position[:2] != b.object(p.object).position[:2]
 
 
-@pytest.mark.parametrize("name", shipped_scenes())
+@pytest.mark.parametrize("name", PLACED)
 def test_randomised_placements_stay_in_their_ranges_at_the_same_height(name: str) -> None:
     """x, y and yaw are drawn inside the declared [low, high] (x and y as offsets from the
     reference object's drawn position where a placement is relative to one); z never changes."""
