@@ -153,4 +153,15 @@ def save(path_value: WristPath, path: str | os.PathLike[str], overwrite: bool = 
     write_atomically(path, json.dumps(document, indent=1) + "\n", overwrite)
 
 
-__all__ = ["ConfigError", "WristPath", "from_json", "load", "save"]
+def smooth(positions: np.ndarray, window: int = 5) -> np.ndarray:
+    """Centred moving average over `window` points, narrowed near the ends so that it stays
+    symmetric (a straight, evenly sampled path is left exactly as it was; the ends stay put)."""
+    n = len(positions)
+    out = positions.astype(np.float64).copy()
+    for i in range(n):
+        half = min(window // 2, i, n - 1 - i)
+        out[i] = positions[i - half : i + half + 1].mean(axis=0)
+    return out
+
+
+__all__ = ["ConfigError", "WristPath", "from_json", "load", "save", "smooth"]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from studio.wrist_path import WristPath
+from studio.wrist_path import WristPath, smooth
 from studio.wrist_path import from_json as wrist_from_json
 
 
@@ -31,6 +31,9 @@ def _from_rows(rows: np.ndarray, source: str) -> WristPath:
     if stamps is not None and not np.all(np.diff(stamps) > 0):
         raise ValueError(f"{source}: column 4 (timestamps) must increase strictly")
     return WristPath(rows[:, :3].astype(np.float64), stamps)
+
+
+__all__ = ["parse_wrist_file", "resample", "smooth"]
 
 
 def parse_wrist_file(name: str, content: bytes) -> WristPath:
@@ -69,17 +72,6 @@ def parse_wrist_file(name: str, content: bytes) -> WristPath:
             raise ValueError(f"{name}: a row is not numeric ({error})") from None
         return _from_rows(rows, name)
     raise ValueError(f"{name}: expected a .json, .csv or .npy wrist path")
-
-
-def smooth(positions: np.ndarray, window: int = 5) -> np.ndarray:
-    """Centred moving average over `window` points, narrowed near the ends so that it stays
-    symmetric (a straight, evenly sampled path is left exactly as it was; the ends stay put)."""
-    n = len(positions)
-    out = positions.astype(np.float64).copy()
-    for i in range(n):
-        half = min(window // 2, i, n - 1 - i)
-        out[i] = positions[i - half : i + half + 1].mean(axis=0)
-    return out
 
 
 def resample(positions: np.ndarray, spacing: float = 0.01) -> np.ndarray:
