@@ -51,6 +51,10 @@ def _bench(args: argparse.Namespace) -> int:
         from studio.bench import solvability
 
         return solvability.main(args.seeds, args.json, args.overwrite)
+    if args.target == "wrist-video":
+        from studio.bench import wrist_video
+
+        return wrist_video.main(args.json, args.overwrite)
     from studio.bench import policy
 
     return policy.main(args.trials, args.seed, args.json, args.overwrite, args.policy)
@@ -90,6 +94,12 @@ def _eval(args: argparse.Namespace) -> int:
     return command.main(args, args.argv)
 
 
+def _wrist_path(args: argparse.Namespace) -> int:
+    from studio import wrist_video_command
+
+    return wrist_video_command.main(args)
+
+
 def _studio(args: argparse.Namespace) -> int:
     from studio.app import command
 
@@ -127,11 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "target",
-        choices=["guidance", "policy", "studio", "solvability", "perception"],
+        choices=["guidance", "policy", "studio", "solvability", "perception", "wrist-video"],
         help="guidance: its cost per chunk; policy: the unguided base policy in closed loop; "
         "studio: slider change to scene update; solvability: the obstacle-aware scripted expert "
         "in each clutter scene, solved with >= 3 cm sphere clearance; perception: the ray-cast "
-        "cameras against TinyRenderer (speed, fused clouds, colour-grounded target, re-plan)",
+        "cameras against TinyRenderer (speed, fused clouds, colour-grounded target, re-plan); "
+        "wrist-video: the drawer recordings filmed as marker videos and recovered by "
+        "wrist-path into DATA_DIR/recordings (RMS against the recordings)",
     )
     bench.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     bench.add_argument(
@@ -272,6 +284,19 @@ def build_parser() -> argparse.ArgumentParser:
         "the sampler",
     )
     studio.set_defaults(run=_studio)
+
+    from studio.wrist_video_command import add_arguments as add_wrist_path_arguments
+
+    wrist_path = commands.add_parser(
+        "wrist-path",
+        help="a wrist path from a video of an ArUco marker on the wrist (or --calibrate a camera)",
+        description="A wrist path file (the studio's format) from a video of an ArUco marker worn "
+        "on the back\nof the wrist, seen by a camera whose intrinsics and pose CAMERA.json gives; "
+        "or, with\n--calibrate, a camera's intrinsics from a checkerboard video.",
+        formatter_class=HelpFormatter,
+    )
+    add_wrist_path_arguments(wrist_path)
+    wrist_path.set_defaults(run=_wrist_path)
 
     from studio.eval.command import add_arguments, epilog
 

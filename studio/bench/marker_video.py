@@ -98,7 +98,9 @@ def render(
     wide, centred at p_world_marker (3,) with rotation R_world_marker (3, 3)."""
     frame = np.full((cam.height, cam.width), BACKGROUND, dtype=np.uint8)
     half = size * (1 + 2 * MARGIN) / 2
-    corners = np.array([[-half, half, 0.0], [half, half, 0.0], [half, -half, 0.0], [-half, -half, 0]])
+    corners = np.array(
+        [[-half, half, 0.0], [half, half, 0.0], [half, -half, 0.0], [-half, -half, 0]]
+    )
     T_camera_world = np.linalg.inv(cam.T_world_camera)
     p_world = corners @ R_world_marker.T + p_world_marker
     p_camera = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
