@@ -97,19 +97,33 @@ def render(
     """One BGR frame: the marker `image` (from marker_image) with its black square `size` metres
     wide, centred at p_world_marker (3,) with rotation R_world_marker (3, 3)."""
     frame = np.full((cam.height, cam.width), BACKGROUND, dtype=np.uint8)
-    half = size * (1 + 2 * MARGIN) / 2
-    corners = np.array(
-        [[-half, half, 0.0], [half, half, 0.0], [half, -half, 0.0], [-half, -half, 0]]
-    )
+    edge = size * (1 + 2 * MARGIN)
+    render_plane(cam, R_world_marker, p_world_marker, (edge, edge), image, frame)
+    return cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+
+
+def render_plane(
+    cam: VideoCamera,
+    R_world_plane: np.ndarray,
+    p_world_plane: np.ndarray,
+    extent: tuple[float, float],
+    image: np.ndarray,
+    frame: np.ndarray,
+) -> None:
+    """Warps `image` (grey) into `frame` (grey, in place) as a flat print `extent` (width, height)
+    metres, centred at p_world_plane with rotation R_world_plane: the image's top edge along
+    the plane's +y side, its left edge at -x, its face toward +z."""
+    w, h = extent[0] / 2, extent[1] / 2
+    corners = np.array([[-w, h, 0.0], [w, h, 0.0], [w, -h, 0.0], [-w, -h, 0.0]])
     T_camera_world = np.linalg.inv(cam.T_world_camera)
-    p_world = corners @ R_world_marker.T + p_world_marker
+    p_world = corners @ R_world_plane.T + p_world_plane
     p_camera = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
     pixels, _ = cv2.projectPoints(
         p_camera, np.zeros(3), np.zeros(3), cam.camera_matrix, cam.distortion
     )
-    edge = image.shape[0]
+    rows, columns = image.shape[:2]
     source = np.array(
-        [[-0.5, -0.5], [edge - 0.5, -0.5], [edge - 0.5, edge - 0.5], [-0.5, edge - 0.5]],
+        [[-0.5, -0.5], [columns - 0.5, -0.5], [columns - 0.5, rows - 0.5], [-0.5, rows - 0.5]],
         dtype=np.float32,
     )
     H = cv2.getPerspectiveTransform(source, pixels.reshape(4, 2).astype(np.float32))
@@ -121,7 +135,45 @@ def render(
         flags=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_TRANSPARENT,
     )
+
+
+def checkerboard_image(board: tuple[int, int], pixels_per_square: int = 60) -> np.ndarray:
+    """A printed checkerboard with `board` (columns, rows) inner corners inside a white margin
+    of one square, grey uint8."""
+    columns, rows = board[0] + 1, board[1] + 1
+    squares = (np.add.outer(np.arange(rows), np.arange(columns)) % 2) * 255
+    image = np.kron(squares, np.ones((pixels_per_square, pixels_per_square))).astype(np.uint8)
+    pad = pixels_per_square
+    return cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
+
+
+def checkerboard_frame(
+    cam: VideoCamera,
+    R_world_board: np.ndarray,
+    p_world_board: np.ndarray,
+    board: tuple[int, int],
+    square: float,
+) -> np.ndarray:
+    """One BGR frame of a checkerboard (`square` metres) centred at p_world_board."""
+    image = checkerboard_image(board)
+    extent = ((board[0] + 3) * square, (board[1] + 3) * square)
+    frame = np.full((cam.height, cam.width), BACKGROUND, dtype=np.uint8)
+    render_plane(cam, R_world_board, p_world_board, extent, image, frame)
     return cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+
+
+def write_frames(path: str | os.PathLike[str], fps: float, frames: list[np.ndarray]) -> Path:
+    """BGR `frames` (all one size) as an .mp4 (fourcc mp4v)."""
+    height, width = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, (width, height))
+    if not writer.isOpened():
+        raise ValueError(f"{path}: cv2.VideoWriter cannot write an mp4v video here")
+    try:
+        for frame in frames:
+            writer.write(frame)
+    finally:
+        writer.release()
+    return Path(path)
 
 
 def write_video(
