@@ -6,7 +6,7 @@ execution.py   executing h actions and eval's rollout, on the worker
 store.py       SessionStore: the session, its file and its listeners (no viser)
 state.py       Session and its file format; ranges.py the sliders' ranges
 *_panel.py     one class per GUI folder owning its typed handles: Scene, Fields, Wrist path,
-               Guidance, Watch, Views, Execute, Config
+               Wrist path from video, Guidance, Watch, Views, Execute, Config
 hooks.py       what a panel may ask of the studio (notify, submit a job)
 preview.py     computing a preview; views.py and drawing.py what it shows, as pure functions;
                preview_drawer.py draws what each control asks for, painter.py pushes

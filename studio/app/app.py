@@ -1,8 +1,9 @@
 """The guidance studio: a Viser app to place fields, watch the guidance work, execute, export.
 
 StudioApp composes the GUI's folders, each a panel owning its typed handles (scene_panel.py,
-fields_panel.py, paths_panel.py, guidance_panel.py, watch_panel.py, views_panel.py,
-execute_panel.py, config_panel.py), over a session store that knows nothing of viser (store.py).
+fields_panel.py, paths_panel.py, video_panel.py, guidance_panel.py, watch_panel.py,
+views_panel.py, execute_panel.py, config_panel.py), over a session store that knows nothing of
+viser (store.py).
 The world, its cloud and the arm are the stage's (stage.py); drawing a preview is a pure function
 of the preview and the view's options (drawing.py), which preview_drawer.py reads from the panels
 and painter.py pushes to the scene; executing and rolling out are execution.py's; a click in the
@@ -49,6 +50,7 @@ from studio.app.stage import Stage
 from studio.app.state import Session
 from studio.app.store import SessionStore
 from studio.app.tab_sync import TabSync
+from studio.app.video_panel import VideoPanel
 from studio.app.views import SphereView, arm_sphere_view
 from studio.app.views_panel import ViewsPanel
 from studio.app.watch_panel import WatchPanel
@@ -145,6 +147,7 @@ class StudioApp:
         self.paths = PathsPanel(
             gui, scene, store, self.notify, self._run, lambda: self.world, self._refresh_gui
         )
+        self.video = VideoPanel(gui, self.paths, self.notify)
         self.guidance = GuidancePanel(gui, store)
         self.watch = WatchPanel(
             gui,
