@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=(0.0, 0.0, 0.0),
         metavar=("X", "Y", "Z"),
         help="the wrist point from the marker's centre, in the marker's frame (metres; x right "
-        "and y up in the printed marker, z out of its face)",
+        "and y up in the printed marker, z out of its face; default: 0 0 0, the centre)",
     )
     parser.add_argument(
         "--scene",

@@ -4,6 +4,8 @@ moved along a known path, seen by a known camera, written with cv2.VideoWriter "
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from studio.bench import marker_video as mv
+from studio.cli import build_parser
 from studio.cli import main as omniguide
 from studio.scene import load_named
 from studio.video_camera import VideoCamera
@@ -258,3 +261,45 @@ def test_calibrate_without_a_board_in_view_is_an_error_and_nothing_is_written(
     error = capsys.readouterr().err
     assert f"{video}: a 9x6 checkerboard (inner corners) is whole in 0 of the frames" in error
     assert not out.exists()
+
+
+def test_the_cli_lists_wrist_path_and_builds_its_parser_without_opencv() -> None:
+    """`omniguide --help` names wrist-path; building the parser leaves cv2 unimported (quick)."""
+    probe = "import sys, studio.cli; studio.cli.build_parser(); print('cv2' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"
+    help_text = " ".join(build_parser().format_help().split())
+    assert "wrist-path a wrist path from a video of an ArUco marker" in help_text
+
+
+def test_bench_wrist_video_recovers_the_drawer_recordings_into_the_user_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    """The bench films the shipped drawer recordings, recovers them with wrist-path into
+    DATA_DIR/recordings (where eval looks first), anchored to the cabinet like the originals."""
+    from studio import paths
+    from studio.eval.experiments import recording_path
+
+    monkeypatch.setenv(paths.HOME_ENV, str(tmp_path))
+    report = tmp_path / "bench.json"
+    assert omniguide(["bench", "wrist-video", "--json", str(report)]) == 0
+    figures = json.loads(report.read_text())
+    for drawer in ("top", "bottom"):
+        written = tmp_path / "recordings" / f"drawer_{drawer}.json"
+        assert recording_path("drawer", drawer) == written
+        recovered, shipped = (
+            load_wrist_path(written),
+            load_wrist_path(paths.recordings_dir() / f"drawer_{drawer}.json"),
+        )
+        assert (recovered.anchor, recovered.anchor_position) == (
+            shipped.anchor,
+            shipped.anchor_position,
+        )
+        row = next(d for d in figures["drawers"] if d["drawer"] == drawer)
+        assert row["kept"] == row["frames"] == len(recovered.positions)
+        assert row["rms_m"] <= 0.005
+        np.testing.assert_allclose(recovered.positions[-1], shipped.positions[-1], atol=0.015)
+    capsys.readouterr()
+    assert omniguide(["bench", "wrist-video"]) == 1  # the recordings are there: not replaced
+    assert "drawer_top.json: exists" in capsys.readouterr().err
