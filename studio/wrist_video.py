@@ -156,7 +156,7 @@ def _detect(video: str | os.PathLike[str], camera: VideoCamera, marker: Marker) 
         found, ids, _ = detector.detectMarkers(gray)
         if ids is None:
             continue
-        ids = ids.ravel().tolist()
+        ids = [int(i) for i in ids.ravel()]
         others.update(i for i in ids if i != marker.id)
         if marker.id not in ids:
             continue
