@@ -148,7 +148,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "target",
         choices=[
-            "guidance", "policy", "studio", "solvability", "families", "perception", "wrist-video"
+            "guidance",
+            "policy",
+            "studio",
+            "solvability",
+            "families",
+            "perception",
+            "wrist-video",
         ],
         help="guidance: its cost per chunk; policy: the unguided base policy in closed loop; "
         "studio: slider change to scene update; solvability: the obstacle-aware scripted expert "
