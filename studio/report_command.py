@@ -32,6 +32,11 @@ HEADLINE_BEGIN = "<!-- headline: made by `omniguide report` from docs/results/ev
 HEADLINE_END = "<!-- /headline -->"
 # the rates an eval row carries, as (key, column name); safe success is the paper's headline
 ROW_RATES = (("success", "success"), ("safe", "safety"), ("safe_success", "safe success"))
+# beside them, where a run has it, the lenient count (contacts with static geometry only)
+LENIENT_RATES = (
+    ("safe_static", "safety, static only"),
+    ("safe_success_static", "safe success, static only"),
+)
 RATE_NAMES = ("success", "safe", "safe_success", "achieved_any", "committed")
 SKIPPED = ("episodes", "guidance")
 # The headline: each experiment's base row against the default system's guided row (the bundled
@@ -120,17 +125,21 @@ def _achieved(value: Any) -> str:
 def run_table(run: dict[str, Any]) -> list[str]:
     """An eval run's rows as a table: the three rates with their intervals, re-plan ms, achieved."""
     lines = [f"`{_cell(run['command'])}`"] if run.get("command") else []
+    lenient = any("safe_static" in row for row in run["rows"])
+    columns = ROW_RATES + (LENIENT_RATES if lenient else ())
     lines += [
         "",
         "| task | condition | trials | "
-        + " | ".join(f"{name} (95% CI)" for _, name in ROW_RATES)
+        + " | ".join(f"{name} (95% CI)" for _, name in columns)
         + " | ms per re-plan | achieved |",
-        "|---|---|---|---|---|---|---|---|",
+        "|" + "---|" * (5 + len(columns)),
     ]
     for row in run["rows"]:
         label = row["condition"] + (f" {row['label']}" if row.get("label") else "")
         trials = row.get("trials")
-        rates = " | ".join(_rate_text(row[key], trials) for key, _ in ROW_RATES if key in row)
+        rates = " | ".join(
+            _rate_text(row[key], trials) if key in row else "" for key, _ in columns
+        )
         ms = _figure(round(row["replan_ms"])) if "replan_ms" in row else ""
         lines.append(
             f"| {row['task']} | {_cell(label)} | {trials} | {rates} | {ms} | "
