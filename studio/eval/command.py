@@ -41,6 +41,7 @@ EXPERIMENT_HELP = {
     "imitation": "the instructed drawer, following a human wrist path",
     "reactivity": "an obstacle that appears during the episode",
     "latency": "time per re-plan, unguided and guided",
+    "families": "scene families: a new layout per seed, each solved by the careful expert",
 }
 
 

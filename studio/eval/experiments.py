@@ -100,6 +100,14 @@ EXPERIMENTS = {
             "collision.json",
             "collision_narrow.json",
         ),
+        Experiment(
+            "families",
+            8,
+            ("family_clutter", "family_barrier", "family_support", "family_choice"),
+            ("base", "full"),
+            "collision.json",
+            "collision_narrow.json",
+        ),
     )
 }
 

@@ -203,16 +203,19 @@ def one_thread():
 
 
 @pytest.mark.slow
-def test_a_kept_layout_is_the_first_draw_the_expert_solves(one_thread) -> None:
-    scene = load_named("family_barrier")
-    seed = 1003
-    kept = families.fair_layout(scene, seed)
-    attempt = next(a for a in range(families.ATTEMPTS) if scene.randomised(seed, a) == kept)
+@pytest.mark.parametrize("name", FAMILIES)
+def test_a_recorded_draw_is_the_first_one_the_expert_solves(name: str, one_thread) -> None:
+    """Re-checks one recorded seed whose first draw was refused: every earlier draw fails the
+    expert, the recorded one passes, and load_named gives that layout."""
+    scene = load_named(name)
+    assert scene.kept is not None
+    seed, attempt = next((s, a) for s, a in scene.kept.draws if a > 0)
     for earlier in range(attempt):
         assert not expert_check(scene.randomised(seed, earlier), seed)["solved"]
+    kept = scene.randomised(seed, attempt)
     check = expert_check(kept, seed)
     assert check["success"] and check["clearance"] >= CLEARANCE
-    assert load_named("family_barrier", seed) == kept
+    assert load_named(name, seed) == kept
 
 
 def test_a_family_the_expert_cannot_solve_is_refused(one_thread, monkeypatch) -> None:
@@ -226,3 +229,17 @@ def test_a_family_the_expert_cannot_solve_is_refused(one_thread, monkeypatch) ->
     with pytest.raises(ConfigError, match="tight_pen.json: no layout for seed 1000"):
         families.fair_layout(scene, 1000)
     assert not expert_check(scene.randomised(1000, 0), 1000)["solved"]
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_each_family_file_records_its_fair_draws_for_its_generator(name: str) -> None:
+    """The shipped tables were made for the generators as they are (an edited generator needs
+    `omniguide bench families` again) and cover the reported seeds 0-49 and calibration seeds
+    from 1000."""
+    scene = load_named(name)
+    assert scene.generator is not None and scene.kept is not None
+    assert scene.kept.generator_sha256 == families.generator_digest(scene.generator)
+    seeds = {seed for seed, _ in scene.kept.draws}
+    assert set(range(50)) <= seeds and set(range(1000, 1020)) <= seeds
+    assert all(0 <= attempt < families.ATTEMPTS for _, attempt in scene.kept.draws)
+
