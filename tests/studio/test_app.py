@@ -96,6 +96,8 @@ def test_bad_clouds_are_refused_with_the_file_name(tmp_path):
     body += b"property float z\nend_header\n0 0 0\nnan 1 1\n"
     with pytest.raises(ValueError, match="nan.ply"):
         load_cloud_bytes("nan.ply", body)
+    with pytest.raises(ValueError, match=r"row.ply: line 9 \(vertex row 2: '0.5 abc 0.1'\)"):
+        load_cloud_bytes("row.ply", body.replace(b"nan 1 1", b"0.5 abc 0.1"))
     with pytest.raises(ValueError, match="expected a .ply or .pcd"):
         load_cloud_bytes("cloud.txt", b"")
     huge = Cloud(np.zeros((MAX_POINTS + 1, 3), np.float32), np.zeros((MAX_POINTS + 1, 3), np.uint8))

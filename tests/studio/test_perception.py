@@ -7,6 +7,8 @@ likewise. The rendered cylinder is a tessellated mesh, about 1 mm inside the tru
 from __future__ import annotations
 
 import math
+import re
+import struct
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -442,6 +444,92 @@ def test_ply_rejects_or_drops_nan_points(cloud: Cloud, tmp_path: Path) -> None:
     assert not (tmp_path / "nan.ply").exists()
     back = read_ply(write_ply(tmp_path / "nan.ply", holed, nonfinite="drop"))
     np.testing.assert_array_equal(back.points, points[[0, 1, 3, 4]])
+
+
+def _ascii_with_row(cloud: Cloud, folder: Path, row: int, text: str) -> tuple[Path, int]:
+    """An ASCII .ply of `cloud` written by write_ply with vertex row `row` (0-based) replaced by
+    `text`: the file and that row's line number in it."""
+    path = write_ply(folder / "good.ply", cloud, binary=False, overwrite=True)
+    lines = path.read_text().split("\n")
+    at = lines.index("end_header") + 1 + row
+    lines[at] = text
+    bad = folder / "bad_row.ply"
+    bad.write_text("\n".join(lines))
+    return bad, at + 1
+
+
+def test_an_ascii_ply_with_one_bad_row_is_refused_naming_its_line(cloud, tmp_path):
+    """open3d stopped partway through such a file and kept the rows it had not filled in; the
+    reader refuses the whole file and names the row, the same way every time."""
+    bad, line = _ascii_with_row(cloud, tmp_path, 2, "0.5 abc 0.1 10 20 30")
+    expected = (
+        f"{bad}: line {line} (vertex row 3: '0.5 abc 0.1 10 20 30'): y is not a double: 'abc'"
+    )
+    messages = set()
+    for _ in range(3):
+        with pytest.raises(PlyError) as caught:
+            read_ply(bad)
+        messages.add(str(caught.value))
+    assert messages == {expected}
+    for text, problem in [
+        ("0.5 0.2 0.1 10 20 300", "blue is not a uchar: '300'"),
+        ("0.5 0.2 0.1 10 20", "too few values, blue is missing"),
+        ("0.5 0.2 0.1 10 20 30 7", "1 more values than the header names"),
+    ]:
+        bad, line = _ascii_with_row(cloud, tmp_path, len(cloud) - 1, text)
+        with pytest.raises(PlyError, match=f"bad_row.ply: line {line} .*{re.escape(problem)}"):
+            read_ply(bad)
+    extra = tmp_path / "good.ply"
+    extra.write_text(extra.read_text() + "1 2 3 4 5 6\n")
+    with pytest.raises(PlyError, match="good.ply: line .*more rows than the header declares"):
+        read_ply(extra)
+
+
+def test_a_truncated_binary_ply_is_refused_with_the_rows_it_holds(cloud, tmp_path):
+    full = write_ply(tmp_path / "full.ply", cloud).read_bytes()
+    truncated = tmp_path / "truncated.ply"
+    truncated.write_bytes(full[:-30])  # one row is 3 doubles and 3 uchars: 27 bytes
+    data = len(full) - full.index(b"end_header\n") - len(b"end_header\n")
+    with pytest.raises(PlyError) as caught:
+        read_ply(truncated)
+    assert str(caught.value) == (
+        f"{truncated}: truncated .ply ({len(cloud) - 2} of {len(cloud)} vertex rows: "
+        f"{data - 30} data bytes, the header needs {data})"
+    )
+
+
+def test_a_ply_with_faces_and_other_types_reads_back_its_values(tmp_path):
+    """Written by hand: float x, y, z, ushort colours, then a face element with a list property
+    (which the cloud ignores), big-endian and ASCII."""
+    points = np.array([[0.5, -0.25, 1.0], [2.0, 0.125, -3.5], [0.0, 1.5, 0.75]], np.float32)
+    colours16 = np.array([[65535, 0, 32896], [257, 514, 771], [0, 65535, 0]])
+    header = (
+        "ply\nformat {fmt} 1.0\ncomment written by hand\nelement vertex 3\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property ushort red\nproperty ushort green\nproperty ushort blue\n"
+        "element face 2\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    binary = header.format(fmt="binary_big_endian").encode()
+    for p, c in zip(points, colours16, strict=True):
+        binary += struct.pack(">fffHHH", *p, *c)
+    binary += struct.pack(">B3i", 3, 0, 1, 2) + struct.pack(">B4i", 4, 0, 1, 2, 0)
+    text = header.format(fmt="ascii") + "".join(
+        f"{p[0]!r} {p[1]!r} {p[2]!r} {c[0]} {c[1]} {c[2]}\n"
+        for p, c in zip(points.tolist(), colours16.tolist(), strict=True)
+    )
+    text += "3 0 1 2\n4 0 1 2 0\n"
+    (tmp_path / "big.ply").write_bytes(binary)
+    (tmp_path / "text.ply").write_text(text)
+    for name in ("big.ply", "text.ply"):
+        back = read_ply(tmp_path / name)
+        np.testing.assert_array_equal(back.points, points)
+        np.testing.assert_array_equal(back.colours, [[255, 0, 128], [1, 2, 3], [0, 255, 0]])
+    (tmp_path / "cut.ply").write_bytes(binary[:-3])  # the last face's last index cut short
+    with pytest.raises(PlyError, match="cut.ply: truncated .ply .face rows end past the data"):
+        read_ply(tmp_path / "cut.ply")
+    (tmp_path / "bad_face.ply").write_text(text.replace("4 0 1 2 0", "4 0 1 x 0"))
+    with pytest.raises(PlyError, match="line 18 .face row 2: '4 0 1 x 0'.: vertex_indices is not"):
+        read_ply(tmp_path / "bad_face.ply")
 
 
 def test_capture_writes_the_scene_cloud(tmp_path: Path) -> None:
