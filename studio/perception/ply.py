@@ -286,7 +286,9 @@ def _binary_vertices(path: Path, fmt: str, elements: list[_Element], offset: int
             )
         if element.name == "vertex" and vertices is None:
             rows = np.frombuffer(data, dtype, element.count, at)
-            vertices = np.stack([rows[f"p{k}"].astype(np.float64) for k in range(len(dtype))], 1)
+            vertices = np.stack(
+                [rows[f"p{k}"].astype(np.float64) for k in range(len(element.properties))], 1
+            )
         at += need
     assert vertices is not None  # read_ply checked that there is a vertex element
     return vertices
