@@ -273,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     studio.set_defaults(run=_studio)
 
-    from studio.eval.command import add_arguments, epilog
+    from studio.eval.arguments import add_arguments, epilog
 
     evaluate = commands.add_parser(
         "eval",

@@ -21,6 +21,7 @@ import torch
 from energies import Panda, SamplerSettings
 from energies.config import GuidanceConfig
 from energies.field_cache import FieldCache
+from studio.eval.condition_names import CONDITIONS, GUIDED, TERMED
 from studio.eval.demodiffusion import DemoDiffusion
 from studio.eval.perceive import perceive
 from studio.eval.posthoc import PosthocSettings, posthoc_optimise
@@ -32,13 +33,14 @@ from studio.rollout import BasePlanner, Plan, Planner, robot_model
 from studio.world import World
 from studio.wrist_path import WristPath
 
-TERMS_OF = {
-    "semantic": SEMANTIC,
-    "collision": ("collision", "support"),
-    "semantic+collision": (*SEMANTIC, "collision", "support"),
-}
-GUIDED = ("init", "denoise", "full", *TERMS_OF)
-CONDITIONS = ("base", *GUIDED, "posthoc", "demodiffusion")
+# the term kinds each of TERMED keeps
+TERMS_OF = dict(
+    zip(
+        TERMED,
+        (SEMANTIC, ("collision", "support"), (*SEMANTIC, "collision", "support")),
+        strict=True,
+    )
+)
 
 
 def condition_config(config: GuidanceConfig, condition: str) -> GuidanceConfig:

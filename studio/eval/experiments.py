@@ -14,11 +14,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from energies.config import GuidanceConfig, load
 from studio import paths
+
+if TYPE_CHECKING:  # energies imports torch: the command line's parser imports this module
+    from energies.config import GuidanceConfig
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
@@ -106,6 +109,8 @@ EXPERIMENTS = {
 
 def experiment_config(experiment: Experiment, conditioned: bool = False) -> GuidanceConfig:
     """The experiment's config; `conditioned`: the one for a mode-conditioned policy."""
+    from energies.config import load
+
     return load(CONFIG_DIR / experiment.config_name(conditioned))
 
 
@@ -118,6 +123,8 @@ def default_config_name(task: str, conditioned: bool = False) -> str:
 
 
 def default_config(task: str, conditioned: bool = False) -> GuidanceConfig:
+    from energies.config import load
+
     return load(CONFIG_DIR / default_config_name(task, conditioned))
 
 

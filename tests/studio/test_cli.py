@@ -17,6 +17,9 @@ from typing import Any
 
 import pytest
 
+import studio
+
+ROOT = Path(studio.__file__).resolve().parents[1]  # the checkout whose studio is tested
 SETTING = {
     "batch": 8,
     "horizon": 16,
@@ -96,10 +99,27 @@ def test_version_prints_the_package_version_and_no_banner() -> None:
     assert "pybullet build time" not in done.stdout + done.stderr
 
 
+@pytest.mark.parametrize("option", ["--version", "--help"])
+def test_version_and_help_build_the_parser_without_torch(option: str) -> None:
+    """The whole parser (eval's arguments included) imports no torch, energies, viser or open3d:
+    `omniguide --version` took 5.2 s when building it imported eval's runner."""
+    code = (
+        "import sys\nfrom studio.cli import main\n"
+        f"try:\n    main([{option!r}])\nexcept SystemExit:\n    pass\n"
+        "heavy = ('torch', 'energies', 'viser', 'open3d', 'studio.eval.command')\n"
+        "print(sorted(m for m in heavy if m in sys.modules))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == "[]"
+
+
 def test_eval_help_explains_every_condition_and_experiment_with_defaults() -> None:
     """`omniguide eval --help` names and explains each condition and experiment, shows the
     defaults and the user data directory, and pybullet (imported by eval) prints no banner."""
-    from studio.eval.command import CONDITION_HELP, EXPERIMENT_HELP
+    from studio.eval.arguments import CONDITION_HELP, EXPERIMENT_HELP
     from studio.eval.conditions import CONDITIONS
     from studio.eval.experiments import EXPERIMENTS
 
