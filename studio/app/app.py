@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -31,12 +32,12 @@ from viser.extras import ViserUrdf
 from energies.field_cache import FieldCache
 from studio.app.clouds import LoadedCloud, load_cloud_file
 from studio.app.config_panel import ConfigPanel
-from studio.app.episodes import ROLLOUT_CHUNKS
 from studio.app.execute_panel import ExecutePanel
 from studio.app.execution import Executor
 from studio.app.field_points import FieldPoints
 from studio.app.fields_panel import FieldsPanel
 from studio.app.guidance_panel import GuidancePanel
+from studio.app.inputs import guarded
 from studio.app.painter import PreviewPainter
 from studio.app.panda import arm_meshes
 from studio.app.paths_panel import PathsPanel
@@ -70,12 +71,16 @@ class StudioApp:
         cloud_path: str | None = None,
         session_path: str | Path | None = None,
         device: str = "cpu",
+        policy_name: str | None = None,
     ) -> None:
+        """`policy_name`: what the page calls the policy (its checkpoint's file name; by default
+        the policy's type)."""
         # The studio's batches are small: one intra-op thread beats two here (bench studio:
         # 63 ms vs 105 ms from a slider change to the update sent, on this 2-core machine).
         torch.set_num_threads(1)
         self.server = server
         self.policy = policy  # already on `device` (studio.app.command.on_device)
+        self.policy_name = policy_name or type(policy).__name__
         self.device = device  # where the preview and the rollout compute
         # an unreadable file is set aside and out-of-range values clamped: the studio always starts
         self.store = SessionStore.open(session_path, shipped_scenes(), scene, seed)
@@ -100,7 +105,10 @@ class StudioApp:
         self._run(self._load_scene_job)
 
     def _on_session_change(self, before: Session, after: Session) -> None:
-        """Every change of the session re-samples; a new scene's load job samples it itself."""
+        """Every change of the session re-samples, but the rollout's length, which no preview
+        reads; a new scene's load job samples it itself."""
+        if replace(before, rollout_chunks=after.rollout_chunks) == after:
+            return
         if (before.scene, before.scene_seed) == (after.scene, after.scene_seed):
             self.request_preview()
 
@@ -139,13 +147,14 @@ class StudioApp:
         and the executor over them."""
         gui, scene, store = self.server.gui, self.server.scene, self.store
         session = store.session
+        self.policy_text = gui.add_markdown(f"Policy: **{self.policy_name}**")
         self.scene_panel = ScenePanel(gui, shipped_scenes(), session, self, self.notify)
         self.stage = Stage(scene, robot, self.scene_panel, store, user_cloud)
-        self.fields = FieldsPanel(gui, scene, store, self._refresh_gui)
+        self.fields = FieldsPanel(gui, scene, store, self._refresh_gui, self.notify)
         self.paths = PathsPanel(
             gui, scene, store, self.notify, self._run, lambda: self.world, self._refresh_gui
         )
-        self.guidance = GuidancePanel(gui, store)
+        self.guidance = GuidancePanel(gui, store, self.notify)
         self.watch = WatchPanel(
             gui,
             ghost,
@@ -153,10 +162,11 @@ class StudioApp:
             lambda: self.preview,
             lambda: self.drawer.step(),
             lambda: self.drawer.ghost(),
+            self.notify,
         )
         self.views = ViewsPanel(gui, session.field.lower, session.field.upper)
         self.painter = PreviewPainter(scene, self.watch, self.views)
-        self.execution = ExecutePanel(gui, ROLLOUT_CHUNKS, self)
+        self.execution = ExecutePanel(gui, session.rollout_chunks, self, self.notify)
         self.drawer = PreviewDrawer(
             self.server,
             self.painter,
@@ -168,10 +178,14 @@ class StudioApp:
         )
         self.executor = Executor(self, self.stage, (self.execution, self.scene_panel), self._run)
         self.config = ConfigPanel(gui, store, self.notify, self._show_import)
-        self.drawer.wire(self.request_slice)
+        self.drawer.wire(self.request_slice, self.notify)
         scene.on_click()(
-            lambda event: scene_click(
-                event, self.paths, self.fields, self.stage, self.mark_relevant
+            guarded(
+                self.notify,
+                "Click in the scene",
+                lambda event: scene_click(
+                    event, self.paths, self.fields, self.stage, self.mark_relevant
+                ),
             )
         )
         self.tab_sync = TabSync()  # several tabs editing one slider end on the server's value
@@ -185,6 +199,7 @@ class StudioApp:
         self.guidance.refresh(s)
         self.fields.refresh(s)
         self.paths.refresh(s)
+        self.execution.refresh(s.rollout_chunks)
 
     # ------------------------------------------------------------------------------ scene
     def switch_scene(self, name: str, seed: int) -> None:
@@ -192,13 +207,20 @@ class StudioApp:
             self.notify("Scene", f"no scene {name!r}", error=True)
             return
         self.store.update(scene=name, scene_seed=seed, task_relevant=())
+        self.clear_report()  # the report was the old scene's
         self.stage.user_cloud = None
         self.scene_panel.relevant_dropdown.value = NONE  # the marks are the old scene's
         self._run(self._load_scene_job)
 
     def reset(self) -> None:
-        """The scene's start state again (the Reset button)."""
+        """The scene's start state again (the Reset button); the last report is gone with it."""
+        self.clear_report()
         self._run(self._load_scene_job)
+
+    def clear_report(self) -> None:
+        self.report = ""
+        self._failed = False
+        self.execution.status.content = "Ready."
 
     def redraw_preview(self) -> None:
         """The latest preview drawn again (another sample picked), on the worker."""
@@ -335,6 +357,10 @@ class StudioApp:
     def rollout(self, chunks: int) -> None:
         """Eval's closed-loop episode in the studio's world, reset to the scene's start first."""
         self.executor.rollout(chunks)
+
+    def set_rollout_chunks(self, chunks: int) -> None:
+        """The rollout's re-plans (the Execute folder's slider), kept in the session."""
+        self.store.update(rollout_chunks=chunks)
 
     def show_report(self, report: str) -> None:
         """An execution's report line, in the status line (it replaces an earlier error's)."""

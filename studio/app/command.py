@@ -31,6 +31,18 @@ def load_any_policy(spec: str | None) -> Any:
     return load_policy(spec)
 
 
+def policy_label(spec: str | None) -> str:
+    """What the page calls the policy `--policy spec` loads: a checkpoint's file name, or the
+    factory as given."""
+    if spec and ":" in spec and not Path(spec).exists():
+        return spec
+    if spec:
+        return Path(spec).name
+    from studio.policies.checkpoint import BUNDLED
+
+    return f"{BUNDLED.name} (bundled)"
+
+
 def on_device(policy: Any, spec: str | None, device: str) -> Any:
     """The policy moved to `device` (BasePolicy.to); a CPU run leaves it as it is."""
     if device == "cpu":
@@ -63,7 +75,16 @@ def main(
         )
     chosen = on_device(load_any_policy(policy), policy, device)
     server = viser.ViserServer(host=host, port=port, label="OmniGuide Studio")
-    app = StudioApp(server, chosen, scene, seed, cloud, session or paths.session_file(), device)
+    app = StudioApp(
+        server,
+        chosen,
+        scene,
+        seed,
+        cloud,
+        session or paths.session_file(),
+        device,
+        policy_label(policy),
+    )
     print(f"OmniGuide Studio on http://{host}:{server.get_port()} (Ctrl+C stops it)")
     try:
         server.sleep_forever()

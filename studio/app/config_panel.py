@@ -13,12 +13,24 @@ from typing import Any
 
 import viser
 
-from energies.config import ConfigError, from_json, save
+from energies.config import ConfigError, GuidanceConfig, from_json, save
 from studio.app.hooks import Notify
+from studio.app.inputs import guarded
 from studio.app.state import range_problems
 from studio.app.store import SessionStore
 from studio.paths import user_folder
 from studio.scene import GUIDANCE_SUFFIX
+
+
+def describe(config: GuidanceConfig) -> str:
+    """What a config holds, in a line: its terms with their weights, its repellers."""
+    terms = [
+        f"{t.kind}{'' if t.name == t.kind else f' {t.name!r}'} λ {t.weight:g}" for t in config.terms
+    ]
+    text = f"{len(terms)} term{'s' * (len(terms) != 1)}: {', '.join(terms) or 'none'}"
+    if config.repellers:
+        text += f"; {len(config.repellers)} repeller{'s' * (len(config.repellers) != 1)}"
+    return text
 
 
 class ConfigPanel:
@@ -35,9 +47,13 @@ class ConfigPanel:
             self.export_button = gui.add_button("Export guidance config")
             self.import_upload = gui.add_upload_button("Import guidance config")
             self.save_beside_button = gui.add_button("Save config beside the scene")
-        self.export_button.on_click(self._export)
-        self.import_upload.on_upload(lambda _: self._import_upload())
-        self.save_beside_button.on_click(lambda _: self._ignore(self.save_beside_scene()))
+        self.export_button.on_click(guarded(notify, "Export", self._export))
+        self.import_upload.on_upload(guarded(notify, "Import", lambda _: self._import_upload()))
+        self.save_beside_button.on_click(
+            guarded(
+                notify, "Save beside the scene", lambda _: self._ignore(self.save_beside_scene())
+            )
+        )
 
     @staticmethod
     def _ignore(_: object) -> None:
@@ -68,6 +84,7 @@ class ConfigPanel:
             return False
         self.store.put(session)
         self.imported()
+        self.notify("Config imported", f"{source}: {describe(config)}")
         return True
 
     def _import_upload(self) -> None:

@@ -30,13 +30,18 @@ def robot_clearance(world: World) -> float:
     return smallest
 
 
+def centimetres(metres: float) -> str:
+    """`metres` in cm to 0.1, never "-0.0" (a contact's depth that rounds to nothing is 0.0)."""
+    return f"{round(metres * 100, 1) + 0.0:.1f}"  # -0.0 + 0.0 is 0.0
+
+
 def episode_report(result: EpisodeResult, clearance: float) -> str:
     """One status line: success, safety, what was achieved, the clearance and the contacts."""
     bodies = sorted({c["body"] for c in result.contacts})
     safety = "safe" if result.safe else "contact with " + ", ".join(bodies)
     achieved = result.achieved or "nothing"
     far = clearance >= CLEARANCE_RANGE
-    clearance_text = f"≥ {CLEARANCE_RANGE:g} m" if far else f"{clearance * 100:.1f} cm"
+    clearance_text = f"≥ {CLEARANCE_RANGE:g} m" if far else f"{centimetres(clearance)} cm"
     text = (
         f"success: {'yes' if result.success else 'no'}; safety: {safety}; "
         f"achieved: {achieved} (intended {result.intended}); "

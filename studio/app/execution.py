@@ -95,9 +95,9 @@ class Executor:
                 clearance[0] = min(clearance[0], robot_clearance(world))
                 time.sleep(self.animation_delay)
 
-            result = run_episode(
+            result = run_episode(  # eval's episode `--seed S`: scene seed S samples with S
                 world.scene,
-                session.knobs.seed,
+                session.scene_seed,
                 studio.policy,
                 planner,
                 world=world,

@@ -15,6 +15,8 @@ import numpy as np
 import viser
 
 from energies.config import RepellerConfig
+from studio.app.hooks import Notify
+from studio.app.inputs import guarded, on_number
 from studio.app.ranges import FIELD_SIZE
 from studio.app.state import Attractor, Session
 from studio.app.store import SessionStore
@@ -52,9 +54,12 @@ class FieldsPanel:
         scene: viser.SceneApi,
         store: SessionStore,
         refresh_gui: Callable[[], None],
+        notify: Notify,
     ) -> None:
-        """`refresh_gui`: puts the session into every folder's widgets (a field came or went)."""
+        """`refresh_gui`: puts the session into every folder's widgets (a field came or went);
+        `notify`: what failed, or a typed size clamped into its range."""
         self.scene, self.store, self.refresh_gui = scene, store, refresh_gui
+        self.notify = notify
         self._gizmos: dict[str, viser.TransformControlsHandle] = {}
         with gui.add_folder("Fields"):
             self.add_attractor_button = gui.add_button("Add attractor")
@@ -67,17 +72,31 @@ class FieldsPanel:
             self.field_orientation = gui.add_checkbox("Approach orientation", False)
             self.delete_field_button = gui.add_button("Delete field")
         self.add_attractor_button.on_click(
-            lambda _: self._ignore(self.add_attractor((0.5, 0, 0.15)))
+            guarded(
+                notify, "Add attractor", lambda _: self._ignore(self.add_attractor((0.5, 0, 0.15)))
+            )
         )
         self.add_repeller_button.on_click(
-            lambda _: self._ignore(self.add_repeller((0.45, 0, 0.3), 0.05))
+            guarded(
+                notify,
+                "Add repeller",
+                lambda _: self._ignore(self.add_repeller((0.45, 0, 0.3), 0.05)),
+            )
         )
-        self.field_dropdown.on_update(lambda _: self.select_field())
-        self.field_size.on_update(
-            lambda _: self.resize_field(self.field_dropdown.value, float(self.field_size.value))
+        self.field_dropdown.on_update(
+            guarded(notify, "Selected field", lambda _: self.select_field())
         )
-        self.field_orientation.on_update(lambda _: self.set_orientation())
-        self.delete_field_button.on_click(lambda _: self.delete_field(self.field_dropdown.value))
+        on_number(
+            self.field_size,
+            notify,
+            lambda _: self.resize_field(self.field_dropdown.value, float(self.field_size.value)),
+        )
+        self.field_orientation.on_update(
+            guarded(notify, "Approach orientation", lambda _: self.set_orientation())
+        )
+        self.delete_field_button.on_click(
+            guarded(notify, "Delete field", lambda _: self.delete_field(self.field_dropdown.value))
+        )
 
     @staticmethod
     def _ignore(_: object) -> None:
@@ -194,7 +213,7 @@ class FieldsPanel:
                 gizmo = self.scene.add_transform_controls(
                     f"/fields/{name}", scale=0.12, disable_rotations=True, position=position
                 )
-                gizmo.on_update(self._gizmo_handler(name))
+                gizmo.on_update(guarded(self.notify, f"Moving {name}", self._gizmo_handler(name)))
                 self._gizmos[name] = gizmo
             else:
                 self._gizmos[name].position = position

@@ -11,6 +11,8 @@ from typing import Any
 
 import viser
 
+from studio.app.hooks import Notify
+from studio.app.inputs import guarded, on_number
 from studio.app.ranges import KNOB_RANGES, SAMPLES, Range
 from studio.app.state import Session
 from studio.app.store import SessionStore
@@ -29,7 +31,8 @@ def add_slider(gui: viser.GuiApi, rng: Range, value: float) -> viser.GuiSliderHa
 
 
 class GuidancePanel:
-    def __init__(self, gui: viser.GuiApi, store: SessionStore) -> None:
+    def __init__(self, gui: viser.GuiApi, store: SessionStore, notify: Notify) -> None:
+        """`notify`: a typed value clamped into its slider's range, a change that failed."""
         self.store = store
         session = store.session
         k = session.knobs
@@ -42,10 +45,10 @@ class GuidancePanel:
             }
             self.samples_slider = add_slider(gui, SAMPLES, session.samples)
         for name, handle in self.sliders.items():
-            handle.on_update(self._knob_handler(name, integer=name in INTEGER_KNOBS))
+            on_number(handle, notify, self._knob_handler(name, integer=name in INTEGER_KNOBS))
         for name, handle in self.switches.items():
-            handle.on_update(self._knob_handler(name, boolean=True))
-        self.samples_slider.on_update(lambda _: self._set_samples())
+            handle.on_update(guarded(notify, handle.label, self._knob_handler(name, boolean=True)))
+        on_number(self.samples_slider, notify, lambda _: self._set_samples())
 
     def inputs(self) -> list[Any]:
         """Every slider and switch of the panel."""

@@ -22,6 +22,7 @@ from energies.config import ConfigError
 from studio import paths as data_paths
 from studio.app.drawing import path_lines
 from studio.app.hooks import Notify, Submit
+from studio.app.inputs import guarded, on_number
 from studio.app.live_line import LiveLine
 from studio.app.ranges import DRAW_HEIGHT
 from studio.app.state import Session, WristTrack
@@ -78,17 +79,29 @@ class PathsPanel:
             self.path_name = gui.add_text("Save as", "wrist_path")
             self.save_path_button = gui.add_button("Save to recordings/")
             self.delete_path_button = gui.add_button("Delete path")
-        self.record_button.on_click(lambda _: self.toggle_record())
-        self.draw_button.on_click(lambda _: self.toggle_draw())
-        self.path_upload.on_upload(lambda _: self._upload())
+        g = self.notify
+        self.record_button.on_click(guarded(g, "Record", lambda _: self.toggle_record()))
+        self.draw_button.on_click(guarded(g, "Draw", lambda _: self.toggle_draw()))
+        on_number(self.draw_height, g)
+        self.path_upload.on_upload(guarded(g, "Import wrist path", lambda _: self._upload()))
         self.load_recording_button.on_click(
-            lambda _: self.load_recording(self.recording_dropdown.value)
+            guarded(
+                g, "Load recording", lambda _: self.load_recording(self.recording_dropdown.value)
+            )
         )
-        self.path_dropdown.on_update(lambda _: self.activate_path(self.path_dropdown.value))
-        self.smooth_button.on_click(lambda _: self.transform_path(smooth))
-        self.resample_button.on_click(lambda _: self.transform_path(resample))
-        self.save_path_button.on_click(lambda _: self._ignore(self.save_path(self.path_name.value)))
-        self.delete_path_button.on_click(lambda _: self.delete_path(self.path_dropdown.value))
+        self.path_dropdown.on_update(
+            guarded(g, "Active path", lambda _: self.activate_path(self.path_dropdown.value))
+        )
+        self.smooth_button.on_click(guarded(g, "Smooth", lambda _: self.transform_path(smooth)))
+        self.resample_button.on_click(
+            guarded(g, "Resample", lambda _: self.transform_path(resample))
+        )
+        self.save_path_button.on_click(
+            guarded(g, "Save path", lambda _: self._ignore(self.save_path(self.path_name.value)))
+        )
+        self.delete_path_button.on_click(
+            guarded(g, "Delete path", lambda _: self.delete_path(self.path_dropdown.value))
+        )
 
     @staticmethod
     def _ignore(_: object) -> None:

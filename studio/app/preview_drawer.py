@@ -22,6 +22,8 @@ from studio.app.drawing import (
     step_drawing,
 )
 from studio.app.execute_panel import ExecutePanel
+from studio.app.hooks import Notify
+from studio.app.inputs import guarded, on_number
 from studio.app.painter import PreviewPainter
 from studio.app.preview import Preview
 from studio.app.shell import ShellMesh
@@ -143,14 +145,15 @@ class PreviewDrawer:
             receive_shadow=False,
         )
 
-    def wire(self, request_slice: Callable[[], None]) -> None:
-        """The Views folder's controls redraw what they change (the slice: `request_slice`)."""
-        v = self.views
-        v.show_spheres.on_update(lambda _: self.spheres())
-        v.spheres_at.on_update(lambda _: self.spheres())
-        v.show_total.on_update(lambda _: self.step())
-        v.plot_weighted.on_update(lambda _: self.energy_plot())
-        v.show_slice.on_update(lambda _: request_slice())
-        v.slice_axis.on_update(lambda _: request_slice())
-        v.slice_position.on_update(lambda _: request_slice())
-        v.show_candidates.on_update(lambda _: self.candidates())
+    def wire(self, request_slice: Callable[[], None], notify: Notify) -> None:
+        """The Views folder's controls redraw what they change (the slice: `request_slice`);
+        `notify`: what failed, a typed value clamped."""
+        v, g = self.views, notify
+        v.show_spheres.on_update(guarded(g, "Collision spheres", lambda _: self.spheres()))
+        v.spheres_at.on_update(guarded(g, "Spheres at", lambda _: self.spheres()))
+        v.show_total.on_update(guarded(g, "Total gradient", lambda _: self.step()))
+        v.plot_weighted.on_update(guarded(g, "Energy plot", lambda _: self.energy_plot()))
+        v.show_slice.on_update(guarded(g, "Distance slice", lambda _: request_slice()))
+        v.slice_axis.on_update(guarded(g, "Slice normal", lambda _: request_slice()))
+        on_number(v.slice_position, g, lambda _: request_slice())
+        v.show_candidates.on_update(guarded(g, "Candidates", lambda _: self.candidates()))

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from studio.app.episodes import ROLLOUT_CHUNKS
+
 
 @dataclass(frozen=True)
 class Range:
@@ -38,8 +40,11 @@ KNOB_RANGES: dict[str, Range] = {
     "clip": Range("clip α", 0.1, 100.0, 0.1),
     "steps": Range("steps", 1, 30, 1, integer=True),
     "candidates": Range("initial candidates N", 1, 32, 1, integer=True),
-    "seed": Range("seed", 0, 999, 1, integer=True),
+    # the preview's noise; the rollout's episode is the scene seed's, as eval's --seed
+    "seed": Range("preview noise seed", 0, 999, 1, integer=True),
 }
 SAMPLES = Range("samples", 1, 16, 1, integer=True)
 FIELD_SIZE = Range("σ_S / radius (m)", 0.01, 0.5, 0.01)  # an attractor's σ_S, a repeller's radius
 DRAW_HEIGHT = Range("drawn point height z (m)", 0.0, 0.8, 0.01)  # world z of a drawn point
+# re-plans of a studio rollout: up to (and by default) enough for the longest episode eval runs
+ROLLOUT = Range("rollout chunks", 1, ROLLOUT_CHUNKS, 1, integer=True)

@@ -14,6 +14,7 @@ import viser
 
 from studio.app.clouds import LoadedCloud, load_cloud_bytes
 from studio.app.hooks import Notify
+from studio.app.inputs import guarded, on_number
 from studio.app.state import Session
 
 NONE: str = "(none)"  # a dropdown's choice of nothing
@@ -42,7 +43,13 @@ class ScenePanel:
             self.scene_dropdown = gui.add_dropdown(
                 "Scene", tuple(scenes), initial_value=session.scene
             )
-            self.seed_number = gui.add_number("Scene seed", session.scene_seed, step=1)
+            self.seed_number = gui.add_number(
+                "Scene seed",
+                session.scene_seed,
+                min=0,
+                step=1,
+                hint="the layout, and the rollout's sampling: omniguide eval --seed",
+            )
             self.cloud_upload = gui.add_upload_button("Load cloud (.ply/.pcd)", icon=None)
             self.cloud_text = gui.add_markdown("Cloud: —")
             self.show_shell = gui.add_checkbox("Show barrier shell", False)
@@ -50,17 +57,24 @@ class ScenePanel:
             self.relevant_dropdown = gui.add_dropdown(
                 "Task-relevant object", (NONE,), hint="its points leave the collision field"
             )
-        self.scene_dropdown.on_update(
-            lambda _: actions.switch_scene(self.scene_dropdown.value, int(self.seed_number.value))
+        g = notify
+
+        def switch(_: object) -> None:
+            actions.switch_scene(self.scene_dropdown.value, int(self.seed_number.value))
+
+        self.scene_dropdown.on_update(guarded(g, "Scene", switch))
+        on_number(self.seed_number, g, switch)
+        self.cloud_upload.on_upload(guarded(g, "Load cloud", lambda _: self._upload(actions)))
+        self.show_shell.on_update(guarded(g, "Barrier shell", lambda _: actions.redraw_shell()))
+        self.show_field_points.on_update(
+            guarded(g, "Field points", lambda _: actions.redraw_field_points())
         )
-        self.seed_number.on_update(
-            lambda _: actions.switch_scene(self.scene_dropdown.value, int(self.seed_number.value))
-        )
-        self.cloud_upload.on_upload(lambda _: self._upload(actions))
-        self.show_shell.on_update(lambda _: actions.redraw_shell())
-        self.show_field_points.on_update(lambda _: actions.redraw_field_points())
         self.relevant_dropdown.on_update(
-            lambda _: actions.choose_relevant(self.relevant_dropdown.value)
+            guarded(
+                g,
+                "Task-relevant object",
+                lambda _: actions.choose_relevant(self.relevant_dropdown.value),
+            )
         )
 
     def _upload(self, actions: SceneActions) -> None:

@@ -3,7 +3,7 @@
 The guidance part is the core's versioned guidance config (what Export downloads and what
 `omniguide eval --guidance` runs); the session file adds what a config does not hold: the scene
 and its seed, every recorded wrist path (the config holds only the active one), the objects
-marked task-relevant and the number of samples drawn.
+marked task-relevant, the number of samples drawn and the rollout's re-plans.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ from energies.validation import (
     read_envelope,
     read_json_file,
 )
-from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, SAMPLES, Range
+from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, ROLLOUT, SAMPLES, Range
 from studio.eval.experiments import CONFIG_DIR
 
 log = logging.getLogger(__name__)
@@ -139,6 +139,7 @@ class Session:
     knobs: Knobs = Knobs()
     task_relevant: tuple[str, ...] = ()  # objects whose points leave the collision field
     samples: int = 4
+    rollout_chunks: int = int(ROLLOUT.high)  # re-plans per rollout: the longest episode's
     field: FieldConfig = FieldConfig(
         voxel_size=0.02, lower=(-0.2, -0.7, 0.0), upper=(1.1, 0.7, 0.9)
     )
@@ -270,6 +271,7 @@ class Session:
             scene=self.scene,
             scene_seed=self.scene_seed,
             samples=self.samples,
+            rollout_chunks=self.rollout_chunks,
             task_relevant=self.task_relevant,
             paths=self.paths,
             guidance=self.guidance_config().to_json(),
@@ -285,6 +287,7 @@ class SessionFile:
     scene: Text
     scene_seed: Count = 0
     samples: AtLeastOne = 4
+    rollout_chunks: AtLeastOne = int(ROLLOUT.high)  # (a file from before it: the default)
     task_relevant: Annotated[
         tuple[Annotated[str, Strict()], ...], Form("a list of object names")
     ] = ()
@@ -302,6 +305,7 @@ def _read_session(data: Any, source: str) -> Session:
         scene=file.scene,
         scene_seed=file.scene_seed,
         samples=file.samples,
+        rollout_chunks=file.rollout_chunks,
         task_relevant=file.task_relevant,
         paths=file.paths,
     )
@@ -324,6 +328,7 @@ def _checked(session: Session) -> list[tuple[str, Range, float]]:
         (rng.label, rng, getattr(session.knobs, name)) for name, rng in KNOB_RANGES.items()
     ]
     out.append((SAMPLES.label, SAMPLES, session.samples))
+    out.append((ROLLOUT.label, ROLLOUT, session.rollout_chunks))
     out += [(f"{a.name} σ_S", FIELD_SIZE, a.sigma) for a in session.attractors]
     out += [(f"{r.name} radius", FIELD_SIZE, r.radius) for r in session.repellers]
     return out
@@ -351,6 +356,13 @@ def clamped(session: Session) -> tuple[Session, list[str]]:
     if not SAMPLES.contains(samples):
         samples = int(SAMPLES.clamp(samples))
         notes.append(f"samples = {session.samples} is outside [1, {SAMPLES.high:g}]; clamped")
+    chunks = session.rollout_chunks
+    if not ROLLOUT.contains(chunks):
+        chunks = int(ROLLOUT.clamp(chunks))
+        notes.append(
+            f"{ROLLOUT.label} = {session.rollout_chunks} is outside "
+            f"[{ROLLOUT.low:g}, {ROLLOUT.high:g}]; clamped"
+        )
     attractors = tuple(
         a if FIELD_SIZE.contains(a.sigma) else replace(a, sigma=FIELD_SIZE.clamp(a.sigma))
         for a in session.attractors
@@ -366,7 +378,12 @@ def clamped(session: Session) -> tuple[Session, list[str]]:
         if old != new:
             notes.append(f"{old.name} radius = {old.radius:g} is outside its range; clamped")
     fixed = replace(
-        session, knobs=knobs, samples=samples, attractors=attractors, repellers=repellers
+        session,
+        knobs=knobs,
+        samples=samples,
+        rollout_chunks=chunks,
+        attractors=attractors,
+        repellers=repellers,
     )
     return fixed, notes
 

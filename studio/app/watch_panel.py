@@ -15,6 +15,8 @@ import numpy as np
 import viser
 from viser.extras import ViserUrdf
 
+from studio.app.hooks import Notify
+from studio.app.inputs import guarded, on_number
 from studio.app.preview import Preview
 from studio.app.views import PLOT_SCALES, EnergyPlot
 
@@ -28,9 +30,11 @@ class WatchPanel:
         preview: Callable[[], Preview | None],
         redraw_step: Callable[[], None],
         redraw_ghost: Callable[[], None],
+        notify: Notify,
     ) -> None:
         """`ghost`: the ghost arm's mesh; `steps`: the session's denoising steps; `preview`: the
-        latest preview; `redraw_step`, `redraw_ghost`: draw the step, the ghost, as they are set."""
+        latest preview; `redraw_step`, `redraw_ghost`: draw the step, the ghost, as they are set;
+        `notify`: what failed, a typed value clamped."""
         self.ghost, self.preview = ghost, preview
         self.play_delay = 0.25  # seconds per denoising step while Play walks the step slider
         self._playing = threading.Event()  # set while Play walks the step slider
@@ -50,10 +54,12 @@ class WatchPanel:
                 scales={"x": {"time": False}},  # type: ignore[dict-item]
                 aspect=1.6,
             )
-        self.step_slider.on_update(lambda _: redraw_step())
-        self.ghost_slider.on_update(lambda _: redraw_ghost())
-        self.ghost_toggle.on_update(lambda _: self.show_ghost(bool(self.ghost_toggle.value)))
-        self.play_button.on_click(lambda _: self.toggle_play())
+        on_number(self.step_slider, notify, lambda _: redraw_step())
+        on_number(self.ghost_slider, notify, lambda _: redraw_ghost())
+        self.ghost_toggle.on_update(
+            guarded(notify, "Ghost arm", lambda _: self.show_ghost(bool(self.ghost_toggle.value)))
+        )
+        self.play_button.on_click(guarded(notify, "Play", lambda _: self.toggle_play()))
 
     def fit_steps(self, steps: int) -> None:
         """The step slider spans a preview of `steps` denoising steps, its value kept inside."""

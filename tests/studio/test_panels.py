@@ -4,6 +4,7 @@ policy and no world; each panel is given only what its constructor asks for."""
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,17 @@ from studio.app.state import Knobs, Session
 from studio.app.store import SessionStore
 
 
+def _refuse(title: str, body: str, error: bool = False) -> None:
+    raise AssertionError(f"unexpected notification {title}: {body}")
+
+
+class Notices(list):
+    """A Notify that keeps (title, body, error)."""
+
+    def __call__(self, title: str, body: str, error: bool = False) -> None:
+        self.append((title, body, error))
+
+
 @pytest.fixture()
 def server() -> Iterator[viser.ViserServer]:
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
@@ -27,7 +39,9 @@ def server() -> Iterator[viser.ViserServer]:
 def test_the_fields_panel_edits_the_fields_through_the_store(server, tmp_path):
     store = SessionStore(Session(), tmp_path / "session.json")
     refreshed: list[Session] = []
-    panel = FieldsPanel(server.gui, server.scene, store, lambda: refreshed.append(store.session))
+    panel = FieldsPanel(
+        server.gui, server.scene, store, lambda: refreshed.append(store.session), _refuse
+    )
     scene = server.scene
     name = panel.add_attractor((0.5, 0.0, 0.1))
     assert name == "attractor1" and store.session.attractors[0].position == (0.5, 0.0, 0.1)
@@ -61,7 +75,7 @@ def test_a_click_ray_hits_the_nearest_cloud_point_along_it():
 
 def test_the_guidance_panel_sets_and_shows_the_knobs(server):
     store = SessionStore(Session(knobs=Knobs(barrier=0.2, steps=12)))
-    panel = GuidancePanel(server.gui, store)
+    panel = GuidancePanel(server.gui, store, _refuse)
     assert panel.sliders["barrier"].value == 0.2 and panel.sliders["steps"].value == 12
     assert set(panel.sliders) == set(KNOB_RANGES)
     panel.sliders["clip"].value = 3.0
@@ -104,3 +118,76 @@ def test_the_paths_panel_adds_activates_and_deletes_paths_through_the_store(serv
     panel.delete_path(name)
     assert store.session.paths == {} and server.scene.get_handle_by_name(f"/paths/{name}") is None
     assert jobs == []  # nothing asked of the worker
+
+
+def test_a_value_typed_out_of_range_is_clamped_before_the_session_sees_it(server, tmp_path):
+    """The number box beside a slider sends what was typed (500 in λ collision's [0, 100], −3,
+    steps 0) on Enter; the session, its file and its listeners only ever see the clamped value."""
+    store = SessionStore(Session(), tmp_path / "session.json")
+    seen: list[tuple[float, int]] = []
+    store.subscribe(lambda _, after: seen.append((after.knobs.collision_weight, after.knobs.steps)))
+    notices = Notices()
+    panel = GuidancePanel(server.gui, store, notices)
+    weight, steps = panel.sliders["collision_weight"], panel.sliders["steps"]
+    weight.value = 500.0  # as a typed value arrives: the handle holds it, then callbacks run
+    assert weight.value == 100.0 and store.session.knobs.collision_weight == 100.0
+    assert notices == [("λ collision", "500 is outside [0, 100]; set to 100", False)]
+    weight.value = -3.0
+    steps.value = 0
+    assert (store.session.knobs.collision_weight, store.session.knobs.steps) == (0.0, 1)
+    assert notices[1:] == [
+        ("λ collision", "-3 is outside [0, 100]; set to 0", False),
+        ("steps", "0 is outside [1, 30]; set to 1", False),
+    ]
+    assert seen == [(100.0, 10), (0.0, 10), (0.0, 1)]  # never 500, −3 or 0 steps
+    saved = SessionStore.open(store.path, ("tabletop",)).session.knobs
+    assert (saved.collision_weight, saved.steps) == (0.0, 1)
+    panel.samples_slider.value = 99
+    assert store.session.samples == 16 and notices[-1][1] == "99 is outside [1, 16]; set to 16"
+
+
+def test_a_failing_gui_callback_reaches_the_page(server, tmp_path):
+    """viser only prints what a callback raises; the panels report it (here the session file's
+    place is taken by a folder, so the store cannot save the change, which it then refuses)."""
+    store = SessionStore(Session(), tmp_path / "session.json")
+    notices = Notices()
+    panel = GuidancePanel(server.gui, store, notices)
+    (tmp_path / "session.json").mkdir()
+    panel.sliders["barrier"].value = 0.2
+    assert store.session.knobs.barrier == Knobs.barrier  # refused, not half made
+    ((title, body, error),) = notices
+    assert (title, error) == ("barrier d (m) failed", True)
+    assert "session.json" in body, body
+    panel.switches["through_policy"].value = True
+    assert notices[-1][0] == "Gradient through the policy failed"
+
+
+def _is_guarded(callback: object) -> bool:
+    import ast
+
+    return isinstance(callback, ast.Call) and getattr(callback.func, "id", "") == "guarded"
+
+
+def test_every_gui_callback_of_the_studio_is_guarded():
+    """Each on_update / on_click / on_upload registration in studio/app goes through guarded or
+    on_number (scene.on_click()(callback) too), so no callback fails unseen; tab_sync's only
+    records which input was edited."""
+    import ast
+
+    import studio.app as app_package
+
+    unguarded = []
+    for path in sorted(Path(app_package.__file__).parent.glob("*.py")):
+        if path.name in ("inputs.py", "tab_sync.py"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Call):
+                continue
+            func = node.func.func if isinstance(node.func, ast.Call) else node.func
+            if not isinstance(func, ast.Attribute):
+                continue
+            if func.attr not in ("on_update", "on_click", "on_upload") or not node.args:
+                continue
+            if not _is_guarded(node.args[0]):
+                unguarded.append(f"{path.name}:{node.lineno}")
+    assert unguarded == []
