@@ -18,6 +18,7 @@ from energies.config import ConfigError, load
 from studio.app.clouds import MAX_POINTS, load_cloud_bytes, prepare_cloud
 from studio.app.command import load_any_policy
 from studio.app.state import Attractor, Knobs, Session, WristTrack, session_from_json
+from studio.app.store import SessionStore
 from studio.app.worker import LatestWorker
 from studio.app.wrist_import import parse_wrist_file, resample, smooth
 from studio.perception.cloud import Cloud
@@ -751,3 +752,119 @@ def test_repulsive_neutral_and_attractive_points_and_the_zones_on_demand(app):
         time.sleep(0.05)
     app.fields.delete_field(name)
     assert app.worker.wait_idle(60)
+
+
+def test_a_typed_weight_is_clamped_before_the_preview_runs_it(app):
+    """λ collision 500 + Enter used to preview λ = 500 and store it; −3 and steps 0 raised on the
+    worker. Now the preview and the session see only the clamped value, and the page is told."""
+    weights: list[float] = []
+    app.store.subscribe(lambda _, after: weights.append(after.knobs.collision_weight))
+    slider, steps = app.guidance.sliders["collision_weight"], app.guidance.sliders["steps"]
+    before = (slider.value, steps.value)
+    try:
+        slider.value = 500.0
+        assert app.worker.wait_idle(60) and app.worker.last_error is None
+        assert app.session.guidance_config().terms[0].weight == 100.0
+        assert app.notices[-1] == ("λ collision", "500 is outside [0, 100]; set to 100", False)
+        slider.value = -3.0
+        steps.value = 0
+        assert app.worker.wait_idle(60) and app.worker.last_error is None
+        assert (app.session.knobs.collision_weight, app.session.knobs.steps) == (0.0, 1)
+        assert len(app.preview.taus) == 1 and not app._failed  # the one step, from τ = 0
+        assert all(0.0 <= w <= 100.0 for w in weights)
+    finally:
+        slider.value, steps.value = before
+        assert app.worker.wait_idle(60)
+
+
+def test_rollout_chunks_cover_the_longest_episode_and_are_saved(app, tmp_path):
+    import math
+
+    from studio.rollout import EPISODE_SECONDS, EXECUTE
+    from studio.world import CONTROL_HZ
+
+    longest = math.ceil(max(EPISODE_SECONDS.values()) * CONTROL_HZ / EXECUTE)
+    assert Session().rollout_chunks == longest == app.execution.rollout_chunks.max
+    fresh = tmp_path / "fresh.json"
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    from studio.app.app import StudioApp
+
+    again = StudioApp(server, app.policy, session_path=fresh)
+    try:
+        assert again.worker.wait_idle(120)
+        assert again.execution.rollout_chunks.value == longest
+        previews = again.previews
+        again.execution.rollout_chunks.value = 5
+        assert again.worker.wait_idle(60) and again.previews == previews  # nothing to resample
+        assert json.loads(fresh.read_text())["rollout_chunks"] == 5
+        assert SessionStore.open(fresh, ("tabletop",)).session.rollout_chunks == 5
+        again.execution.rollout_chunks.value = 99
+        assert again.session.rollout_chunks == longest
+    finally:
+        again.close()
+        server.stop()
+    old = Session().to_json()
+    del old["rollout_chunks"]  # a file from before the field: the default
+    assert session_from_json(old, "old.json").rollout_chunks == longest
+
+
+def test_the_page_names_the_policy(app):
+    from studio.app.command import policy_label
+    from studio.policies.checkpoint import BUNDLED
+
+    assert app.policy_text.content == "Policy: **BasePolicy**"  # no name given: its type
+    assert policy_label(None) == f"{BUNDLED.name} (bundled)"
+    assert policy_label(str(BUNDLED.with_name("modes_reach.pt"))) == "modes_reach.pt"
+    assert policy_label("studio.policies.checkpoint:load_policy") == (
+        "studio.policies.checkpoint:load_policy"
+    )
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    from studio.app.app import StudioApp
+
+    named = StudioApp(server, app.policy, policy_name="modes_reach.pt")
+    try:
+        assert named.worker.wait_idle(120)
+        assert named.policy_text.content == "Policy: **modes_reach.pt**"
+    finally:
+        named.close()
+        server.stop()
+
+
+def test_an_import_says_what_it_loaded_and_a_reset_clears_the_report(app):
+    from studio.eval.experiments import CONFIG_DIR
+
+    config = load(CONFIG_DIR / "composition.json")
+    before = app.session.guidance_config()
+    try:
+        assert app.config.import_config_text(json.dumps(config.to_json()), "composition.json")
+        assert app.notices[-1] == (
+            "Config imported",
+            "composition.json: 4 terms: collision λ 10, support λ 1, attractor λ 5, "
+            "orientation λ 0.1",
+            False,
+        )
+        assert app.worker.wait_idle(60)
+        app.execute(2)
+        assert app.worker.wait_idle(120) and app.report.startswith("success:")
+        assert app.execution.status.content.startswith("success:")
+        app.reset()
+        assert app.report == "" and app.execution.status.content == "Ready."
+        assert app.worker.wait_idle(120) and app.execution.status.content == "Ready."
+    finally:
+        assert app.config.import_config_text(json.dumps(before.to_json()), "before.json")
+        assert app.worker.wait_idle(60)
+
+
+def test_the_clearance_is_never_a_negative_zero():
+    from studio.app.episodes import centimetres, episode_report
+    from studio.rollout import EpisodeResult
+
+    assert [centimetres(m) for m in (-0.0004, -0.0, 0.0, -0.004, 0.0123)] == [
+        "0.0",
+        "0.0",
+        "0.0",
+        "-0.4",
+        "1.2",
+    ]
+    result = EpisodeResult("s", 0, "pick", "red_cube", None, False, True)
+    assert "smallest clearance: 0.0 cm" in episode_report(result, -0.00001)

@@ -322,3 +322,44 @@ def test_the_page_connects_and_updates_with_one_core_kept_busy(chromium, studio)
     finally:
         busy.kill()
         busy.wait()
+
+
+def test_a_value_typed_into_a_slider_box_is_clamped_and_the_page_says_so(chromium, studio):
+    """λ collision 500 + Enter and steps 0 + Enter, typed in the page: the session (and so the
+    preview) only ever holds the clamped value, the box shows it, and a notification says so."""
+    from playwright.sync_api import sync_playwright
+
+    app, url = studio
+    seen: list[tuple[float, int]] = []
+    app.store.subscribe(
+        lambda _, after: seen.append((after.knobs.collision_weight, after.knobs.steps))
+    )
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.set_default_timeout(120_000)
+            page.goto(url)
+            _wait(lambda: len(app.server.get_clients()) > 0, what="the page to connect")
+            page.get_by_text("Connected").wait_for(timeout=60_000)
+            for label, typed, clamped, field in [
+                ("λ collision", "500", 100.0, "collision_weight"),
+                ("steps", "0", 1, "steps"),
+            ]:
+                box = gui_input(page, label).locator("xpath=..")
+                box = box.locator("input.mantine-NumberInput-input")
+                box.fill(typed)
+                box.press("Enter")
+                _wait(
+                    lambda f=field, c=clamped: getattr(app.session.knobs, f) == c,
+                    what=lambda f=field: f"{f} clamped, saw {seen}",
+                )
+                low, high = (0, 100) if field == "collision_weight" else (1, 30)
+                notice = f"{typed} is outside [{low}, {high}]; set to {clamped:g}"
+                page.get_by_text(notice).first.wait_for()
+                _wait(lambda b=box, c=clamped: float(b.input_value()) == c, what="the box")
+            assert app.worker.wait_idle(60) and app.worker.last_error is None
+            assert not app._failed and len(app.preview.taus) == 1
+            assert all(0 <= w <= 100 and s >= 1 for w, s in seen), seen
+        finally:
+            browser.close()

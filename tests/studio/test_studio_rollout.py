@@ -14,6 +14,7 @@ import studio as studio_package
 from energies.config import FreezeConfig, NeutralConfig, SupportTerm, load
 from studio.app.state import session_from_json
 from studio.eval.conditions import make_planner
+from studio.eval.runner import Trial, run_trial
 from studio.rollout import EXECUTE, run_episode
 from studio.scene import load_named
 from studio.world import StepReport
@@ -33,41 +34,44 @@ def app(tmp_path_factory):
         yield studio
 
 
-def _eval_episode(policy, scene: str, scene_seed: int, seed: int):
-    """Eval's `full` condition on a fresh World, with the executed (q, finger) per step."""
-    config = replace(load(CONFIG), seed=seed)
-    planner = make_planner("full", policy, config, None, EXECUTE)
+def _eval_episode(policy, scene: str, seed: int):
+    """Eval's `full` condition on a fresh World, as `omniguide eval --task SCENE --seed SEED`
+    runs its first episode, with the executed (q, finger) per step."""
+    planner = make_planner("full", policy, load(CONFIG), None, EXECUTE)
     executed: list[np.ndarray] = []
 
     def record(report: StepReport) -> None:
         executed.append(np.concatenate([report.q, [report.finger]]))
 
-    result = run_episode(load_named(scene, scene_seed), seed, policy, planner, on_action=record)
+    result = run_episode(load_named(scene, seed), seed, policy, planner, on_action=record)
     return result, np.array(executed)
 
 
 # single_pick: a pick the policy makes. dynamic: the intruder appears mid-episode, so the re-plans
 # after it perceive a world that the first one did not see.
-EPISODES = [("single_pick", 0, 3), ("dynamic", 1, 1)]
+EPISODES = [("single_pick", 3), ("dynamic", 1)]
 
 
-@pytest.mark.parametrize(("scene", "scene_seed", "seed"), EPISODES)
-def test_the_studio_rollout_is_evals_episode(app, scene, scene_seed, seed):
-    from studio.app.app import ROLLOUT_CHUNKS
+@pytest.mark.parametrize(("scene", "seed"), EPISODES)
+def test_the_studio_rollout_is_evals_episode_of_the_scene_seed(app, scene, seed):
+    """One seed: the scene seed picks the layout and seeds the rollout's sampling, as eval's
+    --seed does; the preview's noise seed (the guidance folder's) does not enter the rollout."""
+    from studio.app.ranges import ROLLOUT
 
-    if (app.session.scene, app.session.scene_seed) != (scene, scene_seed):
-        app.switch_scene(scene, scene_seed)
-    app.set_knob("seed", seed)  # the session's seed knob seeds the sampling
+    if (app.session.scene, app.session.scene_seed) != (scene, seed):
+        app.switch_scene(scene, seed)
+    app.set_knob("seed", seed + 7)  # the preview's noise only
     assert app.worker.wait_idle(60)
-    assert app.session.guidance_config() == replace(load(CONFIG), seed=seed)
+    assert app.session.guidance_config() == replace(load(CONFIG), seed=seed + 7)
     app.execute(4)  # the world leaves its start; the rollout must reset it
     assert app.worker.wait_idle(60) and app.world.step_count == 4
-    app.rollout(ROLLOUT_CHUNKS)  # enough chunks for the whole episode
+    assert app.session.rollout_chunks == ROLLOUT.high  # the default: the whole episode
+    app.rollout(app.session.rollout_chunks)
     assert app.worker.wait_idle(120)
     assert app.last_rollout is not None, app.report
     studio, trajectory = app.last_rollout
 
-    expected, executed = _eval_episode(app.policy, scene, scene_seed, seed)
+    expected, executed = _eval_episode(app.policy, scene, seed)
     assert studio.achieved == expected.achieved and studio.success == expected.success
     assert studio.steps == expected.steps and studio.replans == expected.replans
     assert studio.contacts == expected.contacts and studio.safe == expected.safe
@@ -79,11 +83,22 @@ def test_the_studio_rollout_is_evals_episode(app, scene, scene_seed, seed):
     for c in expected.contacts:
         assert f"{c['robot_link']}–{c['body']} at step {c['step']}" in app.report
     assert "from the scene's start" in app.report and "smallest clearance" in app.report
+    assert "-0.0 cm" not in app.report
     if scene == "single_pick":
         assert expected.achieved == "red_cube"
+        # and eval's own trial runner, the code `omniguide eval --task single_pick` runs
+        trial = run_trial(Trial(scene, "full", seed, load(CONFIG).to_json()))
+        assert (trial["achieved"], trial["steps"], trial["replans"], trial["contacts"]) == (
+            studio.achieved,
+            studio.steps,
+            studio.replans,
+            studio.contacts,
+        )
     else:
-        appears = load_named(scene, scene_seed).dynamic
+        appears = load_named(scene, seed).dynamic
         assert appears is not None and expected.steps > appears.appear_at_step + EXECUTE
+    app.set_knob("seed", 0)
+    assert app.worker.wait_idle(60)
 
 
 def test_a_v2_config_with_a_support_plane_previews_and_survives_the_session(app, tmp_path):
