@@ -343,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_wrist_path_arguments(wrist_path)
     wrist_path.set_defaults(run=_wrist_path)
 
-    from studio.eval.command import add_arguments, epilog
+    from studio.eval.arguments import add_arguments, epilog
 
     evaluate = commands.add_parser(
         "eval",
