@@ -7,7 +7,10 @@ calibrated with narrower barriers, a weaker attractor and the freeze zone in com
 paper does) with the collision weight set to each value of SENSITIVITY_WEIGHTS. The collision
 experiment includes no_harm, where the base policy already succeeds safely next to obstacles
 inside the barrier:
-guidance there must keep success, not trade it for safety.
+guidance there must keep success, not trade it for safety. The families experiment runs the four
+scene families (studio.scene_family), a new layout per seed; its one config, the narrow barriers,
+was chosen on family seeds 1000-1019 for the bundled and the mode-conditioned policy alike (the
+wide barriers of collision.json keep the bundled policy's hand off most family targets).
 """
 
 from __future__ import annotations
@@ -108,7 +111,7 @@ EXPERIMENTS = {
             8,
             ("family_clutter", "family_barrier", "family_support", "family_choice"),
             ("base", "full"),
-            "collision.json",
+            "collision_narrow.json",  # calibrated on the families for both kinds of policy
             "collision_narrow.json",
         ),
     )

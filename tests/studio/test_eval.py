@@ -67,7 +67,7 @@ def test_condition_switches_and_terms():
 
 
 def test_every_experiment_has_a_valid_config_and_known_conditions():
-    assert sorted(e.number for e in EXPERIMENTS.values()) == list(range(1, 8))
+    assert sorted(e.number for e in EXPERIMENTS.values()) == list(range(1, 9))
     for e in EXPERIMENTS.values():
         assert isinstance(experiment_config(e), GuidanceConfig)
         assert set(e.conditions) <= set(CONDITIONS)
@@ -87,6 +87,7 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
         "imitation": "imitation.json",
         "reactivity": "collision_narrow.json",
         "latency": "collision_narrow.json",
+        "families": "collision_narrow.json",
     }
     for e in EXPERIMENTS.values():
         assert isinstance(experiment_config(e, conditioned=True), GuidanceConfig)
