@@ -126,11 +126,13 @@ def experiment_config(experiment: Experiment, conditioned: bool = False) -> Guid
 
 
 def default_config_name(task: str, conditioned: bool = False) -> str:
-    """The config file of the first experiment that runs `task` (for a single --task run)."""
+    """The config file of the first experiment that runs `task` (for a single --task run); a
+    task no experiment names (single_pick, a scene of the user's) takes the families' config,
+    the one calibrated on layouts nobody placed by hand."""
     for e in EXPERIMENTS.values():
         if task in e.tasks:
             return e.config_name(conditioned)
-    return "composition_modes.json" if conditioned else "composition.json"
+    return EXPERIMENTS["families"].config_name(conditioned)
 
 
 def default_config(task: str, conditioned: bool = False) -> GuidanceConfig:

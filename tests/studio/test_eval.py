@@ -92,7 +92,8 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
     for e in EXPERIMENTS.values():
         assert isinstance(experiment_config(e, conditioned=True), GuidanceConfig)
     assert default_config_name("no_harm", conditioned=True) == "collision_narrow.json"
-    assert default_config_name("single_pick", conditioned=True) == "composition_modes.json"
+    assert default_config_name("single_pick", conditioned=True) == "collision_narrow.json"
+    assert default_config_name("single_pick") == "collision_narrow.json"  # the families' config
     checkpoint = BUNDLED.with_name("modes_mlp.pt")
     own = tmp_path / "mine.json"
     own.write_text((CONFIG_DIR / "semantic.json").read_text())
