@@ -3,7 +3,7 @@
     {"format": "omniguide.guidance", "version": 2, "seed": 0,
      "sampler": {"steps": 10, "init_selection": true, "init_candidates": 8, "init_steps": 2,
                  "denoise_guidance": true, "clip": 1.0, "clip_scope": "chunk",
-                 "clip_placement": "sum", "jacobian": "identity"},
+                 "clip_placement": "sum", "jacobian": "identity", "init_lookahead": false},
      "field": {"voxel_size": 0.02, "lower": [x, y, z], "upper": [x, y, z], "gradient": "smooth"},
      "neutral": {"gripper_open": 0.05, "gripper_closed": 0.10, "target_border": 0.05},
      "freeze": {"enter": 0.10, "exit": 0.15} or null,
@@ -31,6 +31,8 @@ the end effector is within `freeze.enter` of the target and starts again beyond 
 
 Version 1 documents (clip_mode "norm" | "value") are read as clip_scope "chunk" | "entry" with
 placement "sum"; they have no neutral zone and no freeze zone, so they guide as they did.
+`sampler.init_lookahead` (energies.sampler.SamplerSettings) may be left out of a version 2
+document: it reads as false, the paper's selection every earlier document meant.
 
 Loading validates every field and names the bad one with the expected form; saving is atomic and
 refuses to replace an existing file unless told to; load(save(c)) == c exactly.
@@ -262,7 +264,10 @@ class GuidanceConfig:
         return envelope(FORMAT, VERSION, dump(GuidanceConfig, self))
 
 
-_V2_ONLY = {"": ("neutral", "freeze"), "sampler": ("clip_scope", "clip_placement")}
+_V2_ONLY = {
+    "": ("neutral", "freeze"),
+    "sampler": ("clip_scope", "clip_placement", "init_lookahead"),
+}
 
 
 def _upgrade_version_1(body: dict[str, Any], source: str) -> dict[str, Any]:

@@ -16,11 +16,20 @@ clip binds. Non-finite gradient entries are zeroed first, so a guidance never in
 
 Initial-noise selection: N noises per chunk, each denoised without guidance in `init_steps` steps;
 the one whose clean chunk has the lowest guidance energy is the start of the guided denoising.
+
+With `init_lookahead` the candidates are denoised fully instead (`steps` unguided steps: the chunk
+the policy itself would make from that noise, not a two-step guess at it) and scored by where they
+lead: a caller that can imagine the policy's next observation passes `sample(lookahead=...)`, which
+rolls each candidate out and returns the energy of the whole imagined rollout (the studio's
+studio.noise_choice); without one (a VLA whose observation is camera images) the fully denoised
+chunk alone is scored. The candidates stay unguided so that their score is the policy's own
+behaviour, which the guided pass then bends (docs/calibration.md, the noise look-ahead).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -41,10 +50,28 @@ CLIP_SCOPES: tuple[ClipScope, ...] = ("chunk", "waypoint", "entry")
 CLIP_PLACEMENTS: tuple[ClipPlacement, ...] = ("sum", "term")
 HOST_CLIP_SCOPES: tuple[ClipScope, ...] = ("waypoint", "entry")  # what _clipped_host clips
 JacobianMode = Literal["identity", "policy"]
+# The candidates' clean chunks (B·N, H, D), in model space, -> (B·N,) the energy of where each
+# one leads (a rollout in imagination); see `sample`.
+LookaheadScore = Callable[[Tensor], Tensor]
 
 
 @dataclass(frozen=True)
 class SamplerSettings:
+    """How a chunk is sampled.
+
+    Args:
+        steps: Euler steps of the denoising, noise to clean.
+        init_selection: initial-noise selection on (with a guidance).
+        init_candidates: N, the noises drawn for the selection.
+        init_steps: the unguided steps each candidate is denoised with before it is scored.
+        init_lookahead: denoise the candidates fully (`steps`, not `init_steps`) and score the
+            imagined rollout from each (`sample`'s lookahead), else the chunk alone; off keeps
+            the paper's selection.
+        denoise_guidance: every Euler step bent by the guidance gradient.
+        clip, clip_scope, clip_placement: α and how the gradient is clipped (module docstring).
+        jacobian: the gradient through the policy's velocity, or ∂Ã/∂A taken as I.
+    """
+
     steps: int = 10
     init_selection: bool = True
     init_candidates: int = 8  # N
@@ -54,6 +81,7 @@ class SamplerSettings:
     clip_scope: ClipScope = "chunk"
     clip_placement: ClipPlacement = "sum"
     jacobian: JacobianMode = "identity"
+    init_lookahead: bool = False
 
     def __post_init__(self) -> None:
         for name in ("steps", "init_candidates", "init_steps"):
@@ -114,7 +142,7 @@ class _Clock:
     """Accumulates wall time per label."""
 
     def __init__(self) -> None:
-        self.ms: dict[str, float] = {"policy": 0.0, "guidance": 0.0}
+        self.ms: dict[str, float] = {"policy": 0.0, "guidance": 0.0}  # others added when used
         self._label = ""
         self._start = 0.0
 
@@ -126,7 +154,8 @@ class _Clock:
         self._start = time.perf_counter()
 
     def __exit__(self, *exc: object) -> None:
-        self.ms[self._label] += (time.perf_counter() - self._start) * 1e3
+        ms = (time.perf_counter() - self._start) * 1e3
+        self.ms[self._label] = self.ms.get(self._label, 0.0) + ms
 
 
 def clip_gradient(g: Tensor, alpha: float, scope: ClipScope) -> Tensor:
@@ -467,15 +496,26 @@ def _select_initial_noise(
     context: Any,
     clock: _Clock,
     fast: FusedGuidance | None = None,
+    lookahead: LookaheadScore | None = None,
 ) -> tuple[Tensor, Tensor]:
     """candidates (B, N, H, D) -> chosen noise (B, H, D) and every candidate's energy (B, N)."""
     batch, count = candidates.shape[:2]
     flat = candidates.reshape(batch * count, *candidates.shape[2:])
+    steps = settings.steps if settings.init_lookahead else settings.init_steps
     with clock("policy"):
-        clean = integrate(policy, flat, settings.init_steps, context)
-    with torch.no_grad(), clock("guidance"):
-        value = guidance(decoder(clean)) if fast is None else fast.value(clean)
-        energy = value.total.reshape(batch, count)
+        clean = integrate(policy, flat, steps, context)
+    if lookahead is not None:
+        with torch.no_grad(), clock("lookahead"):
+            energy = lookahead(clean)
+        if energy.shape != (batch * count,):
+            raise ValueError(
+                f"lookahead returned {tuple(energy.shape)}, expected ({batch * count},)"
+            )
+        energy = energy.reshape(batch, count)
+    else:
+        with torch.no_grad(), clock("guidance"):
+            value = guidance(decoder(clean)) if fast is None else fast.value(clean)
+            energy = value.total.reshape(batch, count)
     energy = torch.nan_to_num(energy, nan=float("inf"))
     best = energy.argmin(dim=1)
     return candidates[torch.arange(batch, device=candidates.device), best], energy
@@ -494,6 +534,7 @@ def sample(
     dtype: torch.dtype = torch.float32,
     device: torch.device | str = "cpu",
     fused: bool = True,
+    lookahead: LookaheadScore | None = None,
 ) -> SampleResult:
     """Samples `batch` guided chunks for one observation's `context` (from policy.prepare).
 
@@ -503,6 +544,8 @@ def sample(
     there); a CPU generator draws the noise on the CPU, so it is the same noise on any device.
     fused: take the guidance gradient in closed form (energies/fused.py) where the decoder and
     every term are covered, else (or with False) by autograd; the two agree to rounding.
+    lookahead: with settings.init_lookahead, scores the fully denoised candidates (B·N, H, D) by
+    the energy of an imagined rollout from each, (B·N,); None scores each chunk alone.
     """
     spec = policy.spec
     clock = _Clock()
@@ -510,6 +553,8 @@ def sample(
         dtype, device = noise.dtype, noise.device
     fast = fuse(decoder, guidance, dtype, device) if fused else None
     select = guidance is not None and settings.init_selection and settings.init_candidates > 1
+    if lookahead is not None and not settings.init_lookahead:
+        raise ValueError("sample: a lookahead was given but settings.init_lookahead is off")
     if noise is None:
         count = settings.init_candidates if select else 1
         shape = (batch, count, spec.horizon, spec.action_dim)
@@ -524,7 +569,7 @@ def sample(
         if select:
             assert guidance is not None
             noise, init_energies = _select_initial_noise(
-                policy, decoder, guidance, settings, noise, context, clock, fast
+                policy, decoder, guidance, settings, noise, context, clock, fast, lookahead
             )
         else:
             noise = noise[:, 0]

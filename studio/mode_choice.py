@@ -6,8 +6,8 @@ hierarchical sample. Guided, every re-plan scores all the task's modes by the gu
 a look-ahead: each mode's policy is rolled
 out in imagination for a few chunks (executing `execute` actions of each, as eval does, the next
 observation read off the chunk: joints, finger, grasp frame by forward kinematics, objects where
-they are), the same noise for every mode, and each imagined chunk is scored by the re-plan's
-guidance. A mode is kept until another one's look-ahead energy falls below `switch_ratio` of its
+they are; studio.imagination, shared with studio.noise_choice), the same noise for every mode,
+and each imagined chunk is scored by the re-plan's guidance. A mode is kept until another one's look-ahead energy falls below `switch_ratio` of its
 own, so an episode does not flip between near-equal modes; ties (say, every energy 0 before any
 obstacle is near) go to a uniform draw among the tied modes.
 
@@ -36,15 +36,14 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from energies import JointPositionDecoder, Panda
+from energies import Panda
 from energies.config import TERM_KINDS, TermConfig
-from energies.decoders import Unnormalizer
 from energies.guidance import Guidance
-from energies.sampler import integrate
+from studio.imagination import imagined_rollout, rollout_energies
 from studio.policies.modes import Mode, mode_weights, task_modes
 from studio.policies.network import BasePolicy
-from studio.policies.observation import CANDIDATE_SLOTS, imagined
-from studio.world import CONTROL_HZ, World
+from studio.policies.observation import CANDIDATE_SLOTS
+from studio.world import World
 
 TIE = 1e-6  # look-ahead energies this close count as equal
 
@@ -113,25 +112,19 @@ def imagine(
     """Imagined chunks (chunks, M·S, H, 8) in robot units from `context`: S = settings.samples
     rollouts of each of the M modes, row m·S + k the k-th of mode m; the k-th rollouts of all
     modes share their noise (common random numbers, so modes differ by the mode, not the draw)."""
-    spec = policy.spec
     count = settings.samples
-    rows = len(modes) * count
-    raw = policy.raw_observation(context).expand(rows, -1)
+    raw = policy.raw_observation(context).expand(len(modes) * count, -1)
     told = torch.tensor(modes).repeat_interleave(count, 0)
-    out = []
-    for _ in range(settings.chunks):
-        noise = torch.randn((count, spec.horizon, spec.action_dim), generator=generator)
-        noise = noise.to(context.device).repeat(len(modes), 1, 1)  # the same for every mode
-        inputs = policy.condition(raw, told)
-        clean = integrate(policy, noise, spec.default_steps, inputs)
-        chunk = clean * policy.action_std + policy.action_mean + raw[:, None, :8]
-        out.append(chunk)
-        last = chunk[:, settings.execute - 2 : settings.execute]  # the last two executed targets
-        with torch.no_grad():
-            ee = robot.forward(last[..., :7].reshape(-1, 7)).ee_pos.reshape(rows, 2, 3)
-        velocity = (ee[:, 1] - ee[:, 0]) * CONTROL_HZ
-        raw = imagined(raw, last[:, 1, :7], last[:, 1, 7], ee[:, 1], velocity)
-    return torch.stack(out)
+    return imagined_rollout(
+        policy,
+        robot,
+        raw,
+        lambda seen: policy.condition(seen, told),
+        generator,
+        count,
+        settings.chunks,
+        settings.execute,
+    )
 
 
 def lookahead_energies(
@@ -139,12 +132,7 @@ def lookahead_energies(
 ) -> Tensor:
     """(chunks, M·S, H, 8) robot-unit chunks -> (M,) each mode's guidance energy summed over
     the chunks and averaged over its S = `samples` rollouts (NaN counts as +inf)."""
-    count, modes, horizon, dim = chunks.shape
-    decoder = JointPositionDecoder(robot, Unnormalizer("mean_std", [0.0] * dim, [1.0] * dim))
-    with torch.no_grad():
-        value = guidance(decoder(chunks.reshape(count * modes, horizon, dim).to(robot.dtype)))
-    energy = torch.nan_to_num(value.total, nan=float("inf")).reshape(count, modes)
-    return energy.sum(0).reshape(-1, samples).mean(1)
+    return rollout_energies(chunks, robot, guidance, samples)
 
 
 def switch_to(

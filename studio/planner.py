@@ -3,7 +3,9 @@
 Per re-plan: perceive (the scene's cameras: obstacle cloud and the instruction's target), take the
 neutral points out of the cloud (around the hand and the target), build the field, fill the
 perceived target into the attractor and orientation terms and the wrist path into the demo term,
-check the freeze zone, sample, and return the chunk in robot units. Between re-plans it is told
+check the freeze zone, sample, and return the chunk in robot units. A mode-conditioned policy's
+mode comes from the mode look-ahead (studio.mode_choice); with the sampler's `init_lookahead`, an
+unconditioned policy's initial noise from the noise look-ahead (studio.noise_choice). Between re-plans it is told
 what ran, to advance the demo path's progress.
 
 What comes from ground truth: the policy's own inputs, the table height for the support term,
@@ -29,10 +31,13 @@ from energies.config import (
     build_guidance,
 )
 from energies.field_cache import FieldCache
+from energies.guidance import Guidance
 from energies.terms.demo_path import advance_progress
 from energies.zones import FreezeZone, box_distance, neutral_mask
 from studio.eval.perceive import Perception, perceive
+from studio.imagination import imaginable
 from studio.mode_choice import LOOKAHEAD, LookaheadSettings, ModeChooser
+from studio.noise_choice import noise_lookahead
 from studio.perception.cameras import DEFAULT_RENDERER, Renderer
 from studio.perception.cloud import Region
 from studio.policies.network import BasePolicy
@@ -185,21 +190,34 @@ class GuidedPlanner:
         terms = self._terms(world, seen)
         table = table_top(world)
         guidance = build_guidance(replace(self.config, terms=terms), field, table)
+        def judge(settings: LookaheadSettings) -> Guidance:
+            """The guidance that scores a look-ahead: the re-plan's less the unscored terms."""
+            scored = settings.scored(terms)
+            if scored == terms:
+                return guidance
+            return build_guidance(replace(self.config, terms=scored), field, table)
+
         mode_ms: dict[str, float] = {}
         if self.policy.conditioned:
             start = time.perf_counter()
             if self.lookahead is None:
                 mode = self.modes.drawn(world, generator, self.policy.knows_front)
             else:
-                scored = self.lookahead.scored(terms)
-                judge = guidance  # the same terms unless the config has an unscored one
-                if scored != terms:
-                    judge = build_guidance(replace(self.config, terms=scored), field, table)
                 mode = self.modes.chosen(
-                    self.policy, world, context, decoder.robot, judge, generator
+                    self.policy, world, context, decoder.robot, judge(self.lookahead), generator
                 )
             context = self.policy.with_mode(context, mode)
             mode_ms = {"modes": (time.perf_counter() - start) * 1e3}  # the look-ahead's share
+        # An unconditioned policy's initial noise by the noise look-ahead, where the config asks
+        # for it and the observation can be imagined; else the sampler scores the chunk alone.
+        rollout = None
+        sampler = self.config.sampler
+        wanted = sampler.init_selection and sampler.init_lookahead
+        if wanted and not self.policy.conditioned and imaginable(self.policy):
+            settings = self.lookahead or LOOKAHEAD
+            rollout = noise_lookahead(
+                self.policy, decoder.robot, context, judge(settings), generator, settings
+            )
         tracing = self.records is not None
         result = sample(
             self.policy,
@@ -211,6 +229,7 @@ class GuidedPlanner:
             generator,
             trace=tracing,
             device=device,
+            lookahead=rollout,
         )
         timings = {**seen.timings, "field": field_ms, **mode_ms, **result.timings}
         if self.records is not None:

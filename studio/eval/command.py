@@ -27,6 +27,7 @@ CONDITION_HELP = {
     "init": "initial-noise selection only (N candidates, the lowest-energy one denoised)",
     "denoise": "denoising guidance only (every Euler step bent by the energy gradients)",
     "full": "initial-noise selection and denoising guidance",
+    "lookahead": "full, the candidates denoised fully and rolled out in imagination",
     "semantic": "full with only the semantic terms (attractor, approach orientation)",
     "collision": "full with only the collision terms (collision, support plane)",
     "semantic+collision": "full with the semantic and the collision terms",

@@ -2,6 +2,7 @@
 
     base                 the base policy unguided
     init / denoise / full  initial-noise selection only, denoising guidance only, both
+    lookahead            `full` with the noise look-ahead (studio.noise_choice)
     semantic, collision, semantic+collision   `full` with only those terms of the config
     posthoc              base chunk, then the cuRobo-style optimisation (studio.eval.posthoc)
     demodiffusion        the retargeted wrist path, noised to an intermediate time and denoised
@@ -37,7 +38,7 @@ TERMS_OF = {
     "collision": ("collision", "support"),
     "semantic+collision": (*SEMANTIC, "collision", "support"),
 }
-GUIDED = ("init", "denoise", "full", *TERMS_OF)
+GUIDED = ("init", "denoise", "full", "lookahead", *TERMS_OF)
 CONDITIONS = ("base", *GUIDED, "posthoc", "demodiffusion")
 
 
@@ -50,6 +51,8 @@ def condition_config(config: GuidanceConfig, condition: str) -> GuidanceConfig:
         "denoise": (False, True),
     }.get(condition, (True, True))
     sampler = replace(config.sampler, init_selection=switches[0], denoise_guidance=switches[1])
+    if condition == "lookahead":
+        sampler = replace(sampler, init_lookahead=True)
     terms = config.terms
     if condition in TERMS_OF:
         terms = tuple(t for t in terms if t.kind in TERMS_OF[condition])

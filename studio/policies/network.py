@@ -332,7 +332,11 @@ class BasePolicy:
             return self.condition(observation, mode_rows(mode, 1))
         if mode is not None:
             raise ValueError("this policy takes no mode (it was trained without modes)")
-        return (observation - self.observation_mean) / self.observation_std
+        return self.observed(observation)
+
+    def observed(self, raw: Tensor) -> Tensor:
+        """The network inputs (N, O) of raw observations (N, O) for an unconditioned policy."""
+        return (raw - self.observation_mean) / self.observation_std
 
     def with_mode(self, context: Tensor, mode: Mode | None) -> Tensor:
         """`context` (from prepare) conditioned on `mode` instead of the one it has."""

@@ -84,6 +84,7 @@ def full_config() -> GuidanceConfig:
             clip_scope="waypoint",
             clip_placement="term",
             jacobian="policy",
+            init_lookahead=True,
         ),
         field=FieldConfig(
             voxel_size=THIRD, lower=(-1.0, -TINY, 0.1), upper=(1.0, 0.5, LONG), gradient="exact"
@@ -497,6 +498,23 @@ def test_a_version_1_document_reads_as_it_guided(tmp_path):
     assert_load_error(write(tmp_path, bad), "sampler.clip_scope", "not a known field")
     bad = {"format": "omniguide.guidance", "version": 1, "freeze": {"enter": 0.1, "exit": 0.2}}
     assert_load_error(write(tmp_path, bad), "freeze", "not a known field")
+    bad = {"format": "omniguide.guidance", "version": 1, "sampler": {"init_lookahead": True}}
+    assert_load_error(write(tmp_path, bad), "sampler.init_lookahead", "not a known field")
+
+
+def test_a_document_without_init_lookahead_keeps_the_papers_selection():
+    """Every shipped config predates the noise look-ahead: each reads with it off, and a document
+    that leaves the key out reads as one that writes it false."""
+    shipped = sorted((Path(__file__).resolve().parents[2] / "studio/eval/configs").glob("*.json"))
+    assert shipped
+    for path in shipped:
+        assert "init_lookahead" not in json.loads(path.read_text()).get("sampler", {}), path
+        assert load(path).sampler.init_lookahead is False, path
+    document = valid_document()
+    document["sampler"]["init_lookahead"] = False
+    written = from_json(document)
+    del document["sampler"]["init_lookahead"]
+    assert from_json(document) == written
 
 
 @pytest.mark.parametrize(
@@ -574,6 +592,7 @@ def test_the_schema_names_the_element_inside_a_list(tmp_path):
         ("init_selection", 1, "sampler.init_selection", "must be true or false, got 1"),
         ("clip", 0, "sampler.clip", "must be a finite number > 0, got 0"),
         ("clip_scope", "row", "sampler.clip_scope", "must be one of {chunk, waypoint, entry}"),
+        ("init_lookahead", "yes", "sampler.init_lookahead", "must be true or false, got 'yes'"),
     ],
 )
 def test_the_sampler_reads_strictly_with_sampler_settings_fields(
