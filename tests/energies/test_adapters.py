@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -129,3 +131,32 @@ def test_state_offset_decoder_adds_the_state_to_the_masked_dims():
     decoded = StateOffsetDecoder(JointPositionDecoder(robot), state, mask)(relative)
     absolute = state * mask + relative
     torch.testing.assert_close(decoded.ee_pos, JointPositionDecoder(robot)(absolute).ee_pos)
+
+
+def test_the_lookahead_without_a_rollout_scores_the_adapted_models_full_chunks():
+    """A VLA's observation cannot be imagined, so init_lookahead scores each candidate's fully
+    denoised chunk alone: init_energies are the attractor's energies of the stand-in's own
+    10-step sample_actions from each noise (not of its 2-step ones, the paper's selection), and
+    the noise kept is their argmin."""
+    model, state, policy = standin_and_policy()
+    target = torch.tensor([0.3, -0.2, 0.1], dtype=F64)
+    guidance = Guidance([Term("target", 1.0, AttractorEnergy(target, sigma=0.2))])
+    candidates = torch.randn(1, 6, 15, 8, generator=torch.Generator().manual_seed(4), dtype=F64)
+    padded = torch.cat([candidates[0], torch.zeros(6, 15, 24, dtype=F64)], -1)
+    context = policy.prepare(state)
+
+    def energies(steps: int) -> torch.Tensor:
+        chunks = model.sample_actions(state.expand(6, -1), padded.clone(), num_steps=steps)
+        return guidance(_identity_decoder()(chunks[..., :8])).total
+
+    full, two = energies(10), energies(2)
+    settings = SamplerSettings(steps=10, init_candidates=6, init_steps=2, init_lookahead=True)
+    result = sample(policy, _identity_decoder(), guidance, context, 1, settings, noise=candidates)
+    assert result.init_energies is not None
+    torch.testing.assert_close(result.init_energies[0], full, atol=1e-9, rtol=1e-9)
+    assert not torch.allclose(full, two, atol=1e-3)
+    assert torch.equal(result.noise[0], candidates[0, int(full.argmin())])
+    paper = sample(policy, _identity_decoder(), guidance, context, 1,
+                   replace(settings, init_lookahead=False), noise=candidates)  # fmt: skip
+    assert paper.init_energies is not None
+    torch.testing.assert_close(paper.init_energies[0], two, atol=1e-9, rtol=1e-9)

@@ -315,6 +315,64 @@ def test_selection_never_keeps_a_candidate_with_a_nan_energy() -> None:
     assert result.init_energies[0, 0].item() == math.inf
 
 
+def _euler(policy: FlowPolicy, x: Tensor, steps: int) -> Tensor:
+    """An unguided Euler integration written out here, apart from the sampler's."""
+    for k in range(steps):
+        tau = torch.full((x.shape[0],), k / steps, dtype=x.dtype)
+        x = x + policy.velocity(x, tau, None) / steps
+    return x
+
+
+def test_the_default_selection_is_the_papers_two_step_one_bit_for_bit() -> None:
+    """With the default settings (no look-ahead) the candidates are scored after init_steps
+    steps and the guided pass starts from the argmin: the same bits as that rule run by hand."""
+    policy = two_mode_policy(steps=6)
+    guidance = attractor_guidance((1.2, 0.3, 0.1), weight=1.0, sigma=0.5)
+    candidates = torch.randn(3, 5, 1, 3, generator=seeded(11), dtype=F64)
+    settings = SamplerSettings(steps=6, init_candidates=5)
+    assert settings.init_lookahead is False
+    result = sample(policy, PointDecoder(), guidance, None, 3, settings, noise=candidates)
+    flat = _euler(policy, candidates.reshape(15, 1, 3), settings.init_steps)
+    energies = guidance(PointDecoder()(flat)).total.reshape(3, 5)
+    assert result.init_energies is not None
+    assert torch.equal(result.init_energies, energies)
+    chosen = candidates[torch.arange(3), energies.argmin(1)]
+    assert torch.equal(result.noise, chosen)
+    again = sample(policy, PointDecoder(), guidance, None, 3,
+                   SamplerSettings(steps=6, init_selection=False), noise=chosen)  # fmt: skip
+    assert torch.equal(result.actions, again.actions)
+
+
+def test_a_lookahead_scores_the_fully_denoised_candidates() -> None:
+    """With init_lookahead the candidates are denoised in `steps` steps (not init_steps) and the
+    given lookahead's energies choose the noise; a lookahead is refused without the setting, and
+    one that returns the wrong shape is refused."""
+    policy = two_mode_policy(steps=8)
+    guidance = attractor_guidance((1.5, 0.0, 0.0), weight=1.0)
+    candidates = torch.randn(2, 6, 1, 3, generator=seeded(12), dtype=F64)
+    seen: list[Tensor] = []
+
+    def leftmost(clean: Tensor) -> Tensor:  # prefers the mode the attractor is not at
+        seen.append(clean)
+        return clean[:, 0, 0]
+
+    settings = SamplerSettings(steps=8, init_candidates=6, init_steps=2, init_lookahead=True)
+    result = sample(policy, PointDecoder(), guidance, None, 2, settings, noise=candidates,
+                    lookahead=leftmost)  # fmt: skip
+    full = _euler(policy, candidates.reshape(12, 1, 3), 8)
+    torch.testing.assert_close(seen[0], full, atol=1e-12, rtol=0)
+    assert not torch.allclose(full, _euler(policy, candidates.reshape(12, 1, 3), 2), atol=1e-3)
+    best = full[:, 0, 0].reshape(2, 6).argmin(1)
+    assert torch.equal(result.noise, candidates[torch.arange(2), best])
+    assert result.timings["lookahead"] >= 0.0
+    with pytest.raises(ValueError, match="init_lookahead is off"):
+        sample(policy, PointDecoder(), guidance, None, 2, SamplerSettings(steps=8),
+               noise=candidates, lookahead=leftmost)  # fmt: skip
+    with pytest.raises(ValueError, match=r"lookahead returned \(12, 1\)"):
+        sample(policy, PointDecoder(), guidance, None, 2, settings, noise=candidates,
+               lookahead=lambda clean: clean[:, 0, :1])  # fmt: skip
+
+
 # ---------------------------------------------------------------------------------------------
 # 5. Jacobian through the policy or identity
 
