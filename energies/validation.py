@@ -391,8 +391,10 @@ def _run_checks(value: Any, where: str) -> None:
                 check()
             except FieldError as error:
                 raise FieldError(_join(where, error.where), error.expected, error.got) from None
-    elif isinstance(value, tuple) and value and (
-        dataclasses.is_dataclass(value[0]) or isinstance(value[0], tuple)
+    elif (
+        isinstance(value, tuple)
+        and value
+        and (dataclasses.is_dataclass(value[0]) or isinstance(value[0], tuple))
     ):  # a list of objects, or of lists of them
         for i, item in enumerate(value):
             _run_checks(item, f"{where}[{i}]")

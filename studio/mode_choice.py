@@ -3,13 +3,13 @@
 Unguided, the mode is drawn once, at the first re-plan, from the demonstrators' distribution
 (studio.policies.modes.task_modes, weighted by mode_weights) and kept: the prior's own
 hierarchical sample. Guided, every re-plan scores all the task's modes by the guidance energy of
-a look-ahead: each mode's policy is rolled
-out in imagination for a few chunks (executing `execute` actions of each, as eval does, the next
-observation read off the chunk: joints, finger, grasp frame by forward kinematics, objects where
-they are; studio.imagination, shared with studio.noise_choice), the same noise for every mode,
-and each imagined chunk is scored by the re-plan's guidance. A mode is kept until another one's look-ahead energy falls below `switch_ratio` of its
-own, so an episode does not flip between near-equal modes; ties (say, every energy 0 before any
-obstacle is near) go to a uniform draw among the tied modes.
+a look-ahead: each mode's policy is rolled out in imagination for a few chunks (executing
+`execute` actions of each, as eval does, the next observation read off the chunk: joints, finger,
+grasp frame by forward kinematics, objects where they are; studio.imagination, shared with
+studio.noise_choice), the same noise for every mode, and each imagined chunk is scored by the
+re-plan's guidance. A mode is kept until another one's look-ahead energy falls below
+`switch_ratio` of its own, so an episode does not flip between near-equal modes; ties (say,
+every energy 0 before any obstacle is near) go to a uniform draw among the tied modes.
 
 A mode whose own look-ahead energy is at most `keep_below` is kept whatever the others score. A
 change of face mid-episode costs the hand a turn that no demonstration makes so late, and most

@@ -3,10 +3,11 @@
 Per re-plan: perceive (the scene's cameras: obstacle cloud and the instruction's target), take the
 neutral points out of the cloud (around the hand and the target), build the field, fill the
 perceived target into the attractor and orientation terms and the wrist path into the demo term,
-check the freeze zone, sample, and return the chunk in robot units. A mode-conditioned policy's
-mode comes from the mode look-ahead (studio.mode_choice); with the sampler's `init_lookahead`, an
-unconditioned policy's initial noise from the noise look-ahead (studio.noise_choice). Between re-plans it is told
-what ran, to advance the demo path's progress.
+check the freeze zone, sample, and return the chunk in robot units. Between re-plans it is told
+what ran, to advance the demo path's progress. A mode-conditioned policy's mode comes from the
+mode look-ahead (studio.mode_choice); with the sampler's `init_lookahead`, an unconditioned
+policy's initial noise from the noise look-ahead (studio.noise_choice), where its observation
+can be imagined (else the sampler scores each candidate's chunk alone).
 
 What comes from ground truth: the policy's own inputs, the table height for the support term,
 and the anchor object that places a recorded wrist path (the cabinet).
@@ -190,6 +191,7 @@ class GuidedPlanner:
         terms = self._terms(world, seen)
         table = table_top(world)
         guidance = build_guidance(replace(self.config, terms=terms), field, table)
+
         def judge(settings: LookaheadSettings) -> Guidance:
             """The guidance that scores a look-ahead: the re-plan's less the unscored terms."""
             scored = settings.scored(terms)

@@ -137,9 +137,7 @@ def run_table(run: dict[str, Any]) -> list[str]:
     for row in run["rows"]:
         label = row["condition"] + (f" {row['label']}" if row.get("label") else "")
         trials = row.get("trials")
-        rates = " | ".join(
-            _rate_text(row[key], trials) if key in row else "" for key, _ in columns
-        )
+        rates = " | ".join(_rate_text(row[key], trials) if key in row else "" for key, _ in columns)
         ms = _figure(round(row["replan_ms"])) if "replan_ms" in row else ""
         lines.append(
             f"| {row['task']} | {_cell(label)} | {trials} | {rates} | {ms} | "

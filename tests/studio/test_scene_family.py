@@ -242,4 +242,3 @@ def test_each_family_file_records_its_fair_draws_for_its_generator(name: str) ->
     seeds = {seed for seed, _ in scene.kept.draws}
     assert set(range(50)) <= seeds and set(range(1000, 1020)) <= seeds
     assert all(0 <= attempt < families.ATTEMPTS for _, attempt in scene.kept.draws)
-
