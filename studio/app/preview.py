@@ -40,7 +40,8 @@ class Preview:
     sphere_radii: np.ndarray | None = None  # (S,)
     sphere_links: tuple[str, ...] | None = None  # (S,) the link each sphere rides on
     # initial-noise selection (None when it did not run): each candidate's clean estimate after
-    # init_steps unguided steps, and its guidance energy; the lowest one started the guided pass
+    # init_steps unguided steps (all `steps` with init_lookahead), and its guidance energy (the
+    # chunk's alone: the preview imagines no rollout); the lowest one started the guided pass
     candidate_paths: np.ndarray | None = None  # (B, N, H, 3)
     candidate_energies: np.ndarray | None = None  # (B, N)
 
@@ -112,7 +113,8 @@ def compute_preview(
         chunks = _robot_units(policy, guided.actions, context).cpu().numpy()
     candidates = candidate_energies = None
     if guided.init_energies is not None:
-        candidates = _candidate_paths(policy, decoder, noise, settings.init_steps, context)
+        steps = settings.steps if settings.init_lookahead else settings.init_steps
+        candidates = _candidate_paths(policy, decoder, noise, steps, context)
         candidate_energies = guided.init_energies.cpu().numpy()
     return Preview(
         weights={t.name: t.weight for t in guidance.terms},
