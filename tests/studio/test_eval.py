@@ -1,6 +1,7 @@
 """The evaluation suite: conditions, baselines, the runner (processes and Ray) and the command."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -50,6 +51,12 @@ def test_condition_switches_and_terms():
         for c in ("init", "denoise", "full")
     }
     assert switches == {"init": (True, False), "denoise": (False, True), "full": (True, True)}
+    # lookahead is full with the noise look-ahead; the other conditions keep the config's (off)
+    lookahead = condition_config(config, "lookahead")
+    assert lookahead.sampler == replace(condition_config(config, "full").sampler,
+                                        init_lookahead=True)  # fmt: skip
+    assert lookahead.terms == config.terms
+    assert not any(condition_config(config, c).sampler.init_lookahead for c in ("init", "full"))
     assert {t.kind for t in condition_config(config, "semantic").terms} == {
         "attractor",
         "orientation",
