@@ -14,7 +14,9 @@ score instead.
 An unconditioned policy's noise is its mode: a noise that heads for a face, or a cube, keeps the
 policy on it in the chunks that follow, which a single chunk's energy cannot see. A
 mode-conditioned policy is told its mode, chosen by the mode look-ahead (studio.mode_choice), so
-this is for the policies that have none.
+this is for the policies that have none. Off by default: with the bundled policy on the scene
+families it changed the kept noise at most re-plans yet no rate the trials can see, at 1.7-3x
+the time per re-plan (docs/calibration.md).
 """
 
 from __future__ import annotations
