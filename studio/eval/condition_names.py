@@ -4,5 +4,5 @@ apart, importing nothing, for the command line's parser."""
 from __future__ import annotations
 
 TERMED = ("semantic", "collision", "semantic+collision")  # `full` with some of the config's terms
-GUIDED = ("init", "denoise", "full", *TERMED)
+GUIDED = ("init", "denoise", "full", "lookahead", *TERMED)
 CONDITIONS = ("base", *GUIDED, "posthoc", "demodiffusion")
