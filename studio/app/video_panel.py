@@ -18,6 +18,7 @@ import viser
 from energies.validation import ConfigError
 from studio import video_camera
 from studio.app.hooks import Notify
+from studio.app.inputs import guarded, on_number
 from studio.app.paths_panel import PathsPanel
 from studio.video_camera import VideoCamera
 from studio.wrist_video import Marker, VideoTrack, recover
@@ -38,14 +39,21 @@ class VideoPanel:
             self.marker_id = gui.add_number("Marker id", 0, min=0, max=999, step=1)
             self.video_upload = gui.add_upload_button("Marker video", mime_type="video/*")
             self.report = gui.add_markdown("")
-        self.camera_upload.on_upload(
-            lambda _: self.load_camera(
-                self.camera_upload.value.name, self.camera_upload.value.content
+        for number in (self.marker_size, self.marker_id):
+            on_number(number, notify)  # a typed value is clamped before a video is read with it
+        camera, video = self.camera_upload, self.video_upload
+        camera.on_upload(
+            guarded(
+                notify,
+                "Camera file",
+                lambda _: self.load_camera(camera.value.name, camera.value.content),
             )
         )
-        self.video_upload.on_upload(
-            lambda _: self._ignore(
-                self.load_video(self.video_upload.value.name, self.video_upload.value.content)
+        video.on_upload(
+            guarded(
+                notify,
+                "Marker video",
+                lambda _: self._ignore(self.load_video(video.value.name, video.value.content)),
             )
         )
 
