@@ -144,6 +144,14 @@ Vec3 = Annotated[
     tuple[Number, Number, Number], Form("[x, y, z], three finite numbers (metres)")
 ]  # [x, y, z] in metres
 Tagged = Field(discriminator="kind")  # a union of dataclasses told apart by their `kind`
+Range = Annotated[tuple[Number, Number], Form("[low, high]")]
+
+
+def check_ordered(where: str, bounds: tuple[float, float]) -> None:
+    """For a check(): a Range must have low <= high."""
+    if bounds[1] < bounds[0]:
+        raise FieldError(where, "must be [low, high] with low <= high", list(bounds))
+
 
 _ANY_LENGTH = (Ellipsis,)
 

@@ -61,8 +61,10 @@ from energies.validation import (
     Number,
     OneOf,
     Positive,
+    Range,
     Text,
     Vec3,
+    check_ordered,
     dump,
     envelope,
     read,
@@ -89,13 +91,7 @@ DRAWERS = ("top", "bottom")
 _Unit = Annotated[float, Strict(), AllowInfNan(False), Ge(0.0), Le(1.0)]
 Colour = Annotated[tuple[_Unit, _Unit, _Unit, _Unit], Form("[r, g, b, a] with each in [0, 1]")]
 Drawer = Annotated[str, OneOf(DRAWERS)]
-Range = Annotated[tuple[Number, Number], Form("[low, high]")]
 Pixels = Annotated[int, Strict(), Ge(8)]
-
-
-def _ordered(where: str, bounds: tuple[float, float]) -> None:
-    if bounds[1] < bounds[0]:
-        raise FieldError(where, "must be [low, high] with low <= high", list(bounds))
 
 
 @dataclass(frozen=True)
@@ -169,7 +165,7 @@ class Placement:
 
     def check(self) -> None:
         for key in ("x", "y", "yaw"):
-            _ordered(key, getattr(self, key))
+            check_ordered(key, getattr(self, key))
 
 
 @dataclass(frozen=True)

@@ -44,10 +44,18 @@ import random
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
-from energies.validation import NOTHING, Count, FieldError, Flag, Form, Number, Text
+from energies.validation import (
+    NOTHING,
+    Count,
+    FieldError,
+    Flag,
+    Form,
+    Range,
+    Text,
+    check_ordered,
+)
 
 Kind = Literal["post", "crate", "wall", "pen", "platform", "board", "cube"]
-Range = Annotated[tuple[Number, Number], Form("[low, high]")]
 CountRange = Annotated[tuple[Count, Count], Form("[low, high], whole numbers >= 0")]
 
 PLACE_TRIES = 30
@@ -67,11 +75,6 @@ COLOURS = {
 FULL_TURN = (-math.pi, math.pi)
 
 
-def _ordered(where: str, bounds: tuple[float, float]) -> None:
-    if bounds[1] < bounds[0]:
-        raise FieldError(where, "must be [low, high] with low <= high", list(bounds))
-
-
 @dataclass(frozen=True)
 class Draw:
     """One entry of a variant: `count` objects of one kind (see the module's docstring)."""
@@ -89,8 +92,8 @@ class Draw:
 
     def check(self) -> None:
         for key in ("count", "distance", "bearing", "radius", "height", "length", "width"):
-            _ordered(key, getattr(self, key))
-        _ordered("thickness", self.thickness)
+            check_ordered(key, getattr(self, key))
+        check_ordered("thickness", self.thickness)
         for key in ("radius", "height", "length", "width", "thickness"):
             if getattr(self, key)[0] <= 0:
                 raise FieldError(
@@ -108,7 +111,7 @@ class TargetRegion:
 
     def check(self) -> None:
         for key in ("x", "y", "yaw"):
-            _ordered(key, getattr(self, key))
+            check_ordered(key, getattr(self, key))
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 import pytest
-import torch
 
 from studio.expert import InverseKinematics, joint_trajectory, pick_waypoints
 from studio.policies.checkpoint import load_policy
@@ -29,12 +28,12 @@ class ScriptedPick:
         pass
 
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
 @pytest.fixture(scope="module")
 def policy():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield load_policy()
-    torch.set_num_threads(threads)
+    return load_policy()
 
 
 def pick(policy, slip: bool) -> tuple[object, list[StepReport]]:

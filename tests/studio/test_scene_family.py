@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-import torch
 
 from energies.validation import ConfigError
 from studio import families
@@ -194,17 +193,9 @@ def test_a_family_round_trips_through_its_schema(name: str) -> None:
 
 
 # ----------------------------------------------------------------------------- fairness
-@pytest.fixture
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("name", FAMILIES)
-def test_a_recorded_draw_is_the_first_one_the_expert_solves(name: str, one_thread) -> None:
+def test_a_recorded_draw_is_the_first_one_the_expert_solves(name: str, one_torch_thread) -> None:
     """Re-checks one recorded seed whose first draw was refused: every earlier draw fails the
     expert, the recorded one passes, and load_named gives that layout."""
     scene = load_named(name)
@@ -218,7 +209,7 @@ def test_a_recorded_draw_is_the_first_one_the_expert_solves(name: str, one_threa
     assert load_named(name, seed) == kept
 
 
-def test_a_family_the_expert_cannot_solve_is_refused(one_thread, monkeypatch) -> None:
+def test_a_family_the_expert_cannot_solve_is_refused(one_torch_thread, monkeypatch) -> None:
     """A pen 3 cm wide inside: the fingers cannot go down to the cube 3 cm clear of its walls."""
     doc = document("family_support")
     doc["generator"]["variants"] = [
