@@ -16,7 +16,8 @@ and the anchor object that places a recorded wrist path (the cabinet).
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -41,6 +42,7 @@ from studio.mode_choice import LOOKAHEAD, LookaheadSettings, ModeChooser
 from studio.noise_choice import noise_lookahead
 from studio.perception.cameras import DEFAULT_RENDERER, Renderer
 from studio.perception.cloud import Region
+from studio.policies.modes import Mode
 from studio.policies.network import BasePolicy
 from studio.rollout import BasePlanner, Plan, robot_model, to_numpy
 from studio.world import World
@@ -87,6 +89,16 @@ def _replan_record(
         "min_clearance_per_waypoint": clearance.round(decimals=4).tolist(),
         "planned_ee": chunk.ee_pos[0].round(decimals=3).tolist(),
     }
+
+
+@dataclass(frozen=True)
+class _Setting:
+    """What one re-plan guides with: the field, the guidance, and the look-ahead's judge."""
+
+    field: Any
+    guidance: Guidance
+    judge: Callable[[LookaheadSettings], Guidance]
+    field_ms: float
 
 
 class GuidedPlanner:
@@ -169,21 +181,16 @@ class GuidedPlanner:
             distance = box_distance(world.ee_pose()[0], *seen.target_box)
         return self.freeze.update(distance)
 
-    def plan(self, world, context, decoder, generator) -> Plan:
+    def _place_path(self, world: World) -> None:
         if self.path is None:
             if self.wrist is not None:  # the task's recording, placed with its anchor
                 self.path = self.wrist.placed(_anchor(world, self.wrist))
             elif self.demo is not None:  # else the config's own path, as it is
                 self.path = np.array(self.demo.path, dtype=np.float64)
-        seen = self._perceive(world)
-        if self._frozen(world, seen):  # near the target: the policy's own grasp
-            plan = self.base.plan(world, context, decoder, generator)
-            plan.timings = {**seen.timings, **plan.timings}
-            if self.records is not None:
-                self.records.append({"step": world.step_count, "frozen": True})
-            return plan
+
+    def _setting(self, world: World, seen: Perception, device: Any) -> _Setting:
+        """The re-plan's field and guidance from what it perceived."""
         start = time.perf_counter()
-        device = decoder.robot.device  # run_episode's: the field and the sampler go beside it
         cloud = self._obstacles(world, seen) if "collision" in self.kinds else None
         obstacles = cloud if cloud is not None and len(cloud) else None
         field = self.fields.build(self.config, obstacles, device=device)
@@ -199,15 +206,46 @@ class GuidedPlanner:
                 return guidance
             return build_guidance(replace(self.config, terms=scored), field, table)
 
+        return _Setting(field, guidance, judge, field_ms)
+
+    def _mode(
+        self, world: World, context: Any, decoder: Any, judge: Any, generator: torch.Generator
+    ) -> Mode:
+        """A mode-conditioned policy's mode for this re-plan (the look-ahead's, or drawn)."""
+        if self.lookahead is None:
+            return self.modes.drawn(world, generator, self.policy.knows_front)
+        guidance = judge(self.lookahead)
+        return self.modes.chosen(self.policy, world, context, decoder.robot, guidance, generator)
+
+    def next_mode(self, world: World, context: Any, decoder: Any, generator: Any) -> Mode | None:
+        """The mode the next `plan` would commit to from here, chosen as it chooses it (and
+        kept, as it keeps it), without sampling a chunk: the studio's preview shows it. None for
+        a policy that takes no mode."""
+        if not self.policy.conditioned:
+            return None
+        self._place_path(world)
+        seen = self._perceive(world)
+        if self._frozen(world, seen):  # plan's frozen re-plan: the base planner's draw
+            return self.modes.drawn(world, generator, self.policy.knows_front)
+        setting = self._setting(world, seen, decoder.robot.device)
+        return self._mode(world, context, decoder, setting.judge, generator)
+
+    def plan(self, world, context, decoder, generator) -> Plan:
+        self._place_path(world)
+        seen = self._perceive(world)
+        if self._frozen(world, seen):  # near the target: the policy's own grasp
+            plan = self.base.plan(world, context, decoder, generator)
+            plan.timings = {**seen.timings, **plan.timings}
+            if self.records is not None:
+                self.records.append({"step": world.step_count, "frozen": True})
+            return plan
+        device = decoder.robot.device  # run_episode's: the field and the sampler go beside it
+        setting = self._setting(world, seen, device)
+        field, guidance, judge = setting.field, setting.guidance, setting.judge
         mode_ms: dict[str, float] = {}
         if self.policy.conditioned:
             start = time.perf_counter()
-            if self.lookahead is None:
-                mode = self.modes.drawn(world, generator, self.policy.knows_front)
-            else:
-                mode = self.modes.chosen(
-                    self.policy, world, context, decoder.robot, judge(self.lookahead), generator
-                )
+            mode = self._mode(world, context, decoder, judge, generator)
             context = self.policy.with_mode(context, mode)
             mode_ms = {"modes": (time.perf_counter() - start) * 1e3}  # the look-ahead's share
         # An unconditioned policy's initial noise by the noise look-ahead, where the config asks
@@ -233,7 +271,7 @@ class GuidedPlanner:
             device=device,
             lookahead=rollout,
         )
-        timings = {**seen.timings, "field": field_ms, **mode_ms, **result.timings}
+        timings = {**seen.timings, "field": setting.field_ms, **mode_ms, **result.timings}
         if self.records is not None:
             self.records.append(_replan_record(world, seen, field, decoder, result, False))
             if self.policy.conditioned:

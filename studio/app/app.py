@@ -1,9 +1,9 @@
 """The guidance studio: a Viser app to place fields, watch the guidance work, execute, export.
 
-StudioApp composes the GUI's folders, each a panel owning its typed handles (scene_panel.py,
-fields_panel.py, paths_panel.py, video_panel.py, guidance_panel.py, watch_panel.py,
-views_panel.py, execute_panel.py, config_panel.py), over a session store that knows nothing of
-viser (store.py).
+StudioApp composes the GUI's folders, each a panel owning its typed handles (policy_panel.py,
+scene_panel.py, fields_panel.py, paths_panel.py, video_panel.py, guidance_panel.py,
+watch_panel.py, views_panel.py, execute_panel.py, config_panel.py), over a session store that
+knows nothing of viser (store.py).
 The world, its cloud and the arm are the stage's (stage.py); drawing a preview is a pure function
 of the preview and the view's options (drawing.py), which preview_drawer.py reads from the panels
 and painter.py pushes to the scene; executing and rolling out are execution.py's; a click in the
@@ -30,8 +30,10 @@ import torch
 import viser
 from viser.extras import ViserUrdf
 
+from energies.config import ConfigError, load
 from energies.field_cache import FieldCache
 from studio.app.clouds import LoadedCloud, load_cloud_file
+from studio.app.command import on_device
 from studio.app.config_panel import ConfigPanel
 from studio.app.execute_panel import ExecutePanel
 from studio.app.execution import Executor
@@ -42,13 +44,14 @@ from studio.app.inputs import guarded
 from studio.app.painter import PreviewPainter
 from studio.app.panda import arm_meshes
 from studio.app.paths_panel import PathsPanel
-from studio.app.preview import Preview, compute_preview
+from studio.app.policy_panel import PolicyPanel, checkpoint_label, checkpoint_of, session_key
+from studio.app.preview import Preview, compute_preview, decoder_for
 from studio.app.preview_drawer import PreviewDrawer
 from studio.app.scene_clicks import scene_click
 from studio.app.scene_panel import NONE, ScenePanel
 from studio.app.shell import ShellMesh, field_shell
 from studio.app.stage import Stage
-from studio.app.state import Session
+from studio.app.state import Session, range_problems
 from studio.app.store import SessionStore
 from studio.app.tab_sync import TabSync
 from studio.app.video_panel import VideoPanel
@@ -56,7 +59,10 @@ from studio.app.views import SphereView, arm_sphere_view
 from studio.app.views_panel import ViewsPanel
 from studio.app.watch_panel import WatchPanel
 from studio.app.worker import LatestWorker
-from studio.planner import table_top
+from studio.eval.experiments import CONFIG_DIR, default_config_name
+from studio.planner import GuidedPlanner, table_top
+from studio.policies.checkpoint import load_policy
+from studio.policies.modes import Mode
 from studio.policies.observation import observe
 from studio.rollout import EpisodeResult, robot_model
 from studio.scene import shipped_scenes
@@ -74,15 +80,20 @@ class StudioApp:
         session_path: str | Path | None = None,
         device: str = "cpu",
         policy_name: str | None = None,
+        policy_file: str | Path | None = None,
+        restore_policy: bool = False,
     ) -> None:
         """`policy_name`: what the page calls the policy (its checkpoint's file name; by default
-        the policy's type)."""
+        the policy's type); `policy_file`: the checkpoint it was loaded from (None: no file, a
+        factory's). With `restore_policy` (no --policy given) the policy the session file names
+        replaces it, on the worker, before the first preview."""
         # The studio's batches are small: one intra-op thread beats two here (bench studio:
         # 63 ms vs 105 ms from a slider change to the update sent, on this 2-core machine).
         torch.set_num_threads(1)
         self.server = server
         self.policy = policy  # already on `device` (studio.app.command.on_device)
         self.policy_name = policy_name or type(policy).__name__
+        self._launched = (policy, Path(policy_file) if policy_file is not None else None)
         self.device = device  # where the preview and the rollout compute
         # an unreadable file is set aside and out-of-range values clamped: the studio always starts
         self.store = SessionStore.open(session_path, shipped_scenes(), scene, seed)
@@ -103,7 +114,15 @@ class StudioApp:
         server.initial_camera.position = (1.45, -1.05, 0.95)
         server.initial_camera.look_at = (0.45, 0.0, 0.15)
         self._build_gui(robot, ghost, user_cloud)
+        self.policy_name = self.policy_panel.launched
+        self.policy_panel.show(self.policy_name)
         self.fields.sync()
+        saved = self.session.policy
+        launched = session_key(self._launched[1])
+        if restore_policy and saved is not None and saved != launched:
+            self.worker.submit(lambda: self._restore_policy_job(saved))
+        elif saved != launched:
+            self.store.update(policy=launched)  # the session names the policy that runs
         self._run(self._load_scene_job)
 
     def _on_session_change(self, before: Session, after: Session) -> None:
@@ -149,7 +168,9 @@ class StudioApp:
         and the executor over them."""
         gui, scene, store = self.server.gui, self.server.scene, self.store
         session = store.session
-        self.policy_text = gui.add_markdown(f"Policy: **{self.policy_name}**")
+        self.policy_panel = PolicyPanel(
+            gui, (self.policy_name, self._launched[1]), self.notify, self.choose_policy
+        )
         self.scene_panel = ScenePanel(gui, shipped_scenes(), session, self, self.notify)
         self.stage = Stage(scene, robot, self.scene_panel, store, user_cloud)
         self.fields = FieldsPanel(gui, scene, store, self._refresh_gui, self.notify)
@@ -203,6 +224,64 @@ class StudioApp:
         self.fields.refresh(s)
         self.paths.refresh(s)
         self.execution.refresh(s.rollout_chunks)
+
+    # ------------------------------------------------------------------------------ policy
+    def choose_policy(self, label: str) -> None:
+        """The policy of the dropdown's `label` and the guidance config made for it on this scene
+        (studio.eval.experiments.default_config_name), loaded on the worker; the newest choice
+        wins over one still waiting."""
+        self.worker.submit(lambda: self._policy_job(label), key="policy")
+
+    def _policy_job(self, label: str) -> None:
+        if label == self.policy_name:
+            return  # (the dropdown set back to the policy that runs)
+        if label not in self.policy_panel.choices:
+            raise ValueError(f"no policy {label!r}; choices are {list(self.policy_panel.choices)}")
+        file = self.policy_panel.choices[label]
+        try:
+            policy = self._load_policy(file)
+            scene = self.session.scene
+            name = default_config_name(scene, conditioned=bool(getattr(policy, "conditioned", 0)))
+            config = load(CONFIG_DIR / name)
+            with self.store.lock:
+                session = self.session.with_config(config, name)
+                problems = range_problems(session)
+                if problems:
+                    raise ConfigError(f"{name}: " + "; ".join(problems))
+                self._use_policy(policy, label)
+                self.store.put(replace(session, policy=session_key(file)))
+        except Exception:
+            self.policy_panel.show(self.policy_name)  # the dropdown back on what runs
+            raise
+        self._refresh_gui()
+        self._show_import()
+        self.notify("Policy", f"{label}, with {name} for {scene}")
+
+    def _restore_policy_job(self, key: str) -> None:
+        """The session's policy at a restart (its config is the session's own)."""
+        file = checkpoint_of(key)
+        label = self.policy_panel.label_of(file)
+        if label is None:  # another file than the shipped ones and the one started with
+            label = checkpoint_label(file)
+            self.policy_panel.choices[label] = file
+            self.policy_panel.dropdown.options = tuple(self.policy_panel.choices)
+        try:
+            self._use_policy(self._load_policy(file), label)
+        except Exception as error:
+            self.store.update(policy=session_key(self._launched[1]))
+            raise ValueError(
+                f"{self.session_path}: policy: {error}; running {self.policy_name}"
+            ) from error
+
+    def _load_policy(self, file: Path | None) -> Any:
+        if file is None:  # the policy the studio was started with, not from a file
+            return self._launched[0]
+        return on_device(load_policy(file), str(file), self.device)
+
+    def _use_policy(self, policy: Any, label: str) -> None:
+        self.policy, self.policy_name = policy, label
+        self.preview = None  # the old policy's
+        self.policy_panel.show(label)
 
     # ------------------------------------------------------------------------------ scene
     def switch_scene(self, name: str, seed: int) -> None:
@@ -305,6 +384,11 @@ class StudioApp:
         if self.device != "cpu":
             robot = robot_model(world.scene, self.device)
         context = self.policy.prepare(observe(world))
+        mode, mode_scores = self._mode(world, session, config, robot, context)
+        if mode is not None:
+            context = self.policy.with_mode(context, mode)
+        conditioned = bool(getattr(self.policy, "conditioned", False))
+        self.policy_panel.show_mode(mode, conditioned)
         field_cloud = self.stage.field_points(session)
         # Rebuilt only when the field's cloud (its occupancy) or box changed: a slider, a weight or
         # a repeller leaves the distance transform as it was.
@@ -321,11 +405,27 @@ class StudioApp:
             field,
             support_height=table_top(world),
         )
+        preview.mode, preview.mode_scores = mode, mode_scores
         self.preview = preview
         self._draw_preview()
         if self._failed:  # working again: the error's status line has served
             self._failed = False
             self.execution.status.content = "Ready."
+
+    def _mode(
+        self, world: World, session: Session, config: Any, robot: Any, context: Any
+    ) -> tuple[Mode | None, dict[Mode, float] | None]:
+        """The mode the rollout's first re-plan from here commits to (a mode-conditioned
+        policy's; None for another) and each mode's look-ahead energy (None when drawn): the
+        planner's own choice, with the rollout's generator."""
+        if not getattr(self.policy, "conditioned", False):
+            return None, None
+        planner = GuidedPlanner(self.policy, config)
+        decoder = decoder_for(self.policy, robot, context)
+        generator = torch.Generator().manual_seed(session.scene_seed)  # as run_episode seeds it
+        mode = planner.next_mode(world, context, decoder, generator)
+        history = planner.modes.history
+        return mode, history[-1][1] if history else None
 
     def picked(self, preview: Preview) -> int:
         """The sample to show and execute: the one chosen in the GUI, else the lowest energy."""
@@ -379,6 +479,10 @@ class StudioApp:
     # ------------------------------------------------------------------------------ aliases
     # Names that callers outside the app's own tests use (the studio bench, the browser test),
     # and the tests' names for what the stage and the executor hold.
+    @property
+    def policy_text(self) -> viser.GuiMarkdownHandle:
+        return self.policy_panel.text
+
     @property
     def world(self) -> World | None:
         return self.stage.world

@@ -43,6 +43,18 @@ def policy_label(spec: str | None) -> str:
     return f"{BUNDLED.name} (bundled)"
 
 
+def policy_file(spec: str | None) -> Path | None:
+    """The checkpoint file `--policy spec` loads (the bundled one by default); None for a
+    factory."""
+    if spec and ":" in spec and not Path(spec).exists():
+        return None
+    if spec:
+        return Path(spec)
+    from studio.policies.checkpoint import BUNDLED
+
+    return BUNDLED
+
+
 def on_device(policy: Any, spec: str | None, device: str) -> Any:
     """The policy moved to `device` (BasePolicy.to); a CPU run leaves it as it is."""
     if device == "cpu":
@@ -84,6 +96,8 @@ def main(
         session or paths.session_file(),
         device,
         policy_label(policy),
+        policy_file(policy),
+        restore_policy=policy is None,  # a saved choice, unless --policy names one
     )
     print(f"OmniGuide Studio on http://{host}:{server.get_port()} (Ctrl+C stops it)")
     try:

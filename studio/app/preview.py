@@ -44,6 +44,10 @@ class Preview:
     # chunk's alone: the preview imagines no rollout); the lowest one started the guided pass
     candidate_paths: np.ndarray | None = None  # (B, N, H, 3)
     candidate_energies: np.ndarray | None = None  # (B, N)
+    # a mode-conditioned policy's mode (slot, face), chosen as the rollout's first re-plan
+    # chooses it (studio.planner.GuidedPlanner.next_mode); None for a policy without modes
+    mode: tuple[int, int] | None = None
+    mode_scores: dict[tuple[int, int], float] | None = None  # each mode's look-ahead energy
 
 
 def _robot_units(policy: Any, actions: torch.Tensor, context: Any) -> torch.Tensor:

@@ -2,7 +2,8 @@
 
 The guidance part is the core's versioned guidance config (what Export downloads and what
 `omniguide eval --guidance` runs); the session file adds what a config does not hold: the scene
-and its seed, every recorded wrist path (the config holds only the active one), the objects
+and its seed, the policy chosen (a shipped checkpoint's file name or another checkpoint's path),
+every recorded wrist path (the config holds only the active one), the objects
 marked task-relevant, the number of samples drawn and the rollout's re-plans.
 """
 
@@ -140,6 +141,9 @@ class Session:
     task_relevant: tuple[str, ...] = ()  # objects whose points leave the collision field
     samples: int = 4
     rollout_chunks: int = int(ROLLOUT.high)  # re-plans per rollout: the longest episode's
+    # the policy chosen: a shipped checkpoint's file name or another checkpoint file's path;
+    # None: the one the studio was started with (the bundled one without --policy)
+    policy: str | None = None
     field: FieldConfig = FieldConfig(
         voxel_size=0.02, lower=(-0.2, -0.7, 0.0), upper=(1.1, 0.7, 0.9)
     )
@@ -272,6 +276,7 @@ class Session:
             scene_seed=self.scene_seed,
             samples=self.samples,
             rollout_chunks=self.rollout_chunks,
+            policy=self.policy,
             task_relevant=self.task_relevant,
             paths=self.paths,
             guidance=self.guidance_config().to_json(),
@@ -288,6 +293,8 @@ class SessionFile:
     scene_seed: Count = 0
     samples: AtLeastOne = 4
     rollout_chunks: AtLeastOne = int(ROLLOUT.high)  # (a file from before it: the default)
+    # a shipped checkpoint's file name or a checkpoint's path (a file from before it: the default)
+    policy: Annotated[Text | None, Form("a checkpoint's file name or path, or null")] = None
     task_relevant: Annotated[
         tuple[Annotated[str, Strict()], ...], Form("a list of object names")
     ] = ()
@@ -306,6 +313,7 @@ def _read_session(data: Any, source: str) -> Session:
         scene_seed=file.scene_seed,
         samples=file.samples,
         rollout_chunks=file.rollout_chunks,
+        policy=file.policy,
         task_relevant=file.task_relevant,
         paths=file.paths,
     )
