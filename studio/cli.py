@@ -39,6 +39,10 @@ def _bench(args: argparse.Namespace) -> int:
         from studio.bench import guidance
 
         return guidance.main(args.json, args.repeats, args.overwrite, args.device)
+    if args.target == "replan":
+        from studio.bench import replan
+
+        return replan.main(args.json, args.repeats, args.overwrite, args.device)
     if args.target == "studio":
         from studio.bench import studio
 
@@ -149,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
         "target",
         choices=[
             "guidance",
+            "replan",
             "policy",
             "studio",
             "solvability",
@@ -156,7 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
             "perception",
             "wrist-video",
         ],
-        help="guidance: its cost per chunk; policy: the unguided base policy in closed loop; "
+        help="guidance: its cost per chunk; replan: a whole re-plan (perception, field, "
+        "look-ahead, sampling) per shipped scene, unguided and as eval's `full` runs it; "
+        "policy: the unguided base policy in closed loop; "
         "studio: slider change to scene update; solvability: the obstacle-aware scripted expert "
         "in each clutter scene, solved with >= 3 cm sphere clearance; families: each family seed's "
         "first draw the expert solves, recorded in the family file; perception: the ray-cast "
@@ -166,7 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--json", metavar="PATH", help="also write the figures to this JSON file")
     bench.add_argument(
-        "--repeats", type=int, default=20, help="timed repeats per chunk measurement"
+        "--repeats", type=int, default=20, help="timed repeats per chunk (or re-plan) measurement"
     )
     bench.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     bench.add_argument(
@@ -178,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--device",
         choices=["cpu", "cuda"],
         default="cpu",
-        help="guidance: where the policy, the field and the sampler run",
+        help="guidance, replan: where the policy, the field and the sampler run",
     )
     bench.add_argument("--trials", type=int, default=50, help="policy: episodes per scene")
     bench.add_argument("--seed", type=int, default=0, help="policy: first scene seed")

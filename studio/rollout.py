@@ -126,6 +126,20 @@ class BasePlanner:
         pass
 
 
+def replan(
+    world: World,
+    policy: BasePolicy,
+    planner: Planner,
+    robot: Panda,
+    generator: torch.Generator,
+) -> Plan:
+    """One re-plan, all that run_episode times of it: the policy's context from the world's
+    observation, the decoder on `robot` (the planning device's), and the planner's chunk."""
+    context = policy.prepare(observe(world))
+    decoder = JointPositionDecoder(robot, policy.unnormalizer(context))
+    return planner.plan(world, context, decoder, generator)
+
+
 def _achieved(world: World) -> str | None:
     task = world.scene.task
     if task.kind == "drawer":
@@ -181,9 +195,7 @@ def run_episode(
             if max_replans is not None and len(replans) >= max_replans:
                 break
             start = time.perf_counter()
-            context = policy.prepare(observe(world))
-            decoder = JointPositionDecoder(planning_robot, policy.unnormalizer(context))
-            plan = planner.plan(world, context, decoder, generator)
+            plan = replan(world, policy, planner, planning_robot, generator)
             replans.append((time.perf_counter() - start) * 1e3)
             aim = _aim(world, robot, plan.actions[-1])
             if aim is not None:

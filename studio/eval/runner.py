@@ -19,13 +19,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from energies.config import from_json
+from energies.config import GuidanceConfig, from_json
 from studio.bench.policy import rate
 from studio.eval.conditions import make_planner
 from studio.eval.experiments import recording_path
 from studio.policies.checkpoint import load_policy
-from studio.rollout import EXECUTE, run_episode
-from studio.scene import load_named
+from studio.policies.network import BasePolicy
+from studio.rollout import EXECUTE, Planner, run_episode
+from studio.scene import Scene, load_named
 from studio.wrist_path import load as load_wrist_path
 
 
@@ -44,6 +45,17 @@ class Trial:
 _POLICIES: dict[tuple[str | None, str], Any] = {}
 
 
+def trial_planner(
+    task: str, scene: Scene, condition: str, policy: BasePolicy, config: GuidanceConfig
+) -> Planner:
+    """The planner a trial of `task` under `condition` runs on `scene` (already randomised):
+    studio.eval.conditions.make_planner with the task's wrist path (the drawer's recording)."""
+    drawer = scene.task.drawer if scene.task.kind == "drawer" else None
+    recording = recording_path(task, drawer)
+    path = load_wrist_path(recording) if recording is not None else None
+    return make_planner(condition, policy, config, path, EXECUTE)
+
+
 def run_trial(trial: Trial) -> dict[str, Any]:
     """One episode; the policy is loaded once per process (and device)."""
     key = (trial.checkpoint, trial.device)
@@ -53,10 +65,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     policy = _POLICIES[key]
     scene = load_named(trial.task, trial.seed)
     config = from_json(trial.config, f"<config of {trial.task}/{trial.condition}>")
-    drawer = scene.task.drawer if scene.task.kind == "drawer" else None
-    recording = recording_path(trial.task, drawer)
-    path = load_wrist_path(recording) if recording is not None else None
-    planner = make_planner(trial.condition, policy, config, path, EXECUTE)
+    planner = trial_planner(trial.task, scene, trial.condition, policy, config)
     result = run_episode(
         scene, trial.seed, policy, planner, noise_seed=trial.noise_seed, device=trial.device
     )
