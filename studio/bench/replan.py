@@ -17,6 +17,7 @@ EXECUTE actions ran (`later`).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import platform
 import statistics
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from studio.bench import run_and_report
+from studio.bench import run_and_report, torch_threads
 from studio.eval.experiments import default_config
 from studio.eval.runner import trial_planner
 from studio.policies.checkpoint import load_policy
@@ -80,33 +81,59 @@ def timed_replans(
     return {"totals": totals, "parts": parts, "chunks": chunks}
 
 
-def summary(measured: dict[str, Any]) -> dict[str, Any]:
-    """Medians of the repeats (whole re-plan and each part), their ratio, and the raw repeats."""
-    out: dict[str, Any] = {}
+def _ms(value: float) -> float:
+    """A time as kept in the report, to 10 µs: the medians are those of the kept repeats."""
+    return round(value, 2)
+
+
+def chunk_digest(actions: np.ndarray) -> str:
+    """sha256 of a chunk's float32 bytes: the same digest is the same chunk to the bit."""
+    return hashlib.sha256(np.ascontiguousarray(actions, dtype=np.float32).tobytes()).hexdigest()
+
+
+def summary(measured: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(figures, repeats): the medians of the repeats (whole re-plan and each part, as
+    `{kind}_ms` and `{kind}_{part}_ms`), their ratio and the guided chunk's digest; and the
+    repeats themselves, by the same names."""
+    repeats: dict[str, list[float]] = {}
     for kind in PLANNERS:
-        out[f"{kind}_ms"] = statistics.median(measured["totals"][kind])
-    out["ratio"] = out["guided_ms"] / out["unguided_ms"]
-    for kind in PLANNERS:
-        out[f"{kind}_parts_ms"] = {
-            part: statistics.median(values) for part, values in measured["parts"][kind].items()
-        }
-    chunks = measured["chunks"]["guided"]
-    out["guided_chunk"] = np.asarray(chunks[0], dtype=np.float64).tolist()  # (H, 8) robot units
-    out["guided_chunk_same_every_repeat"] = all(np.array_equal(c, chunks[0]) for c in chunks)
-    out["repeats"] = {f"{kind}_ms": measured["totals"][kind] for kind in PLANNERS} | {
-        f"{kind}_parts_ms": measured["parts"][kind] for kind in PLANNERS
+        repeats[f"{kind}_ms"] = [_ms(v) for v in measured["totals"][kind]]
+        for part, values in measured["parts"][kind].items():
+            repeats[f"{kind}_{part}_ms"] = [_ms(v) for v in values]
+    figures: dict[str, Any] = {name: statistics.median(v) for name, v in repeats.items()}
+    figures = {
+        "unguided_ms": figures["unguided_ms"],
+        "guided_ms": figures["guided_ms"],
+        "ratio": figures["guided_ms"] / figures["unguided_ms"],
+        **{k: v for k, v in figures.items() if k not in ("unguided_ms", "guided_ms")},
     }
-    return out
+    digests = {chunk_digest(c) for c in measured["chunks"]["guided"]}
+    figures["guided_chunk_sha256"] = chunk_digest(measured["chunks"]["guided"][0])[:16]
+    figures["guided_chunk_same_every_repeat"] = len(digests) == 1
+    return figures, repeats
 
 
 def measure_scene(
-    name: str, policy: BasePolicy, repeats: int, later: bool = True, device: str = "cpu"
+    name: str,
+    policy: BasePolicy,
+    repeats: int,
+    later: bool = True,
+    device: str = "cpu",
+    one_thread: bool = True,
 ) -> dict[str, Any]:
-    """One scene: its start state, then (with `later`) the state EXECUTE control steps in."""
+    """One scene: {"start": (figures, repeats)}; with `one_thread` the same on one torch thread
+    ("start_one_thread", as eval's trials run); with `later` the same for the state EXECUTE
+    control steps in (the unguided plan's first actions executed), with its "steps"."""
     scene = load_named(name, SEED)
     makers = planners(name, scene, policy)
+    out: dict[str, Any] = {}
     with World(scene) as world:
-        result = summary(timed_replans(world, policy, makers, repeats, device))
+        out["start"] = summary(timed_replans(world, policy, makers, repeats, device))
+        if one_thread:
+            with torch_threads(1):
+                out["start_one_thread"] = summary(
+                    timed_replans(world, policy, makers, repeats, device)
+                )
         if later:
             robot = robot_model(scene, device)
             plan: Plan = replan(
@@ -114,12 +141,9 @@ def measure_scene(
             )
             for action in plan.actions[:EXECUTE]:
                 world.apply(action)
-            steps = world.step_count
-            result["later"] = {
-                "steps": steps,
-                **summary(timed_replans(world, policy, makers, repeats, device)),
-            }
-    return result
+            figures, kept = summary(timed_replans(world, policy, makers, repeats, device))
+            out["later"] = ({"steps": world.step_count, **figures}, kept)
+    return out
 
 
 def run(
@@ -128,14 +152,21 @@ def run(
     later: bool = True,
     device: str = "cpu",
     progress: Callable[[str], None] | None = None,
+    one_thread: bool = True,
 ) -> dict[str, Any]:
-    """Every shipped scene (or `scenes`); a scene that fails to run is reported with its error."""
+    """Every shipped scene (or `scenes`); a scene that fails to run is reported with its error.
+
+    "scenes" (the start states, on torch's threads as the process has them), "one_thread" (the
+    start states on one thread) and "later" hold one flat record of figures per scene;
+    "repeats_ms" every repeat behind them, by scene, state and the same names."""
     policy = load_policy().to(device)
     report: dict[str, Any] = {
         "what": "a whole re-plan (observation, context, decoder, planner.plan: perception, field, "
         "look-ahead, sampling) of the bundled policy, unguided (BasePlanner) and guided (eval's "
         "`full` with the task's default config), median of the repeats after a warm-up, a fresh "
-        "planner per repeat (the field built every time), scene and sampling seed 0",
+        "planner per repeat (the field built every time), scene and sampling seed 0; `later`: "
+        f"the same after the unguided plan's first {EXECUTE} actions ran; `one_thread`: the start "
+        "state on one torch thread, as eval's trials run",
         "repeats": repeats,
         "device": device,
         "machine": {
@@ -146,12 +177,22 @@ def run(
         },
         "targets": {"ratio": TARGET_RATIO, "worst_ratio": TARGET_WORST_RATIO},
         "scenes": {},
+        "one_thread": {},
+        "later": {},
+        "repeats_ms": {},
     }
     for name in scenes if scenes is not None else shipped_scenes():
         try:
-            report["scenes"][name] = measure_scene(name, policy, repeats, later, device)
+            measured = measure_scene(name, policy, repeats, later, device, one_thread)
         except Exception as error:  # any scene that cannot run is reported, the others go on
             report["scenes"][name] = {"error": f"{type(error).__name__}: {error}"}
+        else:
+            report["scenes"][name] = measured["start"][0]
+            if "start_one_thread" in measured:
+                report["one_thread"][name] = measured["start_one_thread"][0]
+            if "later" in measured:
+                report["later"][name] = measured["later"][0]
+            report["repeats_ms"][name] = {state: kept for state, (_, kept) in measured.items()}
         if progress is not None:
             progress(name)
     ratios = [s["ratio"] for s in report["scenes"].values() if "ratio" in s]
@@ -164,7 +205,13 @@ def run(
     return report
 
 
-def _biggest(parts: dict[str, float], count: int = 2) -> str:
+def _biggest(figures: dict[str, Any], count: int = 2) -> str:
+    """The guided re-plan's largest parts, from its `guided_{part}_ms` figures."""
+    parts = {
+        k.removeprefix("guided_").removesuffix("_ms"): v
+        for k, v in figures.items()
+        if k.startswith("guided_") and k.endswith("_ms") and k != "guided_ms"
+    }
     top = sorted(parts.items(), key=lambda item: -item[1])[:count]
     return ", ".join(f"{name} {ms:.0f}" for name, ms in top)
 
@@ -184,13 +231,15 @@ def print_report(report: dict[str, Any]) -> None:
         if "error" in scene:
             print(f"{name:22s} not measured: {scene['error']}")
             continue
-        states = [("start", scene)] + (
-            [(f"+{scene['later']['steps']}", scene["later"])] if "later" in scene else []
-        )
+        states = [("start", scene)]
+        if name in report["one_thread"]:
+            states.append(("1 thr", report["one_thread"][name]))
+        if name in report["later"]:
+            states.append((f"+{report['later'][name]['steps']}", report["later"][name]))
         for state, s in states:
             print(
                 f"{name:22s} {state:>6s} {s['unguided_ms']:12.1f} {s['guided_ms']:10.1f} "
-                f"{s['ratio']:7.2f}  {_biggest(s['guided_parts_ms'])}"
+                f"{s['ratio']:7.2f}  {_biggest(s)}"
             )
     if "ratios" in report:
         r = report["ratios"]

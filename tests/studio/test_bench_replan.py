@@ -30,52 +30,61 @@ SCENES = ["drawer", "clutter_pick"]  # the drawer's guided planner follows its w
 REPEATS = 3
 
 
+STATES = {"scenes": "start", "one_thread": "start_one_thread", "later": "later"}
+
+
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """The bench on SCENES, written as the command writes it and read back."""
     path = tmp_path_factory.mktemp("replan") / "replan.json"
+    threads = torch.get_num_threads()
     run_and_report(lambda: bench.run(REPEATS, SCENES), bench.print_report, str(path), False)
+    assert torch.get_num_threads() == threads  # the one-thread pass gave them back
     return json.loads(path.read_text())
 
 
-def _states(scene: dict[str, Any]) -> list[dict[str, Any]]:
-    return [scene, scene["later"]]
-
-
-def test_every_scene_asked_for_is_measured_at_its_start_and_a_chunk_in(
+def test_every_scene_is_measured_at_its_start_on_both_thread_counts_and_a_chunk_in(
     report: dict[str, Any],
 ) -> None:
-    assert list(report["scenes"]) == SCENES
     assert report["repeats"] == REPEATS
-    for name in SCENES:
-        scene = report["scenes"][name]
-        assert scene["later"]["steps"] == EXECUTE, name
-        for state in _states(scene):
+    for table, state in STATES.items():
+        assert list(report[table]) == SCENES, table
+        for name in SCENES:
+            figures, kept = report[table][name], report["repeats_ms"][name][state]
             for kind in bench.PLANNERS:
-                assert len(state["repeats"][f"{kind}_ms"]) == REPEATS
-                assert all(ms > 0 for ms in state["repeats"][f"{kind}_ms"])
-            # the guided re-plan perceives and builds a field; the unguided one does neither
-            assert "field" in state["guided_parts_ms"] and "field" not in state["unguided_parts_ms"]
-            assert state["guided_chunk_same_every_repeat"] is True
+                assert len(kept[f"{kind}_ms"]) == REPEATS
+                assert all(ms > 0 for ms in kept[f"{kind}_ms"])
+            # the guided re-plan builds a field (and the cameras run where a term needs them);
+            # the unguided one does neither
+            assert "guided_field_ms" in figures and "unguided_field_ms" not in figures
+            assert "unguided_perception_ms" not in figures
+            assert figures["guided_chunk_same_every_repeat"] is True
+    for name in SCENES:
+        assert report["later"][name]["steps"] == EXECUTE
+        # one thread or two, the same chunk; a chunk later, another one
+        start = report["scenes"][name]["guided_chunk_sha256"]
+        assert report["one_thread"][name]["guided_chunk_sha256"] == start
+        assert report["later"][name]["guided_chunk_sha256"] != start
+    assert "guided_perception_ms" in report["scenes"]["clutter_pick"]
 
 
 def test_the_medians_and_the_ratio_are_those_of_the_kept_repeats(report: dict[str, Any]) -> None:
-    ratios = []
-    for name in SCENES:
-        for state in _states(report["scenes"][name]):
-            raw = state["repeats"]
+    for table, state in STATES.items():
+        for name in SCENES:
+            figures, kept = report[table][name], report["repeats_ms"][name][state]
+            timed = {k for k in figures if k.endswith("_ms")}
+            assert timed == set(kept), (table, name)
+            for key, values in kept.items():
+                assert figures[key] == statistics.median(values), (table, name, key)
+            assert figures["ratio"] == figures["guided_ms"] / figures["unguided_ms"]
+            # the parts lie inside the whole re-plan, repeat by repeat
             for kind in bench.PLANNERS:
-                assert state[f"{kind}_ms"] == statistics.median(raw[f"{kind}_ms"]), name
-                parts = raw[f"{kind}_parts_ms"]
-                assert set(state[f"{kind}_parts_ms"]) == set(parts)
-                for part, values in parts.items():
-                    assert len(values) == REPEATS
-                    assert state[f"{kind}_parts_ms"][part] == statistics.median(values), part
-                # the parts lie inside the whole re-plan, repeat by repeat
-                for i, total in enumerate(raw[f"{kind}_ms"]):
-                    assert sum(v[i] for v in parts.values()) <= total, (name, kind, i)
-            assert state["ratio"] == state["guided_ms"] / state["unguided_ms"]
-        ratios.append(report["scenes"][name]["ratio"])
+                parts = [
+                    v for k, v in kept.items() if k.startswith(f"{kind}_") and k != f"{kind}_ms"
+                ]
+                for i, total in enumerate(kept[f"{kind}_ms"]):
+                    assert sum(v[i] for v in parts) <= total + 0.01 * len(parts), (name, kind, i)
+    ratios = [report["scenes"][name]["ratio"] for name in SCENES]
     assert report["ratios"]["worst"] == max(ratios)
     assert report["ratios"]["median"] == statistics.median(ratios)
     met = all(r <= bench.TARGET_RATIO for r in ratios) and max(ratios) <= bench.TARGET_WORST_RATIO
@@ -101,9 +110,13 @@ def test_the_guided_chunk_is_the_one_evals_full_planner_gives(
         planner = make_planner("full", policy, config, path, EXECUTE)
         generator = torch.Generator().manual_seed(bench.SEED)
         chunk = planner.plan(world, context, decoder, generator).actions
-    measured = np.array(report["scenes"][name]["guided_chunk"])
-    assert measured.shape == chunk.shape == (policy.spec.horizon, 8)
-    assert np.array_equal(measured, chunk.astype(np.float64))
+    assert chunk.shape == (policy.spec.horizon, 8)
+    digest = bench.chunk_digest(chunk)[:16]
+    assert report["scenes"][name]["guided_chunk_sha256"] == digest
+    # the digest tells chunks apart: one action's last bit changed gives another
+    nudged = chunk.copy()
+    nudged[0, 0] = np.nextafter(nudged[0, 0], np.float32(np.inf))
+    assert bench.chunk_digest(nudged)[:16] != digest
 
 
 def test_a_scene_that_cannot_run_is_reported_with_its_reason(
@@ -130,3 +143,16 @@ def test_the_command_refuses_an_existing_json_without_overwrite(tmp_path: Path) 
     assert f"{path}: exists; pass --overwrite to replace it" in done.stderr
     assert "measured" not in done.stdout  # refused before measuring anything
     assert path.read_text() == "{}\n"
+
+
+def test_the_command_on_cuda_without_a_cuda_device_says_so() -> None:
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA device")
+    done = subprocess.run(
+        [sys.executable, "-m", "studio.cli", "bench", "replan", "--device", "cuda"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2
+    assert "--device cuda: no CUDA device" in done.stderr
