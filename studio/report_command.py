@@ -28,7 +28,7 @@ from typing import Any
 from energies.files import write_atomically
 
 MARK = "<!-- made by `omniguide report` from docs/results/*.json: edit those, not this page -->"
-HEADLINE_BEGIN = "<!-- headline: made by `omniguide report` from docs/results/eval.json -->"
+HEADLINE_BEGIN = "<!-- headline: made by `omniguide report` from docs/results/headline.json -->"
 HEADLINE_END = "<!-- /headline -->"
 # the rates an eval row carries, as (key, column name); safe success is the paper's headline
 ROW_RATES = (("success", "success"), ("safe", "safety"), ("safe_success", "safe success"))
@@ -40,14 +40,15 @@ LENIENT_RATES = (
 RATE_NAMES = ("success", "safe", "safe_success", "achieved_any", "committed")
 SKIPPED = ("episodes", "guidance")
 # The headline: each experiment's base row against the default system's guided row (the bundled
-# policy with the experiment's shipped config), from the experiments' results file.
-HEADLINE_FILE = "eval.json"
+# policy with the experiment's shipped config), from the headline's results file.
+HEADLINE_FILE = "headline.json"
 HEADLINE_ROWS = (
     ("collision", "full"),
     ("semantic", "full"),
     ("composition", "semantic+collision"),
     ("imitation", "full"),
     ("reactivity", "full"),
+    ("families", "full"),
 )
 
 
@@ -308,8 +309,8 @@ def headline(results: Path) -> str:
             if row["condition"] in ("base", guided):
                 rates = " | ".join(_rate_text(row[k], row["trials"]) for k, _ in ROW_RATES)
                 lines.append(f"| {experiment} | {row['task']} | {row['condition']} | {rates} |")
-    command = "omniguide eval --experiment NAME --trials 50 --seed 0"
-    return "\n".join(lines) + f"\n\nMade by `{command}` for each NAME above.\n"
+    command = "omniguide eval --task TASK --condition base --condition GUIDED --trials 50 --seed 0"
+    return "\n".join(lines) + f"\n\nMade by `{command}` for each row pair above.\n"
 
 
 def with_headline(readme: str, table: str) -> str:
