@@ -11,16 +11,18 @@ import viser
 
 
 @contextmanager
-def running_studio(policy: Any, session_path: Path, **options: Any) -> Iterator[Any]:
-    """A StudioApp on a fresh local server, its first preview done; closed, then the server
-    stopped, afterwards."""
+def running_studio(
+    policy: Any, session_path: Path, idle_timeout: float = 120, **options: Any
+) -> Iterator[Any]:
+    """A StudioApp on a fresh local server, its first preview done (within `idle_timeout` s);
+    closed, then the server stopped, afterwards."""
     from studio.app.app import StudioApp
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         studio = StudioApp(server, policy, session_path=session_path, **options)
         try:
-            assert studio.worker.wait_idle(120)
+            assert studio.worker.wait_idle(idle_timeout)
             yield studio
         finally:
             studio.close()

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 import torch
-import viser
+from studio_fixtures import running_studio
 
 from energies.config import load
 from studio.app.state import Session, session_from_json
@@ -29,20 +29,12 @@ def restored_torch_threads() -> Iterator[None]:
 
 @contextmanager
 def studio_on(session_path: Any, **options: Any) -> Iterator[Any]:
-    from studio.app.app import StudioApp
-
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        options.setdefault("policy_file", BUNDLED)
-        options.setdefault("policy_name", f"{BUNDLED.name} (bundled)")
-        app = StudioApp(server, load_policy(), session_path=session_path, **options)
-        try:
-            assert app.worker.wait_idle(180)
-            yield app
-        finally:
-            app.close()
-    finally:
-        server.stop()
+    """running_studio with the bundled policy, named as `omniguide studio` names it; a mode
+    checkpoint's first preview runs the look-ahead, hence the longer wait."""
+    options.setdefault("policy_file", BUNDLED)
+    options.setdefault("policy_name", f"{BUNDLED.name} (bundled)")
+    with running_studio(load_policy(), session_path, idle_timeout=180, **options) as app:
+        yield app
 
 
 def _saved(app: Any) -> Session:
