@@ -7,10 +7,13 @@ calibrated with narrower barriers, a weaker attractor and the freeze zone in com
 paper does) with the collision weight set to each value of SENSITIVITY_WEIGHTS. The collision
 experiment includes no_harm, where the base policy already succeeds safely next to obstacles
 inside the barrier:
-guidance there must keep success, not trade it for safety. The families experiment runs the four
-scene families (studio.scene_family), a new layout per seed; its one config, the narrow barriers,
-was chosen on family seeds 1000-1019 for the bundled and the mode-conditioned policy alike (the
-wide barriers of collision.json keep the bundled policy's hand off most family targets).
+guidance there must keep success, not trade it for safety, so the collision experiment (and the
+sweep and the latency run on its clutter scene) takes the narrow barriers for every policy: the
+wide ones of collision.json hold the hand off a target the base policy reaches safely. The
+families experiment runs the four scene families (studio.scene_family), a new layout per seed,
+with the narrow barriers too, chosen on family seeds 1000-1019 for the bundled and the
+mode-conditioned policy alike. The reactivity experiment keeps the wide barriers for the bundled
+policy: its single approach cannot pass the intruder either way, and the wide ones keep it clear.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ EXPERIMENTS = {
             1,
             ("clutter_pick", "shelf_reach", "no_harm"),
             ("base", "init", "denoise", "full", "posthoc"),
-            "collision.json",
+            "collision_narrow.json",
             "collision_narrow.json",
         ),
         Experiment(
@@ -78,7 +81,7 @@ EXPERIMENTS = {
             4,
             ("clutter_pick",),
             ("denoise",),
-            "collision.json",
+            "collision_narrow.json",
             "collision_narrow.json",
             SENSITIVITY_WEIGHTS,
         ),
@@ -103,7 +106,7 @@ EXPERIMENTS = {
             7,
             ("clutter_pick",),
             ("base", "full"),
-            "collision.json",
+            "collision_narrow.json",
             "collision_narrow.json",
         ),
         Experiment(

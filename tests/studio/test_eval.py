@@ -96,19 +96,28 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
         "latency": "collision_narrow.json",
         "families": "collision_narrow.json",
     }
+    bundled = {e.name: e.config for e in EXPERIMENTS.values()}
+    assert bundled == {
+        **modes,
+        "semantic": "semantic.json",
+        "composition": "composition.json",
+        "reactivity": "collision.json",
+    }
     for e in EXPERIMENTS.values():
         assert isinstance(experiment_config(e, conditioned=True), GuidanceConfig)
+    assert default_config_name("no_harm") == "collision_narrow.json"
+    assert default_config_name("dynamic") == "collision.json"
     assert default_config_name("no_harm", conditioned=True) == "collision_narrow.json"
     assert default_config_name("single_pick", conditioned=True) == "collision_narrow.json"
     assert default_config_name("single_pick") == "collision_narrow.json"  # the families' config
     checkpoint = BUNDLED.with_name("modes_mlp.pt")
     own = tmp_path / "mine.json"
     own.write_text((CONFIG_DIR / "semantic.json").read_text())
-    runs = [([], "collision.json"), (["--policy", str(checkpoint)], "collision_narrow.json")]
+    runs = [([], "semantic.json"), (["--policy", str(checkpoint)], "semantic_modes.json")]
     runs.append((["--policy", str(checkpoint), "--guidance", str(own)], str(own)))
     for k, (extra, expected) in enumerate(runs):
         out = tmp_path / f"run{k}"
-        argv = ["eval", "--task", "clutter_pick", "--condition", "base", "--trials", "1"]
+        argv = ["eval", "--task", "multi_choice", "--condition", "base", "--trials", "1"]
         argv += ["--workers", "1"]
         assert main([*argv, *extra, "--out", str(out)]) == 0
         report = json.loads((out / "results.json").read_text())
@@ -244,7 +253,7 @@ def test_trace_of_one_episode(tmp_path, capsys):
     episode, replans = trace["episode"], trace["replans"]
     assert len(replans) == episode["replans"] > 0
     assert [r["step"] for r in replans] == list(range(0, 8 * len(replans), 8))
-    config = load(CONFIG_DIR / "collision.json")
+    config = load(CONFIG_DIR / default_config_name("clutter_pick"))  # what the trace ran
     collision = config.terms[0]
     assert isinstance(collision, CollisionTerm) and config.sampler.clip_scope == "waypoint"
     # Per term and per waypoint: each term adds at most λ_i·α on each of the 16 action rows.
