@@ -15,6 +15,7 @@ random numbers), so groups differ by what they are, not by the draw.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
@@ -26,6 +27,17 @@ from energies.sampler import integrate
 from studio.policies.network import BasePolicy
 from studio.policies.observation import OBSERVATION_DIM, imagined
 from studio.world import CONTROL_HZ
+
+
+@dataclass(frozen=True)
+class Imagined:
+    """One look-ahead as it chose: the imagined chunks it scored and each group's energy, kept so
+    that what the studio draws is what chose (studio.app.lookahead_view), not a second rollout."""
+
+    chunks: Tensor  # (chunks, G·S, H, 8) robot units, rows grouped as imagined_rollout's
+    energies: Tensor  # (G,) each group's look-ahead energy (rollout_energies)
+    samples: int  # S, the rollouts per group
+    execute: int  # actions of each imagined chunk that ran before the next one
 
 
 def imaginable(policy: object) -> bool:

@@ -39,7 +39,7 @@ from torch import Tensor
 from energies import Panda
 from energies.config import TERM_KINDS, TermConfig
 from energies.guidance import Guidance
-from studio.imagination import imagined_rollout, rollout_energies
+from studio.imagination import Imagined, imagined_rollout, rollout_energies
 from studio.policies.modes import Mode, mode_weights, task_modes
 from studio.policies.network import BasePolicy
 from studio.policies.observation import CANDIDATE_SLOTS
@@ -158,6 +158,8 @@ class ModeChooser:
         self.settings = settings
         self.mode: Mode | None = None
         self.history: list[tuple[Mode, dict[Mode, float]]] = []  # per guided choice
+        # the last guided choice's modes and look-ahead, as it chose (the studio draws them)
+        self.imagined: tuple[list[Mode], Imagined] | None = None
 
     def drawn(self, world: World, generator: torch.Generator, front: bool = False) -> Mode:
         """The episode's mode, drawn at the first call (`front`: the policy knows FRONT)."""
@@ -178,6 +180,7 @@ class ModeChooser:
         options = modes_of(world, policy.knows_front)
         chunks = imagine(policy, robot, context, options, generator, settings)
         energy = lookahead_energies(chunks, robot, guidance, settings.samples)
+        self.imagined = (options, Imagined(chunks, energy, settings.samples, settings.execute))
         scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
         among = switch_to(self.mode, scores, settings.switch_ratio, settings.keep_below)
         mode = self.mode

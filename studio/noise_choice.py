@@ -21,13 +21,15 @@ the time per re-plan (docs/calibration.md).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import Tensor
 
 from energies import Panda
 from energies.guidance import Guidance
 from energies.sampler import LookaheadScore
-from studio.imagination import imagined_rollout, rollout_energies
+from studio.imagination import Imagined, imagined_rollout, rollout_energies
 from studio.mode_choice import LOOKAHEAD, LookaheadSettings
 from studio.policies.network import BasePolicy
 
@@ -39,10 +41,12 @@ def noise_lookahead(
     guidance: Guidance,
     generator: torch.Generator,
     settings: LookaheadSettings = LOOKAHEAD,
+    seen: Callable[[Imagined], None] | None = None,
 ) -> LookaheadScore:
     """The sampler's `lookahead` for an unconditioned `policy` at `context` (1, O): the fully
     denoised candidates (N, H, D), in model space, -> each one's look-ahead energy (N,) under
-    `guidance` (already without the unscored terms), the later chunks' noise from `generator`."""
+    `guidance` (already without the unscored terms), the later chunks' noise from `generator`.
+    `seen` is told each scoring's imagined chunks and energies (the studio draws them)."""
     if policy.conditioned:
         raise ValueError("noise_lookahead is for an unconditioned policy (see studio.mode_choice)")
 
@@ -60,6 +64,9 @@ def noise_lookahead(
             settings.execute,
             first=clean.repeat_interleave(count, 0),
         )
-        return rollout_energies(chunks, robot, guidance, count)
+        energies = rollout_energies(chunks, robot, guidance, count)
+        if seen is not None:
+            seen(Imagined(chunks, energies, count, settings.execute))
+        return energies
 
     return score

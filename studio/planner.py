@@ -280,7 +280,8 @@ class GuidedPlanner:
                     scores = self.modes.history[-1][1]
                     named = {f"{s},{f}": e for (s, f), e in scores.items()}
                     self.records[-1]["mode_energies"] = named
-        return Plan(to_numpy(self.policy.to_robot(result.actions[0], context)), timings)
+        actions = to_numpy(self.policy.to_robot(result.actions[0], context))
+        return Plan(actions, timings, self.modes.mode if self.policy.conditioned else None)
 
     def executed(self, world: World, actions: np.ndarray) -> None:
         if self.path is None or len(actions) == 0:

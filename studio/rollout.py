@@ -18,6 +18,7 @@ import torch
 
 from energies import JointPositionDecoder, Panda, SamplerSettings, sample
 from studio.mode_choice import ModeChooser
+from studio.policies.modes import Mode
 from studio.policies.network import BasePolicy
 from studio.policies.observation import observe
 from studio.scene import Scene
@@ -51,14 +52,26 @@ class EpisodeResult:
     # per re-plan before the task ended, the candidate nearest (in x, y) to where the chunk's last
     # waypoint puts the grasp frame; empty with fewer than two candidates
     aims: list[str] = field(default_factory=list)
+    # per re-plan of a mode-conditioned policy, the control step it planned at and the mode its
+    # chunk was sampled in: {"step": 16, "mode": [slot, face]}; empty for a policy without modes
+    modes: list[dict] = field(default_factory=list)
 
     @property
     def committed(self) -> bool | None:
         """Every chunk aimed at one object (None where nothing was aimed at)."""
         return len(set(self.aims)) == 1 if self.aims else None
 
+    @property
+    def switches(self) -> list[dict]:
+        """The re-plans whose mode differs from the one before: {"step", "from", "to"}."""
+        return [
+            {"step": now["step"], "from": before["mode"], "to": now["mode"]}
+            for before, now in zip(self.modes, self.modes[1:], strict=False)
+            if now["mode"] != before["mode"]
+        ]
+
     def as_dict(self) -> dict:
-        return {**asdict(self), "committed": self.committed}
+        return {**asdict(self), "committed": self.committed, "switches": self.switches}
 
 
 def robot_base(scene: Scene) -> np.ndarray:
@@ -83,6 +96,7 @@ def to_numpy(tensor: torch.Tensor) -> np.ndarray:
 class Plan:
     actions: np.ndarray  # (H, 8) joint positions and finger opening, robot units
     timings: dict[str, float] = field(default_factory=dict)  # ms by part of the re-plan
+    mode: Mode | None = None  # the mode the chunk was sampled in (a mode-conditioned policy's)
 
 
 class Planner(Protocol):
@@ -112,6 +126,7 @@ class BasePlanner:
         self.modes = ModeChooser()
 
     def plan(self, world, context, decoder, generator) -> Plan:
+        mode = None
         if self.policy.conditioned:
             mode = self.modes.drawn(world, generator, self.policy.knows_front)
             context = self.policy.with_mode(context, mode)
@@ -120,7 +135,8 @@ class BasePlanner:
                 self.policy, decoder, None, context, 1, self.settings, generator,
                 device=decoder.robot.device,
             )  # fmt: skip
-        return Plan(to_numpy(self.policy.to_robot(result.actions[0], context)), result.timings)
+        actions = to_numpy(self.policy.to_robot(result.actions[0], context))
+        return Plan(actions, result.timings, mode)
 
     def executed(self, world: World, actions: np.ndarray) -> None:
         pass
@@ -188,6 +204,7 @@ def run_episode(
     parts: dict[str, list[float]] = {}
     achieved = None
     aims: list[str] = []
+    modes: list[dict] = []
     ran: list[np.ndarray] = []
     wall = time.perf_counter()
     with nullcontext(world) if world is not None else World(scene) as world:
@@ -195,8 +212,11 @@ def run_episode(
             if max_replans is not None and len(replans) >= max_replans:
                 break
             start = time.perf_counter()
+            planned_at = world.step_count
             plan = replan(world, policy, planner, planning_robot, generator)
             replans.append((time.perf_counter() - start) * 1e3)
+            if plan.mode is not None:
+                modes.append({"step": planned_at, "mode": list(plan.mode)})
             aim = _aim(world, robot, plan.actions[-1])
             if aim is not None:
                 aims.append(aim)
@@ -241,6 +261,7 @@ def run_episode(
         wall_s=wall,
         control_hz=steps / wall if wall > 0 else 0.0,
         aims=aims,
+        modes=modes,
     )
 
 

@@ -2,8 +2,8 @@
 
 StudioApp composes the GUI's folders, each a panel owning its typed handles (policy_panel.py,
 scene_panel.py, fields_panel.py, paths_panel.py, video_panel.py, guidance_panel.py,
-watch_panel.py, views_panel.py, execute_panel.py, config_panel.py), over a session store that
-knows nothing of viser (store.py).
+watch_panel.py, lookahead_panel.py, views_panel.py, execute_panel.py, config_panel.py), over a
+session store that knows nothing of viser (store.py).
 The world, its cloud and the arm are the stage's (stage.py); drawing a preview is a pure function
 of the preview and the view's options (drawing.py), which preview_drawer.py reads from the panels
 and painter.py pushes to the scene; executing and rolling out are execution.py's; a click in the
@@ -41,12 +41,15 @@ from studio.app.field_points import FieldPoints
 from studio.app.fields_panel import FieldsPanel
 from studio.app.guidance_panel import GuidancePanel
 from studio.app.inputs import guarded
+from studio.app.lookahead_panel import LookaheadPanel
+from studio.app.lookahead_view import noise_view
 from studio.app.painter import PreviewPainter
 from studio.app.panda import arm_meshes
 from studio.app.paths_panel import PathsPanel
 from studio.app.policy_panel import PolicyPanel, checkpoint_label, checkpoint_of, session_key
-from studio.app.preview import Preview, compute_preview, decoder_for
+from studio.app.preview import Preview, compute_preview
 from studio.app.preview_drawer import PreviewDrawer
+from studio.app.preview_mode import planned_mode
 from studio.app.scene_clicks import scene_click
 from studio.app.scene_panel import NONE, ScenePanel
 from studio.app.shell import ShellMesh, field_shell
@@ -60,9 +63,8 @@ from studio.app.views_panel import ViewsPanel
 from studio.app.watch_panel import WatchPanel
 from studio.app.worker import LatestWorker
 from studio.eval.experiments import CONFIG_DIR, default_config_name
-from studio.planner import GuidedPlanner, table_top
+from studio.planner import table_top
 from studio.policies.checkpoint import load_policy
-from studio.policies.modes import Mode
 from studio.policies.observation import observe
 from studio.rollout import EpisodeResult, robot_model
 from studio.scene import shipped_scenes
@@ -188,6 +190,7 @@ class StudioApp:
             lambda: self.drawer.ghost(),
             self.notify,
         )
+        self.lookahead = LookaheadPanel(gui, scene, self.notify)
         self.views = ViewsPanel(gui, session.field.lower, session.field.upper)
         self.painter = PreviewPainter(scene, self.watch, self.views)
         self.execution = ExecutePanel(gui, session.rollout_chunks, self, self.notify)
@@ -384,7 +387,8 @@ class StudioApp:
         if self.device != "cpu":
             robot = robot_model(world.scene, self.device)
         context = self.policy.prepare(observe(world))
-        mode, mode_scores = self._mode(world, session, config, robot, context)
+        planned = planned_mode(self.policy, world, config, robot, context, session.scene_seed)
+        mode = planned.mode
         if mode is not None:
             context = self.policy.with_mode(context, mode)
         conditioned = bool(getattr(self.policy, "conditioned", False))
@@ -405,27 +409,18 @@ class StudioApp:
             field,
             support_height=table_top(world),
         )
-        preview.mode, preview.mode_scores = mode, mode_scores
+        preview.mode, preview.mode_scores = mode, planned.scores
         self.preview = preview
+        view = planned.view
+        if view is None and preview.lookahead is not None:  # the noise look-ahead's candidates
+            view = noise_view(
+                preview.lookahead, preview.chosen, config.sampler.init_candidates, robot
+            )
+        self.lookahead.set(view)
         self._draw_preview()
         if self._failed:  # working again: the error's status line has served
             self._failed = False
             self.execution.status.content = "Ready."
-
-    def _mode(
-        self, world: World, session: Session, config: Any, robot: Any, context: Any
-    ) -> tuple[Mode | None, dict[Mode, float] | None]:
-        """The mode the rollout's first re-plan from here commits to (a mode-conditioned
-        policy's; None for another) and each mode's look-ahead energy (None when drawn): the
-        planner's own choice, with the rollout's generator."""
-        if not getattr(self.policy, "conditioned", False):
-            return None, None
-        planner = GuidedPlanner(self.policy, config)
-        decoder = decoder_for(self.policy, robot, context)
-        generator = torch.Generator().manual_seed(session.scene_seed)  # as run_episode seeds it
-        mode = planner.next_mode(world, context, decoder, generator)
-        history = planner.modes.history
-        return mode, history[-1][1] if history else None
 
     def picked(self, preview: Preview) -> int:
         """The sample to show and execute: the one chosen in the GUI, else the lowest energy."""

@@ -1,5 +1,6 @@
-"""A rollout's report: one status line for an episode, and the robot's clearance to what counts
-for safety; with ROLLOUT_CHUNKS, enough re-plans for the longest episode eval runs."""
+"""A rollout's report: one status line for an episode (and, for a mode-conditioned policy, the
+mode of each re-plan and where it switched), and the robot's clearance to what counts for safety;
+with ROLLOUT_CHUNKS, enough re-plans for the longest episode eval runs."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import math
 
 import pybullet as pb
 
+from studio.app.policy_panel import mode_label
 from studio.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult
 from studio.world import CONTROL_HZ, World
 
@@ -52,4 +54,25 @@ def episode_report(result: EpisodeResult, clearance: float) -> str:
         text += "; contacts: " + ", ".join(
             f"{c['robot_link']}–{c['body']} at step {c['step']}" for c in result.contacts
         )
+    if result.modes:
+        text += "\n\n" + mode_report(result)
     return text
+
+
+def mode_report(result: EpisodeResult) -> str:
+    """The mode each re-plan sampled in, by the control step it planned at, and the re-plans
+    where it changed (EpisodeResult.modes, .switches)."""
+
+    def label(mode: list[int]) -> str:
+        return mode_label((mode[0], mode[1]))
+
+    planned = "; ".join(f"{m['step']} → {label(m['mode'])}" for m in result.modes)
+    switches = result.switches
+    switched = (
+        "none"
+        if not switches
+        else "; ".join(
+            f"at step {s['step']}, {label(s['from'])} → {label(s['to'])}" for s in switches
+        )
+    )
+    return f"Mode per re-plan (step → mode): {planned}\n\nMode switches: {switched}"

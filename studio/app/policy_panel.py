@@ -47,14 +47,19 @@ def checkpoint_of(key: str) -> Path:
     return shipped if Path(key).name == key and shipped.is_file() else Path(key)
 
 
+def mode_label(mode: Mode) -> str:
+    """A mode as the page names it: "slot 0, face 2", or "slot 1, front"."""
+    slot, face = mode
+    return f"slot {slot}, {'front' if face == FRONT else f'face {face}'}"
+
+
 def describe_mode(mode: Mode | None, conditioned: bool) -> str:
     """The mode line: the slot and face a mode-conditioned policy plans in."""
     if not conditioned:
         return "Mode: none (the policy takes no mode)"
     if mode is None:
         return "Mode: not chosen yet"
-    slot, face = mode
-    return f"Mode: **slot {slot}, {'front' if face == FRONT else f'face {face}'}**"
+    return f"Mode: **{mode_label(mode)}**"
 
 
 class PolicyPanel:

@@ -11,7 +11,7 @@ clean estimate as selection scored it.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -21,6 +21,9 @@ from energies import JointPositionDecoder, SamplerSettings, sample
 from energies.config import GuidanceConfig, build_field, build_guidance
 from energies.robot import Panda
 from energies.sampler import integrate
+from studio.imagination import Imagined, imaginable
+from studio.mode_choice import LOOKAHEAD
+from studio.noise_choice import noise_lookahead
 
 
 @dataclass
@@ -41,9 +44,11 @@ class Preview:
     sphere_links: tuple[str, ...] | None = None  # (S,) the link each sphere rides on
     # initial-noise selection (None when it did not run): each candidate's clean estimate after
     # init_steps unguided steps (all `steps` with init_lookahead), and its guidance energy (the
-    # chunk's alone: the preview imagines no rollout); the lowest one started the guided pass
+    # chunk's alone, or with init_lookahead for a policy whose observation can be imagined, the
+    # noise look-ahead's, as the planner scores it); the lowest one started the guided pass
     candidate_paths: np.ndarray | None = None  # (B, N, H, 3)
     candidate_energies: np.ndarray | None = None  # (B, N)
+    lookahead: Imagined | None = None  # the noise look-ahead's rollouts (B·N groups) if it ran
     # a mode-conditioned policy's mode (slot, face), chosen as the rollout's first re-plan
     # chooses it (studio.planner.GuidedPlanner.next_mode); None for a policy without modes
     mode: tuple[int, int] | None = None
@@ -90,8 +95,31 @@ def compute_preview(
     count = settings.init_candidates if settings.init_selection else 1
     shape = (samples, count, spec.horizon, spec.action_dim)
     noise = torch.randn(shape, generator=generator).to(device)
+    imagined: list[Imagined] = []
+    rollout = None
+    if settings.init_selection and settings.init_lookahead and count > 1:
+        if not getattr(policy, "conditioned", False) and imaginable(policy):
+            # the planner's noise look-ahead: scored by the guidance less its unscored terms
+            judge = build_guidance(
+                replace(config, terms=LOOKAHEAD.scored(config.terms)),
+                field_value,
+                support_height,
+            )
+            rollout = noise_lookahead(
+                policy, robot, context, judge, generator, LOOKAHEAD, imagined.append
+            )
     start = time.perf_counter()
-    guided = sample(policy, decoder, guidance, context, samples, settings, noise=noise, trace=True)
+    guided = sample(
+        policy,
+        decoder,
+        guidance,
+        context,
+        samples,
+        settings,
+        noise=noise,
+        trace=True,
+        lookahead=rollout,
+    )
     plain = sample(
         policy, decoder, None, context, samples, settings, noise=guided.noise, trace=True
     )
@@ -137,6 +165,7 @@ def compute_preview(
         sphere_links=tuple(robot.sphere_links),
         candidate_paths=candidates,
         candidate_energies=candidate_energies,
+        lookahead=imagined[-1] if imagined else None,
     )
 
 

@@ -109,7 +109,7 @@ class PosthocPlanner:
             "field": field_ms,
             "posthoc": (time.perf_counter() - start) * 1e3,
         }
-        return Plan(actions, timings)
+        return Plan(actions, timings, plan.mode)
 
     def executed(self, world: World, actions: np.ndarray) -> None:
         pass
