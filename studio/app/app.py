@@ -42,7 +42,6 @@ from studio.app.fields_panel import FieldsPanel
 from studio.app.guidance_panel import GuidancePanel
 from studio.app.inputs import guarded
 from studio.app.lookahead_panel import LookaheadPanel
-from studio.app.lookahead_view import noise_view
 from studio.app.painter import PreviewPainter
 from studio.app.panda import arm_meshes
 from studio.app.paths_panel import PathsPanel
@@ -411,12 +410,8 @@ class StudioApp:
         )
         preview.mode, preview.mode_scores = mode, planned.scores
         self.preview = preview
-        view = planned.view
-        if view is None and preview.lookahead is not None:  # the noise look-ahead's candidates
-            view = noise_view(
-                preview.lookahead, preview.chosen, config.sampler.init_candidates, robot
-            )
-        self.lookahead.set(view)
+        # the mode look-ahead's, else (an unconditioned policy) the noise look-ahead's, if it ran
+        self.lookahead.set(planned.view or preview.lookahead)
         self._draw_preview()
         if self._failed:  # working again: the error's status line has served
             self._failed = False

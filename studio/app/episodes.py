@@ -8,7 +8,7 @@ import math
 
 import pybullet as pb
 
-from studio.app.policy_panel import mode_label
+from studio.app.lookahead_view import mode_label
 from studio.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult
 from studio.world import CONTROL_HZ, World
 

@@ -19,10 +19,9 @@ import numpy as np
 import torch
 
 from energies import Panda
-from studio.app.policy_panel import mode_label
 from studio.imagination import Imagined
 from studio.mode_choice import TIE
-from studio.policies.modes import Mode
+from studio.policies.modes import FRONT, Mode
 
 Colour = tuple[int, int, int]
 LOW_COLOUR: Colour = (40, 200, 90)  # the lowest look-ahead energy
@@ -48,6 +47,12 @@ class LookaheadView:
     @property
     def lowest(self) -> int:
         return int(np.argmin(np.nan_to_num(self.energies, nan=np.inf)))
+
+
+def mode_label(mode: Mode) -> str:
+    """A mode as the page names it: "slot 0, face 2", or "slot 1, front"."""
+    slot, face = mode
+    return f"slot {slot}, {'front' if face == FRONT else f'face {face}'}"
 
 
 def imagined_paths(imagined: Imagined, robot: Panda) -> np.ndarray:

@@ -14,8 +14,9 @@ import viser
 
 from studio.app.hooks import Notify
 from studio.app.inputs import guarded
+from studio.app.lookahead_view import mode_label
 from studio.policies.checkpoint import BUNDLED
-from studio.policies.modes import FRONT, Mode
+from studio.policies.modes import Mode
 
 CHECKPOINTS = BUNDLED.parent
 
@@ -45,12 +46,6 @@ def checkpoint_of(key: str) -> Path:
     """The checkpoint file a session's `policy` names (see session_key)."""
     shipped = CHECKPOINTS / key
     return shipped if Path(key).name == key and shipped.is_file() else Path(key)
-
-
-def mode_label(mode: Mode) -> str:
-    """A mode as the page names it: "slot 0, face 2", or "slot 1, front"."""
-    slot, face = mode
-    return f"slot {slot}, {'front' if face == FRONT else f'face {face}'}"
 
 
 def describe_mode(mode: Mode | None, conditioned: bool) -> str:

@@ -5,7 +5,8 @@ torch or the simulator: per denoising step the guided end-effector paths, each t
 gradient on the predicted waypoints (collision gradients summed over a waypoint's spheres), the
 per-term energies, and at the end the chosen sample (lowest energy) with its joint chunk, every
 sample's collision spheres along its path, and, when initial-noise selection ran, each candidate's
-clean estimate as selection scored it.
+clean estimate as selection scored it (with the noise look-ahead, the futures it imagined for the
+chosen sample's candidates: lookahead_view.py).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from energies import JointPositionDecoder, SamplerSettings, sample
 from energies.config import GuidanceConfig, build_field, build_guidance
 from energies.robot import Panda
 from energies.sampler import integrate
+from studio.app.lookahead_view import LookaheadView, noise_view
 from studio.imagination import Imagined, imaginable
 from studio.mode_choice import LOOKAHEAD
 from studio.noise_choice import noise_lookahead
@@ -48,7 +50,8 @@ class Preview:
     # noise look-ahead's, as the planner scores it); the lowest one started the guided pass
     candidate_paths: np.ndarray | None = None  # (B, N, H, 3)
     candidate_energies: np.ndarray | None = None  # (B, N)
-    lookahead: Imagined | None = None  # the noise look-ahead's rollouts (B·N groups) if it ran
+    # the noise look-ahead's candidates of the chosen sample, as it scored them, if it ran
+    lookahead: LookaheadView | None = None
     # a mode-conditioned policy's mode (slot, face), chosen as the rollout's first re-plan
     # chooses it (studio.planner.GuidedPlanner.next_mode); None for a policy without modes
     mode: tuple[int, int] | None = None
@@ -165,7 +168,7 @@ def compute_preview(
         sphere_links=tuple(robot.sphere_links),
         candidate_paths=candidates,
         candidate_energies=candidate_energies,
-        lookahead=imagined[-1] if imagined else None,
+        lookahead=noise_view(imagined[-1], chosen, count, robot) if imagined else None,
     )
 
 

@@ -18,8 +18,7 @@ import studio as studio_package
 from energies.config import load
 from studio.app.drawing import segments
 from studio.app.lookahead_panel import CHOSEN, OTHERS, THICK, THIN
-from studio.app.lookahead_view import NOTHING, energy_colours
-from studio.app.policy_panel import mode_label
+from studio.app.lookahead_view import NOTHING, energy_colours, mode_label
 from studio.policies.checkpoint import BUNDLED, load_policy
 
 SCENE, SEED = "multi_choice", 3

@@ -86,7 +86,7 @@ def test_the_preview_and_the_rollouts_first_replan_agree_on_the_mode_and_its_loo
 
 
 def _label(mode) -> str:
-    from studio.app.policy_panel import mode_label
+    from studio.app.lookahead_view import mode_label
 
     return mode_label(mode)
 
