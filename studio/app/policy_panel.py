@@ -14,8 +14,9 @@ import viser
 
 from studio.app.hooks import Notify
 from studio.app.inputs import guarded
+from studio.app.lookahead_view import mode_label
 from studio.policies.checkpoint import BUNDLED
-from studio.policies.modes import FRONT, Mode
+from studio.policies.modes import Mode
 
 CHECKPOINTS = BUNDLED.parent
 
@@ -53,8 +54,7 @@ def describe_mode(mode: Mode | None, conditioned: bool) -> str:
         return "Mode: none (the policy takes no mode)"
     if mode is None:
         return "Mode: not chosen yet"
-    slot, face = mode
-    return f"Mode: **slot {slot}, {'front' if face == FRONT else f'face {face}'}**"
+    return f"Mode: **{mode_label(mode)}**"
 
 
 class PolicyPanel:

@@ -5,13 +5,14 @@ torch or the simulator: per denoising step the guided end-effector paths, each t
 gradient on the predicted waypoints (collision gradients summed over a waypoint's spheres), the
 per-term energies, and at the end the chosen sample (lowest energy) with its joint chunk, every
 sample's collision spheres along its path, and, when initial-noise selection ran, each candidate's
-clean estimate as selection scored it.
+clean estimate as selection scored it (with the noise look-ahead, the futures it imagined for the
+chosen sample's candidates: lookahead_view.py).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,10 @@ from energies import JointPositionDecoder, SamplerSettings, sample
 from energies.config import GuidanceConfig, build_field, build_guidance
 from energies.robot import Panda
 from energies.sampler import integrate
+from studio.app.lookahead_view import LookaheadView, noise_view
+from studio.imagination import Imagined, imaginable
+from studio.mode_choice import LOOKAHEAD
+from studio.noise_choice import noise_lookahead
 
 
 @dataclass
@@ -41,9 +46,12 @@ class Preview:
     sphere_links: tuple[str, ...] | None = None  # (S,) the link each sphere rides on
     # initial-noise selection (None when it did not run): each candidate's clean estimate after
     # init_steps unguided steps (all `steps` with init_lookahead), and its guidance energy (the
-    # chunk's alone: the preview imagines no rollout); the lowest one started the guided pass
+    # chunk's alone, or with init_lookahead for a policy whose observation can be imagined, the
+    # noise look-ahead's, as the planner scores it); the lowest one started the guided pass
     candidate_paths: np.ndarray | None = None  # (B, N, H, 3)
     candidate_energies: np.ndarray | None = None  # (B, N)
+    # the noise look-ahead's candidates of the chosen sample, as it scored them, if it ran
+    lookahead: LookaheadView | None = None
     # a mode-conditioned policy's mode (slot, face), chosen as the rollout's first re-plan
     # chooses it (studio.planner.GuidedPlanner.next_mode); None for a policy without modes
     mode: tuple[int, int] | None = None
@@ -90,8 +98,31 @@ def compute_preview(
     count = settings.init_candidates if settings.init_selection else 1
     shape = (samples, count, spec.horizon, spec.action_dim)
     noise = torch.randn(shape, generator=generator).to(device)
+    imagined: list[Imagined] = []
+    rollout = None
+    if settings.init_selection and settings.init_lookahead and count > 1:
+        if not getattr(policy, "conditioned", False) and imaginable(policy):
+            # the planner's noise look-ahead: scored by the guidance less its unscored terms
+            judge = build_guidance(
+                replace(config, terms=LOOKAHEAD.scored(config.terms)),
+                field_value,
+                support_height,
+            )
+            rollout = noise_lookahead(
+                policy, robot, context, judge, generator, LOOKAHEAD, imagined.append
+            )
     start = time.perf_counter()
-    guided = sample(policy, decoder, guidance, context, samples, settings, noise=noise, trace=True)
+    guided = sample(
+        policy,
+        decoder,
+        guidance,
+        context,
+        samples,
+        settings,
+        noise=noise,
+        trace=True,
+        lookahead=rollout,
+    )
     plain = sample(
         policy, decoder, None, context, samples, settings, noise=guided.noise, trace=True
     )
@@ -137,6 +168,7 @@ def compute_preview(
         sphere_links=tuple(robot.sphere_links),
         candidate_paths=candidates,
         candidate_energies=candidate_energies,
+        lookahead=noise_view(imagined[-1], chosen, count, robot) if imagined else None,
     )
 
 
