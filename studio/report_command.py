@@ -309,8 +309,10 @@ def headline(results: Path) -> str:
             if row["condition"] in ("base", guided):
                 rates = " | ".join(_rate_text(row[k], row["trials"]) for k, _ in ROW_RATES)
                 lines.append(f"| {experiment} | {row['task']} | {row['condition']} | {rates} |")
-    command = "omniguide eval --task TASK --condition base --condition GUIDED --trials 50 --seed 0"
-    return "\n".join(lines) + f"\n\nMade by `{command}` for each row pair above.\n"
+    about = data["about"]
+    sizes = f" ({about['trials']})" if "trials" in about else ""
+    made = f"Made by `{about['command']}` for each row pair above{sizes}."
+    return "\n".join(lines) + f"\n\n{made}\n"
 
 
 def with_headline(readme: str, table: str) -> str:
