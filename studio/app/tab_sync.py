@@ -15,19 +15,39 @@ tests/studio/test_tab_sync.py fails if that path changes.
 from __future__ import annotations
 
 import threading
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
 from viser._messages import GuiUpdateMessage
 
 QUIET_S = 0.3
 
 
+class Cancellable(Protocol):
+    def cancel(self) -> None: ...
+
+
+def daemon_timer(seconds: float, call: Callable[[], None]) -> Cancellable:
+    """`call` after `seconds` on a daemon thread, unless cancelled first."""
+    timer = threading.Timer(seconds, call)
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
 class TabSync:
-    def __init__(self, quiet_s: float = QUIET_S) -> None:
+    def __init__(
+        self,
+        quiet_s: float = QUIET_S,
+        start_timer: Callable[[float, Callable[[], None]], Cancellable] = daemon_timer,
+    ) -> None:
+        """`start_timer(seconds, call)`: the quiet window's clock (a test passes one it fires)."""
         self.quiet_s = quiet_s
+        self._start_timer = start_timer
         self._lock = threading.Lock()
+        self._sent_changed = threading.Condition(self._lock)
         self._edited: dict[str, Any] = {}  # uuid -> handle, edited since the last send
-        self._timer: threading.Timer | None = None
+        self._timer: Cancellable | None = None
         self.sent = 0  # values re-sent so far (for tests)
 
     def watch(self, *handles: Any) -> None:
@@ -39,9 +59,7 @@ class TabSync:
             self._edited[handle._impl.uuid] = handle
             if self._timer is not None:
                 self._timer.cancel()
-            self._timer = threading.Timer(self.quiet_s, self._send)
-            self._timer.daemon = True
-            self._timer.start()
+            self._timer = self._start_timer(self.quiet_s, self._send)
 
     def _send(self) -> None:
         with self._lock:
@@ -53,7 +71,14 @@ class TabSync:
             impl.gui_api._websock_interface.queue_message(
                 GuiUpdateMessage(impl.uuid, {"value": impl.value})
             )
-            self.sent += 1
+            with self._sent_changed:
+                self.sent += 1
+                self._sent_changed.notify_all()
+
+    def wait_sent(self, count: int, timeout: float) -> bool:
+        """Whether `count` values have been re-sent within `timeout` s."""
+        with self._sent_changed:
+            return self._sent_changed.wait_for(lambda: self.sent >= count, timeout)
 
     def close(self) -> None:
         with self._lock:

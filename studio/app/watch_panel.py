@@ -8,7 +8,6 @@ drawn elsewhere (drawing.py computes it, painter.py pushes it): the panel is tol
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -37,7 +36,8 @@ class WatchPanel:
         `notify`: what failed, a typed value clamped."""
         self.ghost, self.preview = ghost, preview
         self.play_delay = 0.25  # seconds per denoising step while Play walks the step slider
-        self._playing = threading.Event()  # set while Play walks the step slider
+        self._stop: threading.Event | None = None  # the running walk's; set by Pause
+        self._player: threading.Thread | None = None  # the running walk
         last = max(0, steps - 1)
         with gui.add_folder("Watch"):
             self.step_slider = gui.add_slider("denoising step", 0, last, 1, last)
@@ -80,15 +80,26 @@ class WatchPanel:
 
     # ------------------------------------------------------------------------- play
     def toggle_play(self) -> None:
-        """Play walks the step slider over the denoising steps; pressed again, it pauses there."""
-        if self._playing.is_set():
-            self._playing.clear()
+        """Play walks the step slider over the denoising steps; pressed again, it pauses there
+        at once (the walk's wait between steps ends when Pause is pressed)."""
+        if self._stop is not None and not self._stop.is_set():
+            self._stop.set()
             return
-        self._playing.set()
-        threading.Thread(target=self._play, daemon=True).start()
-
-    def _play(self) -> None:
+        stop = threading.Event()
+        self._stop = stop
         self.play_button.label = "Pause"
+        self._player = threading.Thread(target=self._play, args=(stop,), daemon=True)
+        self._player.start()
+
+    def wait_stopped(self, timeout: float) -> bool:
+        """Whether the walk Play started has ended (paused or at the last step) within `timeout`
+        s; the label is "Play" again by then."""
+        player = self._player
+        if player is not None:
+            player.join(timeout)
+        return player is None or not player.is_alive()
+
+    def _play(self, stop: threading.Event) -> None:
         try:
             preview = self.preview()
             if preview is None:
@@ -97,10 +108,11 @@ class WatchPanel:
             if start >= len(preview.taus):
                 start = 0  # at the end: play again from the first step
             for k in range(start, len(preview.taus)):
-                if not self._playing.is_set():
+                if stop.is_set():
                     break
                 self.step_slider.value = k  # its on_update redraws that step
-                time.sleep(self.play_delay)
+                stop.wait(self.play_delay)
         finally:
-            self._playing.clear()
-            self.play_button.label = "Play"
+            stop.set()
+            if self._stop is stop:  # not a walk started after this one was paused
+                self.play_button.label = "Play"

@@ -7,10 +7,10 @@ itself (energies/kinematics.py) and only reads the URDF's frames through pytorch
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import math
-import os
 import xml.etree.ElementTree as ET
 from importlib import resources
 from pathlib import Path
@@ -292,16 +292,33 @@ def test_collision_spheres_ride_on_pybullet_link_frames(panda64: Panda, bullet) 
         assert np.abs(state.sphere_centres[n].numpy() - expected).max() < POS_TOL
 
 
-def test_sphere_data_is_the_shared_table() -> None:
-    """The package's sphere figures are a copy of the shared published table."""
-    shared = (
-        Path(__file__).resolve().parents[3] / "shared" / "data" / "panda_collision_spheres.json"
-    )
-    if not shared.exists():
-        if os.environ.get("CI"):  # CI lays shared/ beside the clone: missing is a defect there
-            pytest.fail(f"no shared table at {shared}")
-        pytest.skip(f"no shared table at {shared}")
-    assert json.loads(shared.read_text())["spheres"] == shipped_sphere_table()
+# cuRobo's published Franka spheres (configs/robot/spheres/franka_mesh.yml): spheres per link, and
+# the SHA-256 of the 61 [x, y, z, radius] rows as sorted compact JSON, taken from the figures when
+# they were copied in; an edited figure, a dropped or an added sphere changes one of them.
+PUBLISHED_SPHERES_PER_LINK = {
+    "panda_link0": 2,
+    "panda_link1": 4,
+    "panda_link2": 4,
+    "panda_link3": 4,
+    "panda_link4": 4,
+    "panda_link5": 13,
+    "panda_link6": 3,
+    "panda_link7": 5,
+    "panda_hand": 18,
+    "panda_leftfinger": 2,
+    "panda_rightfinger": 2,
+}
+PUBLISHED_SPHERES_SHA256 = "7fc89db4c7298f5ca23da7e2aae329430c80f844cb9577c6ee85cb8467b4978f"
+
+
+def test_sphere_data_is_the_published_table() -> None:
+    """The package's sphere figures are the published table's, link by link."""
+    table = shipped_sphere_table()
+    assert {link: len(rows) for link, rows in table.items()} == PUBLISHED_SPHERES_PER_LINK
+    assert table["panda_link0"] == [[0, 0, 0.085, 0.03], [-0.1, 0, 0.085, 0.03]]
+    assert table["panda_leftfinger"] == [[0, 0.01, 0.043, 0.011], [0, 0.02, 0.015, 0.011]]
+    canonical = json.dumps(table, sort_keys=True, separators=(",", ":")).encode()
+    assert hashlib.sha256(canonical).hexdigest() == PUBLISHED_SPHERES_SHA256
 
 
 def test_shipped_urdf_is_pybullet_data_copy() -> None:

@@ -5,6 +5,7 @@ shadow the installed energies package as a namespace package.)"""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 
 import pytest
@@ -19,3 +20,21 @@ def one_torch_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(autouse=True)
+def restored_process_state() -> Iterator[None]:
+    """Each test leaves torch's thread count, default dtype and grad mode, and the working
+    directory, as it found them: the studio and the bench commands set one thread for the
+    process, which would slow or change every test after them."""
+    threads, dtype, grad, cwd = (
+        torch.get_num_threads(),
+        torch.get_default_dtype(),
+        torch.is_grad_enabled(),
+        os.getcwd(),
+    )
+    yield
+    torch.set_num_threads(threads)
+    torch.set_default_dtype(dtype)
+    torch.set_grad_enabled(grad)
+    os.chdir(cwd)

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -28,3 +29,12 @@ def running_studio(
             studio.close()
     finally:
         server.stop()
+
+
+def until(condition: Callable[[], object], timeout: float = 30.0) -> None:
+    """Waits for `condition`, which the studio's threads make true: a poll, where the studio has no
+    event to wait on."""
+    deadline = time.perf_counter() + timeout
+    while not condition():
+        assert time.perf_counter() < deadline, "the studio did not get there in time"
+        time.sleep(0.01)

@@ -30,7 +30,7 @@ def app(tmp_path_factory):
         yield studio
 
 
-def _until(condition: Callable[[], object], timeout: float = 10.0) -> None:
+def until(condition: Callable[[], object], timeout: float = 10.0) -> None:
     deadline = time.perf_counter() + timeout
     while not condition():
         assert time.perf_counter() < deadline, "the view did not update in time"
@@ -54,56 +54,56 @@ def test_every_view_is_hidden_until_asked_for(app):
 def test_spheres_follow_the_ghost_and_the_arm(app):
     views = app.views
     views.show_spheres.value = True
-    _until(lambda: _node(app, SPHERES) is not None)
+    until(lambda: _node(app, SPHERES) is not None)
     preview = app.preview
     app.watch.ghost_slider.value = 5
     expected = ghost_sphere_view(preview, app.picked(preview), 4).centres
-    _until(lambda: np.allclose(_node(app, SPHERES).batched_positions, expected, atol=1e-6))
+    until(lambda: np.allclose(_node(app, SPHERES).batched_positions, expected, atol=1e-6))
     handle = _node(app, SPHERES)
     np.testing.assert_allclose(handle.batched_scales, preview.sphere_radii, atol=1e-7)
     views.spheres_at.value = SPHERES_AT[1]
     arm = app.arm_spheres.centres
-    _until(lambda: np.allclose(_node(app, SPHERES).batched_positions, arm, atol=1e-6))
+    until(lambda: np.allclose(_node(app, SPHERES).batched_positions, arm, atol=1e-6))
     assert np.abs(arm - expected).max() > 1e-3  # the ghost's waypoint is elsewhere
     views.show_spheres.value = False
-    _until(lambda: _node(app, SPHERES) is None)
+    until(lambda: _node(app, SPHERES) is None)
     views.spheres_at.value = SPHERES_AT[0]
 
 
 def test_total_gradient_arrows_are_the_sum_of_the_terms_at_the_step(app):
     app.views.show_total.value = True
-    _until(lambda: _node(app, TOTAL) is not None)
+    until(lambda: _node(app, TOTAL) is not None)
     preview = app.preview
     app.watch.step_slider.value = 1
     start = preview.guided_paths[1].reshape(-1, 3)
     expected = arrow_points(start, total_gradient(preview)[1])
-    _until(lambda: np.allclose(_node(app, TOTAL).points, expected, atol=1e-6))
+    until(lambda: np.allclose(_node(app, TOTAL).points, expected, atol=1e-6))
     assert _node(app, f"{TOTAL}/label") is not None
     app.views.show_total.value = False
-    _until(lambda: _node(app, TOTAL) is None)
+    until(lambda: _node(app, TOTAL) is None)
 
 
 def test_energy_plot_marker_follows_the_step_and_the_weighting(app):
     app.watch.step_slider.value = 2
-    _until(lambda: np.isfinite(app.watch.energy_plot.data[-1]).sum() == 2)
+    until(lambda: np.isfinite(app.watch.energy_plot.data[-1]).sum() == 2)
     marker = app.watch.energy_plot.data[-1]
     assert list(np.flatnonzero(np.isfinite(marker))) == [2, 3]
     assert "unweighted energy L" in app.watch.energy_plot.title
     app.views.plot_weighted.value = True
-    _until(lambda: "weighted energy λ·L" in app.watch.energy_plot.title)
+    until(lambda: "weighted energy λ·L" in app.watch.energy_plot.title)
     assert app.watch.energy_plot.series[-2]["label"] == "total Σ λ·L"
     app.views.plot_weighted.value = False
-    _until(lambda: "unweighted" in app.watch.energy_plot.title)
+    until(lambda: "unweighted" in app.watch.energy_plot.title)
 
 
 def test_slice_shows_the_fields_distance_at_the_chosen_plane(app):
     views = app.views
     views.show_slice.value = True
-    _until(lambda: _node(app, SLICE) is not None)
+    until(lambda: _node(app, SLICE) is not None)
     views.slice_axis.value = "x"
-    _until(lambda: views.slice_position.min == app.session.field.lower[0])
+    until(lambda: views.slice_position.min == app.session.field.lower[0])
     views.slice_position.value = 0.55
-    _until(lambda: np.allclose(_node(app, SLICE).points[:, 0], 0.55, atol=5e-4))
+    until(lambda: np.allclose(_node(app, SLICE).points[:, 0], 0.55, atol=5e-4))
     assert app.worker.wait_idle(30)
     handle = _node(app, SLICE)
     field = app._field_cache[1]
@@ -118,14 +118,14 @@ def test_slice_shows_the_fields_distance_at_the_chosen_plane(app):
     np.testing.assert_allclose(view.distance, queried, atol=1e-6)
     assert view.distance.min() < 0.03  # the plane cuts the scene's objects
     views.show_slice.value = False
-    _until(lambda: _node(app, SLICE) is None)
+    until(lambda: _node(app, SLICE) is None)
     views.slice_axis.value = "z"
 
 
 def test_candidates_show_the_selection_and_the_chosen_one(app):
     assert app.session.knobs.init_selection
     app.views.show_candidates.value = True
-    _until(lambda: _node(app, f"{CANDIDATES}/chosen") is not None)
+    until(lambda: _node(app, f"{CANDIDATES}/chosen") is not None)
     preview = app.preview
     others, chosen = candidate_segments(preview, app.picked(preview))
     np.testing.assert_allclose(_node(app, f"{CANDIDATES}/chosen").points, chosen, atol=1e-6)
@@ -137,4 +137,4 @@ def test_candidates_show_the_selection_and_the_chosen_one(app):
     app.set_knob("init_selection", True)
     app.views.show_candidates.value = False
     assert app.worker.wait_idle(60)
-    _until(lambda: _node(app, f"{CANDIDATES}/chosen") is None)
+    until(lambda: _node(app, f"{CANDIDATES}/chosen") is None)

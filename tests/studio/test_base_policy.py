@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pybullet as pb
 import pytest
 import torch
 
@@ -72,7 +73,18 @@ def test_bad_checkpoints_give_clear_errors(tmp_path: Path) -> None:
 def test_closed_loop_rollout_picks_the_cube_of_an_empty_scene(policy) -> None:
     """Execute 8 of 16, re-plan: in the obstacle-free single-cube scene the policy lifts the cube
     in at least 2 of 3 seeded episodes (its measured rate is in docs/experiments.md); an episode
-    succeeds exactly when it lifts that cube."""
-    results = [run_episode(load_named("single_pick", seed), seed, policy) for seed in (0, 1, 2)]
+    succeeds exactly when the simulator has the cube, after the hold, at least the task's lift
+    above where it started."""
+    results, heights = [], []
+    for seed in (0, 1, 2):
+        scene = load_named("single_pick", seed)
+        with World(scene) as world:
+            cube = world.bodies[scene.task.target]
+            start = pb.getBasePositionAndOrientation(cube, physicsClientId=world.client)[0][2]
+            results.append(run_episode(scene, seed, policy, world=world))
+            end = pb.getBasePositionAndOrientation(cube, physicsClientId=world.client)[0][2]
+            heights.append((end - start, scene.task.lift))
     assert sum(r.success for r in results) >= 2, [r.as_dict() for r in results]
-    assert all((r.achieved == "red_cube") == r.success for r in results)
+    for result, (raised, lift) in zip(results, heights, strict=True):
+        assert result.success == (raised >= lift), (result.as_dict(), raised, lift)
+        assert result.achieved == ("red_cube" if result.success else None)

@@ -19,8 +19,8 @@ def test_without_cuda_it_says_so_and_measures_nothing(capsys):
     assert "no CUDA device" in err and "nothing was measured" in err
 
 
+@pytest.mark.usefixtures("one_torch_thread")
 def test_it_prints_guided_against_unguided_for_both_policies(capsys, tmp_path: Path):
-    torch.set_num_threads(1)
     out = tmp_path / "gpu.json"
     args = ["--device", "cpu", "--repeats", "1", "--expert-width", "32", "--expert-layers", "1"]
     assert gpu_check.main([*args, "--json", str(out)]) == 0

@@ -365,33 +365,30 @@ def test_shipped_mode_policy_lifts_the_cube_with_the_face_it_is_told() -> None:
 REACH_CHECKPOINT = MODES_CHECKPOINT.with_name("modes_reach.pt")
 
 
-SHELF_SEED = 100
+SHELF_SEEDS = range(100, 120)  # calibration seeds: the first 20 of those in docs/results/reach.json
 
 
-def test_shipped_reach_policy_reaches_under_the_shelf_from_the_front_when_guided() -> None:
-    """The shipped reach checkpoint in shelf_reach (calibration seed 100): told a top-down face
-    it comes down on the board (unsafe, no reach); under `full` guidance with
-    collision_narrow.json the look-ahead's first choice is FRONT, every top-down face scoring
-    over ten times its energy, and the episode reaches the cube without touching the shelf.
-    (Later re-plans may turn to a top-down face; in this seed the last choice is (0, 3). Seed 1,
-    this test's before the look-ahead left the support term unscored, now reaches from the front
-    with a finger on the table at step 73.)"""
+@pytest.mark.slow
+def test_guidance_raises_the_reach_policys_safe_reaches_under_the_shelf() -> None:
+    """The shipped reach checkpoint in shelf_reach on seeds 100-119: under `full` guidance with
+    collision_narrow.json it reaches the cube without touching anything in at least 8 of the 20
+    episodes, and in more of them than unguided. On seeds 100-149 (docs/results/reach.json) the
+    rates were 0.66 guided and 0.22 unguided: at those rates 7 or fewer of 20 guided has
+    probability 0.5% (binomial), and guided no better than unguided 0.2%."""
     from studio.eval.conditions import make_planner
     from studio.rollout import EXECUTE
 
     policy = load_policy(REACH_CHECKPOINT)
     assert policy.knows_front
-    top = BasePlanner(policy)
-    top.modes.mode = (0, 1)
-    result = run_episode(load_named("shelf_reach", SHELF_SEED), SHELF_SEED, policy, planner=top)
-    assert not result.success and not result.safe
     config = load_config(CONFIGS / "collision_narrow.json")
-    guided = make_planner("full", policy, config, None, EXECUTE)
-    result = run_episode(load_named("shelf_reach", SHELF_SEED), SHELF_SEED, policy, planner=guided)
-    assert result.success and result.safe, (result.success, result.contacts)
-    first, scores = guided.modes.history[0]  # type: ignore[attr-defined]
-    assert first == (0, FRONT)
-    assert all(e > 10 * scores[first] for m, e in scores.items() if m != first), scores
+    guided, unguided = [], []
+    for seed in SHELF_SEEDS:
+        planner = make_planner("full", policy, config, None, EXECUTE)
+        result = run_episode(load_named("shelf_reach", seed), seed, policy, planner=planner)
+        guided.append(result.success and result.safe)
+        result = run_episode(load_named("shelf_reach", seed), seed, policy)
+        unguided.append(result.success and result.safe)
+    assert sum(guided) >= 8 and sum(guided) > sum(unguided), (guided, unguided)
 
 
 def test_the_lookahead_leaves_the_support_term_unscored() -> None:

@@ -10,6 +10,7 @@ import torch
 
 from energies import JointPositionDecoder
 from energies.config import load
+from energies.field import VoxelDistanceField
 from studio.eval.conditions import condition_config
 from studio.eval.experiments import CONFIG_DIR
 from studio.planner import GuidedPlanner
@@ -28,7 +29,15 @@ def policy():
     torch.set_num_threads(threads)
 
 
-def test_a_replan_of_an_unchanged_scene_reuses_the_field_and_plans_the_same(policy):
+def test_a_replan_of_an_unchanged_scene_reuses_the_field_and_plans_the_same(policy, monkeypatch):
+    transforms: list[int] = []  # distance transforms run, counted where they run
+    from_occupancy = VoxelDistanceField.from_occupancy
+
+    def counted(*args, **kwargs):
+        transforms.append(1)
+        return from_occupancy(*args, **kwargs)
+
+    monkeypatch.setattr(VoxelDistanceField, "from_occupancy", counted)
     scene = load_named("clutter_pick", 0)
     config = condition_config(load(CONFIG_DIR / "collision.json"), "full")
     planner = GuidedPlanner(policy, config)
@@ -36,11 +45,12 @@ def test_a_replan_of_an_unchanged_scene_reuses_the_field_and_plans_the_same(poli
         context = policy.prepare(observe(world))
         decoder = JointPositionDecoder(robot_model(scene), policy.unnormalizer(context))
         first = planner.plan(world, context, decoder, torch.Generator().manual_seed(3))
+        assert len(transforms) == 1
         again = planner.plan(world, context, decoder, torch.Generator().manual_seed(3))
+        assert len(transforms) == 1  # the re-plan ran none
         assert (planner.fields.builds, planner.fields.reuses) == (1, 1)
         fresh = GuidedPlanner(policy, config)
         reference = fresh.plan(world, context, decoder, torch.Generator().manual_seed(3))
-        assert fresh.fields.builds == 1
+        assert fresh.fields.builds == 1 and len(transforms) == 2
     assert np.array_equal(again.actions, reference.actions)
     assert np.array_equal(first.actions, reference.actions)
-    assert again.timings["field"] < first.timings["field"]

@@ -156,18 +156,28 @@ def grasp_yaw_error(
     return result.success, errors[0] if errors else 90.0
 
 
-def test_shipped_yaw_policy_turns_the_hand_onto_the_cube_where_the_face_only_policy_jams() -> None:
-    """single_pick seed 113, told face +90°: the target-first checkpoint without the turn input
-    comes down 42° off the cube's faces, lands a finger on it and never lifts it; the one with
-    it (modes_yaw.pt) comes down within 10° and lifts the cube. Three more (face, seed) pairs
-    where the first failed on calibration seeds: the second lifts each within 15°."""
+YAW_SEEDS = range(100, 120)  # the first 20 of the face probe's seeds in docs/results/yaw.json
+
+
+@pytest.mark.slow
+def test_shipped_yaw_policy_turns_the_hand_onto_the_cube_faces_the_face_only_policy_misses() -> (
+    None
+):
+    """single_pick seeds 100-119, told face +90° (the face the face-only policy misses by most):
+    the yaw checkpoint (modes_yaw.pt) lifts the cube in at least 17 of the 20 episodes and comes
+    down within 10° of a cube face in at least 15, and the face-only target-first checkpoint
+    (modes_mlp.pt) in at least 5 fewer. The face probe on seeds 100-149 (docs/results/yaw.json,
+    face 2) measured the yaw checkpoint lifting 50 of 50 (p90 error 6.3°) and the face-only one's
+    errors at p25 10.1°, median 22.5°: at rates 0.98 lifted and 0.95 within 10°, 16 or fewer
+    lifted has probability 0.06% and 14 or fewer within 10° 0.03% (binomial); at 0.25 within
+    10°, the face-only one reaches 11 of 20 with probability 0.4%."""
     plain = load_policy(CHECKPOINTS / "modes_mlp.pt")
-    lifted, error = grasp_yaw_error(plain, "single_pick", 113, 2)
-    assert not lifted and error > 30.0, (lifted, error)
     policy = load_policy(CHECKPOINTS / "modes_yaw.pt")
     assert policy.yaw_target and not policy.knows_front
-    lifted, error = grasp_yaw_error(policy, "single_pick", 113, 2)
-    assert lifted and error < 10.0, (lifted, error)
-    for face, seed in ((2, 106), (0, 127), (3, 148)):
-        lifted, error = grasp_yaw_error(policy, "single_pick", seed, face)
-        assert lifted and error < 15.0, (face, seed, lifted, error)
+    told = [grasp_yaw_error(policy, "single_pick", seed, 2) for seed in YAW_SEEDS]
+    face_only = [grasp_yaw_error(plain, "single_pick", seed, 2) for seed in YAW_SEEDS]
+    lifted = sum(ok for ok, _ in told)
+    within = sum(error < 10.0 for _, error in told)
+    plain_within = sum(error < 10.0 for _, error in face_only)
+    assert lifted >= 17 and within >= 15, (told, face_only)
+    assert plain_within <= within - 5, (told, face_only)
