@@ -3,13 +3,10 @@ hidden until asked for, and what it draws is the value studio.app.views computes
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
-
 import numpy as np
 import pytest
 import torch
-from studio_fixtures import running_studio
+from studio_fixtures import running_studio, until
 
 from studio.app.views import (
     arrow_points,
@@ -28,13 +25,6 @@ def app(tmp_path_factory):
     folder = tmp_path_factory.mktemp("studio-views")
     with running_studio(load_policy(), folder / "session.json") as studio:
         yield studio
-
-
-def until(condition: Callable[[], object], timeout: float = 10.0) -> None:
-    deadline = time.perf_counter() + timeout
-    while not condition():
-        assert time.perf_counter() < deadline, "the view did not update in time"
-        time.sleep(0.05)
 
 
 def _node(app, name: str):

@@ -219,7 +219,11 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         assert np.linalg.norm(app.cloud - dropped, axis=1).min() < 1e-6  # a point of the cloud
         assert app.worker.wait_idle(60)
 
-        time.sleep(1.0)  # let the browser draw the last update
+        # the picture (only its size is checked) after two painted frames, not after a guessed time
+        app.server.flush()
+        page.evaluate(
+            "() => new Promise(done => requestAnimationFrame(() => requestAnimationFrame(done)))"
+        )
         shot = tmp_path / "studio.png"
         page.screenshot(path=str(shot))
         browser.close()
