@@ -55,9 +55,13 @@ def omniguide(*args: str) -> subprocess.CompletedProcess[str]:
 def bench_report(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> tuple[subprocess.CompletedProcess[str], Path]:
-    """One `omniguide bench guidance --repeats 1 --json PATH` run shared by the report tests."""
+    """One `omniguide bench guidance --repeats 1 --json PATH --overwrite` run over an older file,
+    shared by the report tests."""
     path = tmp_path_factory.mktemp("bench") / "guidance.json"
-    return omniguide("bench", "guidance", "--repeats", "1", "--json", str(path)), path
+    path.write_text("an older report\n")
+    return omniguide(
+        "bench", "guidance", "--repeats", "1", "--json", str(path), "--overwrite"
+    ), path
 
 
 def test_help_lists_the_bench_subcommand() -> None:
@@ -162,6 +166,7 @@ def test_bench_on_cuda_without_a_cuda_device_says_so() -> None:
     assert "no CUDA device" in done.stderr
 
 
+@pytest.mark.slow  # the whole guidance bench, once for the module
 def test_bench_writes_the_documented_report(
     bench_report: tuple[subprocess.CompletedProcess[str], Path],
 ) -> None:
@@ -203,6 +208,7 @@ def test_bench_writes_the_documented_report(
     assert accuracy["chunk_max_abs_diff"] < 1e-4
 
 
+@pytest.mark.slow  # the same bench run
 def test_bench_prints_the_figures(
     bench_report: tuple[subprocess.CompletedProcess[str], Path],
 ) -> None:
@@ -213,18 +219,14 @@ def test_bench_prints_the_figures(
 
 
 def test_bench_refuses_to_overwrite_an_existing_json(tmp_path: Path) -> None:
-    """An existing --json file is left unchanged and the command exits non-zero without --overwrite;
-    with --overwrite it is replaced by the report."""
+    """An existing --json file is left unchanged and the command exits non-zero without
+    --overwrite (with it, the file is replaced: the bench_report fixture's run)."""
     path = tmp_path / "guidance.json"
     path.write_text("keep me\n")
     done = omniguide("bench", "guidance", "--repeats", "1", "--json", str(path))
     assert done.returncode != 0
     assert "exists" in done.stderr
     assert path.read_text() == "keep me\n"
-
-    done = omniguide("bench", "guidance", "--repeats", "1", "--json", str(path), "--overwrite")
-    assert done.returncode == 0, done.stderr
-    assert json.loads(path.read_text())["setting"]["batch"] == 8
 
 
 def test_help_lists_train_and_capture() -> None:

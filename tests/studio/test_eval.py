@@ -181,6 +181,7 @@ def test_trials_are_deterministic_and_summarised(policy):
     assert full["latency_ms"]["perception"] > 0 and full["latency_ms"]["field"] > 0
 
 
+@pytest.mark.slow  # starting a local ray instance takes most of it
 def test_two_trials_through_a_local_ray_instance(policy):
     ray = pytest.importorskip("ray")
     config = experiment_config(EXPERIMENTS["semantic"]).to_json()
@@ -199,7 +200,18 @@ def test_two_trials_through_a_local_ray_instance(policy):
         )
 
 
-@pytest.mark.parametrize("name", sorted(EXPERIMENTS))
+# The experiments of many episodes (tasks × conditions × 2) are slow; the small ones keep the
+# command's files and their agreement in the fast tier.
+LONG_EXPERIMENTS = {"collision", "composition", "families", "imitation", "sensitivity"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(name, marks=pytest.mark.slow) if name in LONG_EXPERIMENTS else name
+        for name in sorted(EXPERIMENTS)
+    ],
+)
 def test_every_experiment_runs_with_two_trials(tmp_path, name):
     """What .ci/run runs: each experiment's command with two trials, its files and their
     agreement."""

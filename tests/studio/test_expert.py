@@ -81,6 +81,7 @@ def test_styled_episode_completes_its_task(scene: str, seed: int) -> None:
         assert demo.choice == style.drawer
 
 
+@pytest.mark.slow  # the expert generates whole demonstration episodes
 def test_generate_with_styles_is_opt_in() -> None:
     """The default data is the shipped checkpoint's (no style drawn); styles=True changes it."""
     from studio.demos import generate
@@ -115,6 +116,7 @@ def _wrist_turn(demo) -> float:
     return abs(math.degrees(math.remainder(float(yaw[1] - yaw[0]), 2 * math.pi)))
 
 
+@pytest.mark.slow  # the expert generates whole demonstration episodes
 def test_generated_demonstrations_grasp_the_faces_they_are_given() -> None:
     """Real physics: with the nearest face the wrist turns at most 45° (plus the cube's yaw and
     the start jitter) before it grasps; with all four some episode turns a quarter or more."""
@@ -127,6 +129,7 @@ def test_generated_demonstrations_grasp_the_faces_they_are_given() -> None:
     assert max(_wrist_turn(d) for d in every if d.success) > 70
 
 
+@pytest.mark.slow  # the expert generates whole demonstration episodes
 def test_generated_chunks_carry_their_episodes_mode() -> None:
     """Each chunk's mode is its episode's: the slot of the cube picked (multi_choice: the
     candidate's index in the scene) or the drawer opened, and the index of the face drawn."""
@@ -153,6 +156,7 @@ def test_generated_chunks_carry_their_episodes_mode() -> None:
     np.testing.assert_array_equal(data.modes, np.concatenate(expected))
 
 
+@pytest.mark.slow  # the expert generates whole demonstration episodes
 def test_reach_demonstrations_come_from_the_front_and_hold_the_hand_at_the_cube() -> None:
     """Real physics, single_pick's table as a reach ("reach:single_pick"): every episode comes
     in from the front (a top-down reach would be a pick's approach without the grasp); seeds 0,

@@ -57,6 +57,7 @@ def test_the_dropdown_offers_the_shipped_checkpoints_bundled_first_and_a_launche
         assert app.policy_panel.mode_text.content == "Mode: none (the policy takes no mode)"
 
 
+@pytest.mark.slow  # whole rollouts under two policies
 def test_a_chosen_policy_brings_its_config_plans_the_rollouts_mode_and_survives_a_restart(
     tmp_path,
 ):

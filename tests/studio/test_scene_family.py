@@ -209,6 +209,7 @@ def test_a_recorded_draw_is_the_first_one_the_expert_solves(name: str, one_torch
     assert load_named(name, seed) == kept
 
 
+@pytest.mark.slow  # the expert tries every draw it is allowed
 def test_a_family_the_expert_cannot_solve_is_refused(one_torch_thread, monkeypatch) -> None:
     """A pen 3 cm wide inside: the fingers cannot go down to the cube 3 cm clear of its walls."""
     doc = document("family_support")

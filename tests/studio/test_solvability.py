@@ -38,6 +38,7 @@ def test_expert_solves_each_clutter_scene_with_3_cm_clearance(scene: str, seed: 
     assert episode["solved"]
 
 
+@pytest.mark.slow  # the bench command: expert episodes over seeds
 def test_bench_command_prints_and_writes_rates(tmp_path: Path, capsys) -> None:
     out = tmp_path / "solvability.json"
     args = build_parser().parse_args(["bench", "solvability", "--seeds", "7", "--json", str(out)])

@@ -1,4 +1,6 @@
-"""The studio end to end, in a real headless Chromium driven by Playwright.
+"""The studio end to end, in a real headless Chromium driven by Playwright. The fast tier keeps
+the one-page test of a typed value; the long walk below, the three tabs and the busy core are
+marked slow.
 
 Open the page, wait for it to connect, add an attractor from the GUI, move a slider, check on the
 server that the guided trajectories and arrows changed, execute a chunk and see the joint states
@@ -106,6 +108,7 @@ def studio(tmp_path):
         yield app, f"http://127.0.0.1:{app.server.get_port()}"
 
 
+@pytest.mark.slow  # several minutes of software WebGL on two cores
 def test_studio_in_a_real_browser(chromium, studio, tmp_path):
     from playwright.sync_api import sync_playwright
 
@@ -238,6 +241,7 @@ def _resident_mb() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
+@pytest.mark.slow  # several minutes of software WebGL on two cores
 def test_three_tabs_and_200_slider_events(chromium, studio):
     """The last value wins in every tab, the server's memory stays bounded, stale previews are
     dropped; the latency with three tabs open against one is printed (the issue's target, within
@@ -301,6 +305,7 @@ def test_three_tabs_and_200_slider_events(chromium, studio):
         browser.close()
 
 
+@pytest.mark.slow  # several minutes of software WebGL on two cores
 def test_the_page_connects_and_updates_with_one_core_kept_busy(chromium, studio):
     """Another process spinning on one of the 2 cores (CI's neighbours, a training run): the
     page still connects and a slider change still reaches the page (this once timed out

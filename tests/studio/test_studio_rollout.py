@@ -52,6 +52,7 @@ def _eval_episode(policy, scene: str, seed: int):
 EPISODES = [("single_pick", 3), ("dynamic", 1)]
 
 
+@pytest.mark.slow  # two whole episodes each, the studio's and eval's
 @pytest.mark.parametrize(("scene", "seed"), EPISODES)
 def test_the_studio_rollout_is_evals_episode_of_the_scene_seed(app, scene, seed):
     """One seed: the scene seed picks the layout and seeds the rollout's sampling, as eval's

@@ -133,6 +133,7 @@ def test_guidance_through_the_transformer_jacobian_lowers_an_attractor_energy() 
     assert (guided.actions - identity.actions).abs().max().item() > 1e-4
 
 
+@pytest.mark.slow  # a training run
 def test_a_short_training_run_lowers_the_flow_matching_loss() -> None:
     """train() with architecture "transformer": 200 iterations on a small synthetic dataset of
     two chunk modes chosen by the observation cut the held-out loss well below its start, and

@@ -273,6 +273,7 @@ def test_the_cli_lists_wrist_path_and_builds_its_parser_without_opencv() -> None
     assert "wrist-path a wrist path from a video of an ArUco marker" in help_text
 
 
+@pytest.mark.slow  # the bench command over the shipped videos
 def test_bench_wrist_video_recovers_the_drawer_recordings_into_the_user_folder(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
 ) -> None:
