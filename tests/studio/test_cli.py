@@ -236,6 +236,7 @@ def test_help_lists_train_and_capture() -> None:
         assert command in done.stdout
 
 
+@pytest.mark.slow  # three CLI runs, one a full capture (.ci/run's wheel check captures too)
 def test_capture_writes_a_cloud_and_refuses_to_overwrite(tmp_path: Path) -> None:
     """`omniguide capture` writes the fused cloud as .ply with the count it prints; a second run
     onto the same file fails without touching it."""
@@ -268,6 +269,7 @@ def test_train_defaults_to_the_bundled_checkpoints_data() -> None:
     assert parse(["train"]).yaw_target is False
 
 
+@pytest.mark.slow  # a CLI training run
 def test_train_writes_a_loadable_checkpoint_that_records_its_data(tmp_path: Path) -> None:
     """A tiny real run (one demonstration per scene, 100 iterations, mode-conditioned, with the
     remaining-turn input): the checkpoint loads with its mode head, samples finite chunks for a
