@@ -20,6 +20,9 @@
                 "path": [[x, y, z], ...], "timestamps": [t, ...] or null,
                 "window": metres or null, "alignment": "paper"}]}
 
+A term's "kind" is any kind registered in energies.terms.registry (the five above ship); each
+kind's entry schema lives in its term's file, and build_guidance builds it through the registry.
+
 Collision and support groups (fingers, hand, wrist, arm; see energies.terms.SPHERE_GROUPS) give a
 sphere group its own barrier distance and weight; a group left out keeps the term's barrier and
 weight 1. The support term is the table top as a plane of its own (height null: the scene's,
@@ -42,40 +45,38 @@ from __future__ import annotations
 
 import functools
 import json
+import operator
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 import torch
-from annotated_types import MinLen
 
 from energies.field import DistanceField, SphereRepeller, UnionField, VoxelDistanceField
 from energies.files import write_atomically
 from energies.guidance import Guidance, Term
-from energies.robot import read_collision_spheres
 from energies.sampler import SamplerSettings
-from energies.terms import (
-    GROUP_NAMES,
-    ApproachOrientationEnergy,
-    AttractorEnergy,
-    CollisionEnergy,
-    DemoPathEnergy,
-    GroupBarrier,
-    PlaneField,
-    per_sphere,
-)
-from energies.terms.demo_path import Alignment
+from energies.terms import registry
+
+# The built-in kinds' entries, re-exported: a config's readers name them from here.
+from energies.terms.attractor import AttractorTerm as AttractorTerm  # noqa: I001
+from energies.terms.attractor import WaypointsField as WaypointsField
+from energies.terms.collision import CollisionTerm as CollisionTerm
+from energies.terms.collision import GroupConfig as GroupConfig
+from energies.terms.collision import Groups as Groups
+from energies.terms.collision import SupportTerm as SupportTerm
+from energies.terms.collision import panda_sphere_links as panda_sphere_links
+from energies.terms.demo_path import DemoPathTerm as DemoPathTerm
+from energies.terms.inputs import BuildInputs
+from energies.terms.orientation import OrientationTerm as OrientationTerm
+from energies.terms.registry import TermSchema
 from energies.validation import (
     AtLeastOne,
     Count,
     FieldError,
-    Form,
-    Keyed,
     NonNegative,
-    Number,
-    OneOf,
     Positive,
     ReadAs,
     Tagged,
@@ -84,6 +85,7 @@ from energies.validation import (
     dump,
     envelope,
     fields_of,
+    forget_schemas,
     read,
     read_envelope,
     read_json_file,
@@ -108,10 +110,6 @@ SamplerFile = strict_copy(
     init_steps=AtLeastOne,
     clip=Positive,
 )
-WaypointsField = Annotated[
-    Literal["all", "last"] | AtLeastOne,
-    Form('"all", "last" or an integer k >= 1 (the first k)'),
-]
 
 
 @dataclass(frozen=True)
@@ -149,96 +147,36 @@ class FreezeConfig:
 
 
 @dataclass(frozen=True)
-class GroupConfig:
-    name: Annotated[
-        str,
-        OneOf(GROUP_NAMES),
-        Form(f"a sphere group, one of {{{', '.join(GROUP_NAMES)}}}"),
-    ]
-    barrier: Positive
-    weight: NonNegative = 1.0
-
-
-# In the file, groups are an object keyed by group name: {"fingers": {"barrier": 0.05}, ...}
-Groups = Annotated[
-    tuple[GroupConfig, ...],
-    Keyed("name"),
-    Form(f"an object keyed by sphere group ({', '.join(GROUP_NAMES)})"),
-]
-
-
-@dataclass(frozen=True)
 class RepellerConfig:
     name: Text
     centre: Vec3
     radius: NonNegative
 
 
-@dataclass(frozen=True)
-class CollisionTerm:
-    name: Text = "collision"
-    weight: NonNegative = 0.02
-    barrier: Positive = 0.15
-    groups: Groups = ()
-    kind: Literal["collision"] = "collision"
+# The terms' entries are the registered kinds' schemas (energies.terms.registry): the union is
+# remade whenever a kind is registered or unregistered, so a file may name any registered kind.
+# Static checkers see the entries' common protocol.
+def _term_union() -> Any:
+    return functools.reduce(operator.or_, (k.schema for k in registry.kinds()))
 
 
-@dataclass(frozen=True)
-class SupportTerm:
-    name: Text = "support"
-    weight: NonNegative = 1.0
-    height: Number | None = None  # the support plane's z; None: the scene's table top
-    barrier: Positive = 0.05
-    groups: Groups = ()
-    kind: Literal["support"] = "support"
+if TYPE_CHECKING:
+    TermConfig = TermSchema
+else:
+    TermConfig = _term_union()
 
 
-@dataclass(frozen=True)
-class AttractorTerm:
-    target: Vec3
-    name: Text = "attractor"
-    weight: NonNegative = 5.0
-    sigma: Positive = 0.1
-    waypoints: WaypointsField = "all"
-    kind: Literal["attractor"] = "attractor"
+def _remake_term_union() -> None:
+    globals()["TermConfig"] = _term_union()
+    forget_schemas()
 
 
-@dataclass(frozen=True)
-class OrientationTerm:
-    target: Vec3
-    name: Text = "orientation"
-    weight: NonNegative = 0.1
-    waypoints: WaypointsField = "last"
-    kind: Literal["orientation"] = "orientation"
+registry.on_change(_remake_term_union)
 
 
-@dataclass(frozen=True)
-class DemoPathTerm:
-    path: Annotated[tuple[Vec3, ...], MinLen(1), Form("a non-empty list of [x, y, z] points")]
-    name: Text = "demo"
-    weight: NonNegative = 1.0
-    sigma: Positive = 0.05
-    progress: Count = 0
-    timestamps: tuple[Number, ...] | None = None
-    window: Positive | None = None  # metres; see DemoPathEnergy
-    alignment: Alignment = "paper"
-    kind: Literal["demo_path"] = "demo_path"
-
-    def check(self) -> None:
-        stamps = self.timestamps
-        if stamps is not None and (
-            len(stamps) != len(self.path)
-            or any(b < a for a, b in zip(stamps, stamps[1:], strict=False))
-        ):
-            form = f"must be null or {len(self.path)} non-decreasing seconds"
-            raise FieldError("timestamps", form, list(stamps))
-        if self.progress > len(self.path):
-            form = f"must be at most the path length {len(self.path)}"
-            raise FieldError("progress", form, self.progress)
-
-
-TermConfig = CollisionTerm | SupportTerm | AttractorTerm | OrientationTerm | DemoPathTerm
-TERM_KINDS = ("collision", "support", "attractor", "orientation", "demo_path")
+def term_kinds() -> tuple[str, ...]:
+    """The kinds a config may name now (the built-in ones and any registered since)."""
+    return registry.names()
 
 
 @dataclass(frozen=True)
@@ -339,23 +277,6 @@ def build_field(
     return UnionField(tuple(fields))
 
 
-@functools.cache  # read from the package's data file once: every re-plan builds a guidance
-def panda_sphere_links() -> tuple[str, ...]:
-    """The link of each of the Panda's 61 spheres, in Panda.sphere_links order."""
-    return tuple(link for link, rows in read_collision_spheres().items() for _ in rows)
-
-
-def _barrier(
-    t: CollisionTerm | SupportTerm, field: DistanceField, sphere_links: tuple[str, ...] | None
-) -> CollisionEnergy:
-    if not t.groups:
-        return CollisionEnergy(field, barrier=t.barrier)
-    links = panda_sphere_links() if sphere_links is None else sphere_links
-    groups = {g.name: GroupBarrier(g.barrier, g.weight) for g in t.groups}
-    barriers, weights = per_sphere(links, groups, t.barrier)
-    return CollisionEnergy(field, barrier=barriers, weights=weights)
-
-
 def build_guidance(
     config: GuidanceConfig,
     field: DistanceField,
@@ -366,23 +287,6 @@ def build_guidance(
 
     support_height: the table top's z for a support term whose height is null. sphere_links: the
     link of each sphere the decoder makes (default the Panda's 61), for per-group barriers."""
-    terms: list[Term] = []
-    for t in config.terms:
-        if isinstance(t, CollisionTerm):
-            energy: Any = _barrier(t, field, sphere_links)
-        elif isinstance(t, SupportTerm):
-            height = t.height if t.height is not None else support_height
-            if height is None:
-                raise ValueError(
-                    f"support term {t.name!r} has height null and no support_height was given"
-                )
-            energy = _barrier(t, PlaneField(height), sphere_links)
-        elif isinstance(t, AttractorTerm):
-            energy = AttractorEnergy(t.target, t.sigma, t.waypoints)
-        elif isinstance(t, OrientationTerm):
-            energy = ApproachOrientationEnergy(t.target, t.waypoints)
-        else:
-            path = torch.tensor(t.path, dtype=torch.float64)
-            energy = DemoPathEnergy(path, t.sigma, t.progress, t.window, t.alignment)
-        terms.append(Term(t.name, t.weight, energy))
+    inputs = BuildInputs(field, support_height, sphere_links)
+    terms = [Term(t.name, t.weight, registry.kind_of(t).build(t, inputs)) for t in config.terms]
     return Guidance(terms)

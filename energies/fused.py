@@ -18,10 +18,12 @@ cell's least corner value) finds the spheres that may lie inside their barrier, 
 interpolated. Beyond the barrier the energy and its gradient are exactly zero, as in the reference.
 
 fuse() says whether a decoder and guidance are covered (a joint-position decoder on the Panda;
-collision on voxel fields with the smooth gradient, sphere repellers, planes and their unions;
-attractor; orientation; demo path; all in the robot's dtype). Anything else (relative
-end-effector decoders, gradient="exact") is None there and the sampler keeps its autograd path,
-which stays the reference the tests compare against (tests/energies/test_fused.py).
+every term's energy with a fast path registered in energies.terms.registry: here collision on
+voxel fields with the smooth gradient, sphere repellers, planes and their unions; attractor;
+orientation; demo path; all in the robot's dtype). Anything else (relative end-effector
+decoders, gradient="exact", a term kind without a fast path) is None there and the sampler keeps
+its autograd path, which stays the reference the tests compare against
+(tests/energies/test_fused.py).
 
 On the CPU the same numbers are computed in NumPy (energies/fused_numpy.py), where an operation
 costs a few µs instead of torch's ~20, with the kinematics and collision loops in C when they are
@@ -42,13 +44,23 @@ from torch import Tensor
 
 from energies.decoders import JointPositionDecoder, Unnormalizer
 from energies.field import NO_OBSTACLE_DISTANCE, SphereRepeller, UnionField, VoxelDistanceField
-from energies.fused_numpy import HostDecoded, HostGradient, HostStep
+from energies.fused_numpy import (
+    HostDecoded,
+    HostGradient,
+    HostStep,
+    host_attractor,
+    host_collision,
+    host_demo_path,
+    host_orientation,
+)
 from energies.guidance import Guidance, GuidanceValue
 from energies.robot import FINGER_TRAVEL, Panda
+from energies.terms import registry
 from energies.terms.attractor import AttractorEnergy, select_waypoints, target_tensor
 from energies.terms.collision import CollisionEnergy, PlaneField
 from energies.terms.demo_path import DemoPathEnergy
 from energies.terms.orientation import ApproachOrientationEnergy
+from energies.terms.registry import Accelerated
 from energies.trajectory import RobotTrajectory
 
 # Spheres whose distance bound lies within this much of their barrier are evaluated exactly; it
@@ -514,32 +526,40 @@ def fuse(
     if decoder.unnormalize is not None and type(decoder.unnormalize) is not Unnormalizer:
         return None
     handlers: list[Callable[[RobotTrajectory, bool], tuple[Tensor, TermGradient]]] = []
-    field_parts: list[list[Any] | None] = []
+    host_makers: list[Callable[..., Any] | None] = []
     for term in guidance.terms:
-        energy = term.energy
-        if type(energy) is CollisionEnergy:
-            parts = _field_parts(energy.field)
-            if parts is None:
-                return None
-            for f in parts:
-                if isinstance(f, VoxelDistanceField) and (
-                    f.lower.dtype != dtype or f.lower.device != like.device
-                ):
-                    return None
-            handlers.append(_Collision(energy, parts, like))
-            field_parts.append(parts)
-        elif type(energy) is AttractorEnergy:
-            handlers.append(_Attractor(energy))
-            field_parts.append(None)
-        elif type(energy) is ApproachOrientationEnergy:
-            handlers.append(_Orientation(energy))
-            field_parts.append(None)
-        elif type(energy) is DemoPathEnergy:
-            handlers.append(_DemoPath(energy))
-            field_parts.append(None)
-        else:
-            return None
+        fast = registry.acceleration(term.energy)
+        handler = None if fast is None else fast.torch(term.energy, like)
+        if fast is None or handler is None:
+            return None  # the term's generic path: the sampler's autograd
+        handlers.append(handler)
+        host_makers.append(fast.numpy)
     host = None
-    if numpy and like.device.type == "cpu":
-        host = HostStep(decoder, guidance, field_parts, BOUND_MARGIN, native)
+    if numpy and like.device.type == "cpu" and all(m is not None for m in host_makers):
+        pairs = [(m, h) for m, h in zip(host_makers, handlers, strict=True) if m is not None]
+        host = HostStep(decoder, guidance, pairs, BOUND_MARGIN, native)
     return FusedGuidance(decoder, guidance, handlers, host)
+
+
+# ------------------------------------------------------------------- the built-in terms' paths
+def _collision(energy: CollisionEnergy, like: Tensor) -> _Collision | None:
+    """The collision handler when every part of its field is covered, in the robot's dtype."""
+    parts = _field_parts(energy.field)
+    if parts is None:
+        return None
+    for f in parts:
+        if isinstance(f, VoxelDistanceField) and (
+            f.lower.dtype != like.dtype or f.lower.device != like.device
+        ):
+            return None
+    return _Collision(energy, parts, like)
+
+
+# A torch handler is made (energy, like: a 0-d tensor of the step's dtype and device) and called
+# (trajectory, grad) -> ((B,) energy, TermGradient); None from the maker: not covered.
+registry.accelerate(CollisionEnergy, Accelerated(_collision, host_collision))
+registry.accelerate(AttractorEnergy, Accelerated(lambda e, like: _Attractor(e), host_attractor))
+registry.accelerate(
+    ApproachOrientationEnergy, Accelerated(lambda e, like: _Orientation(e), host_orientation)
+)
+registry.accelerate(DemoPathEnergy, Accelerated(lambda e, like: _DemoPath(e), host_demo_path))

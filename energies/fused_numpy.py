@@ -14,7 +14,7 @@ as grid_sample and the corner table do), so this path needs neither a table nor 
 from __future__ import annotations
 
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -343,7 +343,9 @@ class _HostCollision:
         fits = len(parts) <= fused_native.MAX_FIELDS
         self.native = _NativeCollision(self) if native and fits else None
 
-    def __call__(self, decoded: HostDecoded, grad: bool) -> tuple[Array, HostGradient]:
+    def __call__(
+        self, decoded: HostDecoded, grad: bool, ee_pos: Array, ee_rot: Array
+    ) -> tuple[Array, HostGradient]:
         n, _, spheres = decoded.points.shape
         if self.native is not None:
             energy, slope = self.native(decoded, spheres, grad)
@@ -439,7 +441,9 @@ class _HostAttractor:
     def __init__(self, energy: AttractorEnergy) -> None:
         self.energy = energy
 
-    def __call__(self, decoded: HostDecoded, grad: bool, ee_pos: Array) -> tuple[Array, Any]:
+    def __call__(
+        self, decoded: HostDecoded, grad: bool, ee_pos: Array, ee_rot: Array
+    ) -> tuple[Array, Any]:
         e = self.energy
         offset = ee_pos - _target(e.target, ee_pos.dtype)
         per_waypoint = (offset * offset).sum(-1) / (2.0 * e.sigma**2)
@@ -455,7 +459,9 @@ class _HostDemoPath:
         self.energy = energy
         self.path = energy.path.detach().cpu().numpy().astype(dtype)  # as the energy reads it
 
-    def __call__(self, decoded: HostDecoded, grad: bool, ee_pos: Array) -> tuple[Array, Any]:
+    def __call__(
+        self, decoded: HostDecoded, grad: bool, ee_pos: Array, ee_rot: Array
+    ) -> tuple[Array, Any]:
         e = self.energy
         index, matched = align(ee_pos, self.path, e.progress, e.window, e.alignment)
         offset = ee_pos - self.path[index]
@@ -525,6 +531,39 @@ def _weighted(chosen: list[tuple[float, HostGradient]], name: str) -> Array | No
     return total
 
 
+@dataclass(frozen=True)
+class HostContext:
+    """What a term's host handler is made with: the robot's dtype and sphere radii (S,),
+    fused.py's BOUND_MARGIN, and whether the loops run in C."""
+
+    dtype: Any
+    radii: Array
+    margin: float
+    native: bool
+
+
+# A term's host handler: made by its Accelerated.numpy (energies.terms.registry) from the energy,
+# its torch handler (fused.py) and a HostContext; called (decoded, grad, ee_pos (B, H, 3),
+# ee_rot (B, H, 3, 3)) -> ((B,) energy, HostGradient).
+def host_collision(energy: CollisionEnergy, fused: Any, context: HostContext) -> _HostCollision:
+    c = context
+    return _HostCollision(energy, fused.parts, c.dtype, c.radii, c.margin, c.native)
+
+
+def host_attractor(energy: AttractorEnergy, fused: Any, context: HostContext) -> _HostAttractor:
+    return _HostAttractor(energy)
+
+
+def host_demo_path(energy: DemoPathEnergy, fused: Any, context: HostContext) -> _HostDemoPath:
+    return _HostDemoPath(energy, context.dtype)
+
+
+def host_orientation(
+    energy: ApproachOrientationEnergy, fused: Any, context: HostContext
+) -> _HostOrientation:
+    return _HostOrientation(energy)
+
+
 class HostStep:
     """The fused step on the CPU in NumPy; FusedGuidance calls it (see the module docstring)."""
 
@@ -532,13 +571,13 @@ class HostStep:
         self,
         decoder: JointPositionDecoder,
         guidance: Guidance,
-        parts: list[list[Any] | None],
+        handlers: list[tuple[Callable[..., Any], Any]],
         margin: float,
         native: bool | None = None,
     ) -> None:
-        """parts: each term's covered fields (collision terms) or None; margin: fused.py's
-        BOUND_MARGIN; native: the loops in C (None: when they are built; True without them
-        raises)."""
+        """handlers: each term's (host handler factory, torch handler), see HostContext;
+        margin: fused.py's BOUND_MARGIN; native: the loops in C (None: when they are built; True
+        without them raises)."""
         robot = decoder.robot
         if native and not fused_native.available():
             raise RuntimeError("the fused step's C loops are not built (energies/fused_kernel.c)")
@@ -557,21 +596,11 @@ class HostStep:
             self.scale = (
                 self.high if unnormalize.mode == "mean_std" else 0.5 * (self.high - self.low)
             )
-        self.handlers: list[Any] = []
-        for term, field_parts in zip(guidance.terms, parts, strict=True):
-            energy = term.energy
-            if isinstance(energy, CollisionEnergy):
-                assert field_parts is not None
-                self.handlers.append(
-                    _HostCollision(energy, field_parts, self.dtype, self.radii, margin, native)
-                )
-            elif isinstance(energy, AttractorEnergy):
-                self.handlers.append(_HostAttractor(energy))
-            elif isinstance(energy, DemoPathEnergy):
-                self.handlers.append(_HostDemoPath(energy, self.dtype))
-            else:
-                assert isinstance(energy, ApproachOrientationEnergy)
-                self.handlers.append(_HostOrientation(energy))
+        context = HostContext(self.dtype, self.radii, margin, native)
+        self.handlers: list[Any] = [
+            make(term.energy, fused, context)
+            for term, (make, fused) in zip(guidance.terms, handlers, strict=True)
+        ]
 
     def decode(self, actions: Tensor) -> HostDecoded:
         a = actions.detach().numpy()
@@ -597,12 +626,7 @@ class HostStep:
         energies: list[Array] = []
         gradients: list[HostGradient] = []
         for handler in self.handlers:
-            if isinstance(handler, _HostCollision):
-                e, g = handler(decoded, grad)
-            elif isinstance(handler, (_HostAttractor, _HostDemoPath)):
-                e, g = handler(decoded, grad, ee_pos)
-            else:
-                e, g = handler(decoded, grad, ee_pos, ee_rot)
+            e, g = handler(decoded, grad, ee_pos, ee_rot)
             energies.append(e)
             gradients.append(g)
         return ee_pos, ee_rot, energies, gradients

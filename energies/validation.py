@@ -388,6 +388,13 @@ def _adapter(schema: Any) -> TypeAdapter[Any]:
     return TypeAdapter(tuple[schema], config=ConfigDict(extra="forbid"))
 
 
+def forget_schemas() -> None:
+    """Forgets every schema read so far: for a schema whose annotations name a module global
+    that was remade (energies.config's union of the registered term kinds)."""
+    fields_of.cache_clear()
+    _adapter.cache_clear()
+
+
 def _run_checks(value: Any, where: str) -> None:
     """Every check() in `value`, inner objects first; a FieldError comes back with its path."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):

@@ -37,7 +37,7 @@ import torch
 from torch import Tensor
 
 from energies import Panda
-from energies.config import TERM_KINDS, TermConfig
+from energies.config import TermConfig, term_kinds
 from energies.guidance import Guidance
 from studio.imagination import Imagined, imagined_rollout, rollout_energies
 from studio.policies.modes import Mode, mode_weights, task_modes
@@ -64,11 +64,11 @@ class LookaheadSettings:
             raise ValueError("LookaheadSettings.switch_ratio must be in (0, 1]")
         if not self.keep_below >= 0.0:
             raise ValueError("LookaheadSettings.keep_below must be >= 0")
-        unknown = set(self.unscored) - set(TERM_KINDS)
+        unknown = set(self.unscored) - set(term_kinds())
         if unknown:
             raise ValueError(
                 f"LookaheadSettings.unscored: unknown term kinds {sorted(unknown)}; "
-                f"kinds are {TERM_KINDS}"
+                f"kinds are {term_kinds()}"
             )
 
     def scored(self, terms: tuple[TermConfig, ...]) -> tuple[TermConfig, ...]:

@@ -24,31 +24,26 @@ import numpy as np
 import torch
 
 from energies import sample
-from energies.config import (
-    AttractorTerm,
-    DemoPathTerm,
-    GuidanceConfig,
-    OrientationTerm,
-    TermConfig,
-    build_guidance,
-)
+from energies.config import GuidanceConfig, TermConfig, build_guidance
 from energies.field_cache import FieldCache
 from energies.guidance import Guidance
-from energies.terms.demo_path import advance_progress
+from energies.terms import registry
+from energies.terms.demo_path import Alignment, advance_progress
 from energies.zones import FreezeZone, box_distance, neutral_mask
-from studio.eval.perceive import Perception, perceive
 from studio.imagination import imaginable
 from studio.mode_choice import LOOKAHEAD, LookaheadSettings, ModeChooser
 from studio.noise_choice import noise_lookahead
-from studio.perception.cameras import DEFAULT_RENDERER, Renderer
 from studio.perception.cloud import Region
+from studio.perception.perceive import Perception, perceive
+from studio.perception.rendering import DEFAULT_RENDERER, Renderer
 from studio.policies.modes import Mode
 from studio.policies.network import BasePolicy
 from studio.rollout import BasePlanner, Plan, robot_model, to_numpy
 from studio.world import World
 from studio.wrist_path import WristPath
 
-SEMANTIC = ("attractor", "orientation")
+# The built-in kinds that need the perceived target (energies.terms.registry: reads "target").
+SEMANTIC = registry.reading("target")
 # The attractor guides the reach; once the fingers close near the target it lets go, else it would
 # hold the hand down at the target's old place and forbid the lift.
 HOLD_DISTANCE = 0.04  # metres from the grasp point to the perceived target
@@ -113,11 +108,13 @@ class GuidedPlanner:
         lookahead: LookaheadSettings | None = LOOKAHEAD,
     ) -> None:
         self.policy, self.config, self.wrist = policy, config, path
-        self.renderer: Renderer = renderer  # of the scene's cameras (studio.perception.cameras)
-        self.kinds = {t.kind for t in config.terms}
+        self.renderer: Renderer = renderer  # of the scene's cameras (studio.perception.rendering)
+        # What each kind needs filled in, read from the registry (a kind registered later too).
+        reads = {t.kind: registry.kind_of(t).reads for t in config.terms}
+        self.needs = {need for kind_reads in reads.values() for need in kind_reads}
         self.progress = 0
-        demo = [t for t in config.terms if isinstance(t, DemoPathTerm)]
-        self.demo = demo[0] if demo else None
+        demo = [t for t in config.terms if "wrist_path" in reads[t.kind]]
+        self.demo: Any = demo[0] if demo else None
         self.path: np.ndarray | None = None
         self.robot = None
         self.freeze = None if config.freeze is None else FreezeZone(**vars(config.freeze))
@@ -138,11 +135,12 @@ class GuidedPlanner:
             near = np.linalg.norm(grasp - seen.target) < HOLD_DISTANCE
             holding = bool(near and world.joint_state()[1] < HOLD_OPENING)
         for t in self.config.terms:
-            if isinstance(t, (AttractorTerm, OrientationTerm)):
+            reads = registry.kind_of(t).reads
+            if "target" in reads:
                 if seen.target is None or holding:
                     continue  # nothing seen to attract to, or already holding it
                 t = replace(t, target=tuple(float(v) for v in seen.target))
-            elif isinstance(t, DemoPathTerm):
+            if "wrist_path" in reads:
                 if self.path is None:
                     continue
                 t = replace(t, path=tuple(map(tuple, self.path.tolist())), progress=self.progress)
@@ -150,8 +148,8 @@ class GuidedPlanner:
         return tuple(terms)
 
     def _perceive(self, world: World) -> Perception:
-        semantic = bool(self.kinds & set(SEMANTIC))
-        if not (semantic or "collision" in self.kinds or self.freeze is not None):
+        semantic = "target" in self.needs
+        if not (semantic or "obstacles" in self.needs or self.freeze is not None):
             return Perception(np.zeros((0, 3), np.float32), None)  # a demo path needs no camera
         # The freeze zone needs the target even for a collision-only config.
         named = semantic or self.freeze is not None
@@ -191,7 +189,7 @@ class GuidedPlanner:
     def _setting(self, world: World, seen: Perception, device: Any) -> _Setting:
         """The re-plan's field and guidance from what it perceived."""
         start = time.perf_counter()
-        cloud = self._obstacles(world, seen) if "collision" in self.kinds else None
+        cloud = self._obstacles(world, seen) if "obstacles" in self.needs else None
         obstacles = cloud if cloud is not None and len(cloud) else None
         field = self.fields.build(self.config, obstacles, device=device)
         field_ms = (time.perf_counter() - start) * 1e3
@@ -290,6 +288,7 @@ class GuidedPlanner:
             self.robot = robot_model(world.scene)
         ee = self.robot.forward(torch.as_tensor(actions[:, :7], dtype=torch.float32)).ee_pos
         path = torch.as_tensor(self.path, dtype=torch.float32)
-        window = self.demo.window if self.demo is not None else None
-        alignment = self.demo.alignment if self.demo is not None else "paper"
+        # the progress is the demo path's alignment's; a kind without its fields aligns as it does
+        window = getattr(self.demo, "window", None)
+        alignment: Alignment = getattr(self.demo, "alignment", "paper")
         self.progress = advance_progress(path, ee, self.progress, window, alignment)

@@ -4,16 +4,22 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import torch
 from torch import Tensor
 
+from energies.terms.inputs import BuildInputs
 from energies.trajectory import RobotTrajectory
+from energies.validation import AtLeastOne, Form, NonNegative, Positive, Text, Vec3
 
 # "all" sums over every waypoint, "last" takes the final one, an int k sums over the first k (the
 # paper's reference code attracts its first 10: the near future, not where the chunk ends).
 Waypoints = Literal["all", "last"] | int
+WaypointsField = Annotated[
+    Literal["all", "last"] | AtLeastOne,
+    Form('"all", "last" or an integer k >= 1 (the first k)'),
+]
 
 
 def target_tensor(target: Sequence[float] | Tensor, like: Tensor) -> Tensor:
@@ -59,3 +65,19 @@ class AttractorEnergy:
         offset = trajectory.ee_pos - target_tensor(self.target, trajectory.ee_pos)
         per_waypoint = (offset * offset).sum(-1) / (2.0 * self.sigma**2)
         return select_waypoints(per_waypoint, self.waypoints)
+
+
+@dataclass(frozen=True)
+class AttractorTerm:
+    """The attractor's entry in a guidance config (kind "attractor")."""
+
+    target: Vec3
+    name: Text = "attractor"
+    weight: NonNegative = 5.0
+    sigma: Positive = 0.1
+    waypoints: WaypointsField = "all"
+    kind: Literal["attractor"] = "attractor"
+
+
+def build_attractor(term: AttractorTerm, inputs: BuildInputs) -> AttractorEnergy:
+    return AttractorEnergy(term.target, term.sigma, term.waypoints)

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import torch
 from torch import Tensor
 
 from energies.field import DistanceField
+from energies.robot import read_collision_spheres
+from energies.terms.inputs import BuildInputs
 from energies.trajectory import RobotTrajectory
+from energies.validation import Form, Keyed, NonNegative, Number, OneOf, Positive, Text
 
 # The Panda's sphere groups, by the link each sphere rides on. A group gets its own barrier
 # distance and weight, as the paper's reference code gives the fingertip and the wrist their own.
@@ -107,3 +112,76 @@ class CollisionEnergy:
         if self.weights is not None:
             per_point = per_point * self.weights.to(per_point)
         return per_point.flatten(1).sum(-1)
+
+
+# ------------------------------------------------------------------------ the config entries
+@dataclass(frozen=True)
+class GroupConfig:
+    name: Annotated[
+        str,
+        OneOf(GROUP_NAMES),
+        Form(f"a sphere group, one of {{{', '.join(GROUP_NAMES)}}}"),
+    ]
+    barrier: Positive
+    weight: NonNegative = 1.0
+
+
+# In the file, groups are an object keyed by group name: {"fingers": {"barrier": 0.05}, ...}
+Groups = Annotated[
+    tuple[GroupConfig, ...],
+    Keyed("name"),
+    Form(f"an object keyed by sphere group ({', '.join(GROUP_NAMES)})"),
+]
+
+
+@dataclass(frozen=True)
+class CollisionTerm:
+    """The collision barrier's entry in a guidance config (kind "collision"): the scene field."""
+
+    name: Text = "collision"
+    weight: NonNegative = 0.02
+    barrier: Positive = 0.15
+    groups: Groups = ()
+    kind: Literal["collision"] = "collision"
+
+
+@dataclass(frozen=True)
+class SupportTerm:
+    """The support plane's entry (kind "support"): the same barrier on the plane z = height."""
+
+    name: Text = "support"
+    weight: NonNegative = 1.0
+    height: Number | None = None  # the support plane's z; None: the scene's table top
+    barrier: Positive = 0.05
+    groups: Groups = ()
+    kind: Literal["support"] = "support"
+
+
+@functools.cache  # read from the package's data file once: every re-plan builds a guidance
+def panda_sphere_links() -> tuple[str, ...]:
+    """The link of each of the Panda's 61 spheres, in Panda.sphere_links order."""
+    return tuple(link for link, rows in read_collision_spheres().items() for _ in rows)
+
+
+def _barrier(
+    t: CollisionTerm | SupportTerm, field: DistanceField, sphere_links: tuple[str, ...] | None
+) -> CollisionEnergy:
+    if not t.groups:
+        return CollisionEnergy(field, barrier=t.barrier)
+    links = panda_sphere_links() if sphere_links is None else sphere_links
+    groups = {g.name: GroupBarrier(g.barrier, g.weight) for g in t.groups}
+    barriers, weights = per_sphere(links, groups, t.barrier)
+    return CollisionEnergy(field, barrier=barriers, weights=weights)
+
+
+def build_collision(term: CollisionTerm, inputs: BuildInputs) -> CollisionEnergy:
+    return _barrier(term, inputs.field, inputs.sphere_links)
+
+
+def build_support(term: SupportTerm, inputs: BuildInputs) -> CollisionEnergy:
+    height = term.height if term.height is not None else inputs.support_height
+    if height is None:
+        raise ValueError(
+            f"support term {term.name!r} has height null and no support_height was given"
+        )
+    return _barrier(term, PlaneField(height), inputs.sphere_links)

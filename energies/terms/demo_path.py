@@ -27,14 +27,17 @@ place, so a person's different speed does not matter.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
+from annotated_types import MinLen
 from torch import Tensor
 
 from energies import fused_native
+from energies.terms.inputs import BuildInputs
 from energies.trajectory import RobotTrajectory
+from energies.validation import Count, FieldError, Form, NonNegative, Number, Positive, Text, Vec3
 
 Alignment = Literal["paper", "strict"]
 ALIGNMENTS: tuple[Alignment, ...] = ("paper", "strict")
@@ -170,3 +173,35 @@ class DemoPathEnergy:
 
     def __call__(self, trajectory: RobotTrajectory) -> Tensor:
         return self.energy_of(*self.matched_offsets(trajectory.ee_pos))
+
+
+@dataclass(frozen=True)
+class DemoPathTerm:
+    """The demo path's entry in a guidance config (kind "demo_path")."""
+
+    path: Annotated[tuple[Vec3, ...], MinLen(1), Form("a non-empty list of [x, y, z] points")]
+    name: Text = "demo"
+    weight: NonNegative = 1.0
+    sigma: Positive = 0.05
+    progress: Count = 0
+    timestamps: tuple[Number, ...] | None = None
+    window: Positive | None = None  # metres; see DemoPathEnergy
+    alignment: Alignment = "paper"
+    kind: Literal["demo_path"] = "demo_path"
+
+    def check(self) -> None:
+        stamps = self.timestamps
+        if stamps is not None and (
+            len(stamps) != len(self.path)
+            or any(b < a for a, b in zip(stamps, stamps[1:], strict=False))
+        ):
+            form = f"must be null or {len(self.path)} non-decreasing seconds"
+            raise FieldError("timestamps", form, list(stamps))
+        if self.progress > len(self.path):
+            form = f"must be at most the path length {len(self.path)}"
+            raise FieldError("progress", form, self.progress)
+
+
+def build_demo_path(term: DemoPathTerm, inputs: BuildInputs) -> DemoPathEnergy:
+    path = torch.tensor(term.path, dtype=torch.float64)
+    return DemoPathEnergy(path, term.sigma, term.progress, term.window, term.alignment)

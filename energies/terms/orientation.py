@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import Tensor
 
-from energies.terms.attractor import Waypoints, select_waypoints, target_tensor
+from energies.terms.attractor import Waypoints, WaypointsField, select_waypoints, target_tensor
+from energies.terms.inputs import BuildInputs
 from energies.trajectory import RobotTrajectory
+from energies.validation import NonNegative, Text, Vec3
 
 
 @dataclass(frozen=True)
@@ -34,3 +37,18 @@ class ApproachOrientationEnergy:
         approach = trajectory.ee_rot @ g  # (B, H, 3)
         per_waypoint = 1.0 - (approach * wanted).sum(-1)
         return select_waypoints(per_waypoint, self.waypoints)
+
+
+@dataclass(frozen=True)
+class OrientationTerm:
+    """The approach orientation's entry in a guidance config (kind "orientation")."""
+
+    target: Vec3
+    name: Text = "orientation"
+    weight: NonNegative = 0.1
+    waypoints: WaypointsField = "last"
+    kind: Literal["orientation"] = "orientation"
+
+
+def build_orientation(term: OrientationTerm, inputs: BuildInputs) -> ApproachOrientationEnergy:
+    return ApproachOrientationEnergy(term.target, term.waypoints)

@@ -30,7 +30,7 @@ import torch
 import viser
 from viser.extras import ViserUrdf
 
-from energies.config import ConfigError, load
+from energies.config import ConfigError
 from energies.field_cache import FieldCache
 from studio.app.clouds import LoadedCloud, load_cloud_file
 from studio.app.command import on_device
@@ -61,7 +61,7 @@ from studio.app.views import SphereView, arm_sphere_view
 from studio.app.views_panel import ViewsPanel
 from studio.app.watch_panel import WatchPanel
 from studio.app.worker import LatestWorker
-from studio.eval.experiments import CONFIG_DIR, default_config_name
+from studio.configs import default_config_name, shipped_config
 from studio.planner import table_top
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe
@@ -244,7 +244,7 @@ class StudioApp:
             policy = self._load_policy(file)
             scene = self.session.scene
             name = default_config_name(scene, conditioned=bool(getattr(policy, "conditioned", 0)))
-            config = load(CONFIG_DIR / name)
+            config = shipped_config(name)
             with self.store.lock:
                 session = self.session.with_config(config, name)
                 problems = range_problems(session)

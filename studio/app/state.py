@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any
@@ -32,9 +33,9 @@ from energies.config import (
     OrientationTerm,
     RepellerConfig,
     SupportTerm,
+    TermConfig,
     WaypointsField,
     from_json,
-    load,
 )
 from energies.files import write_atomically
 from energies.sampler import SamplerSettings
@@ -54,22 +55,27 @@ from energies.validation import (
     read_json_file,
 )
 from studio.app.ranges import FIELD_SIZE, KNOB_RANGES, ROLLOUT, SAMPLES, Range
-from studio.eval.experiments import CONFIG_DIR
+from studio.configs import shipped_config
 
 log = logging.getLogger(__name__)
 
 # The table top and the neutral zones as eval's collision config has them: a plane with a small
 # barrier for the fingers, no repulsion around the hand and within 5 cm of a target.
-_EVAL = load(CONFIG_DIR / "collision.json")
+_EVAL = shipped_config("collision.json")
 DEFAULT_SUPPORT = tuple(t for t in _EVAL.terms if isinstance(t, SupportTerm))
 DEFAULT_NEUTRAL = _EVAL.neutral
+
+# The term kinds the studio's sliders and gizmos edit. A config's terms of any other kind (the
+# support plane, a kind registered in energies.terms.registry) are kept as they came and written
+# back unchanged: the rollout runs them as eval does, and a new kind needs nothing here.
+EDITED_KINDS = ("collision", "attractor", "orientation", "demo_path")
 
 SESSION_FORMAT = "omniguide.studio_session"
 SESSION_VERSION = 1
 
 
 def _orientation_owners(
-    attractors: list[AttractorTerm], orientation: list[OrientationTerm], source: str
+    attractors: Sequence[AttractorTerm], orientation: Sequence[OrientationTerm], source: str
 ) -> dict[str, OrientationTerm]:
     """attractor name -> its orientation term. The studio turns the approach towards an
     attractor, so each orientation term belongs to an attractor at its target: the one it is
@@ -149,8 +155,9 @@ class Session:
     )
     # What an imported config holds that no slider edits; kept so the rollout runs it as eval does.
     collision_groups: tuple[GroupConfig, ...] = ()  # per link group barriers and weights
-    # support planes (height null: the table top); by default eval's, as the field leaves the table
-    support: tuple[SupportTerm, ...] = DEFAULT_SUPPORT
+    # the terms of kinds not in EDITED_KINDS, kept as imported; by default eval's support plane
+    # (height null: the table top), as the field leaves the table out
+    other_terms: tuple[TermConfig, ...] = DEFAULT_SUPPORT
     neutral: NeutralConfig = DEFAULT_NEUTRAL
     freeze: FreezeConfig | None = None
     # init_steps, clip scope and placement (the knobs own steps, candidates and the clip: the
@@ -164,7 +171,7 @@ class Session:
                 weight=k.collision_weight, barrier=k.barrier, groups=self.collision_groups
             )
         ]
-        terms.extend(self.support)
+        terms.extend(self.other_terms)
         for a in self.attractors:
             terms.append(
                 AttractorTerm(
@@ -264,7 +271,7 @@ class Session:
             knobs=knobs,
             field=config.field,
             collision_groups=collision[0].groups if collision else (),
-            support=tuple(t for t in config.terms if isinstance(t, SupportTerm)),
+            other_terms=tuple(t for t in config.terms if t.kind not in EDITED_KINDS),
             neutral=config.neutral,
             freeze=config.freeze,
             sampler=config.sampler,

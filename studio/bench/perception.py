@@ -32,12 +32,12 @@ from scipy.spatial import KDTree
 
 from energies import JointPositionDecoder, SamplerSettings
 from studio.bench import run_and_report, torch_threads
+from studio.configs import default_config
 from studio.eval.conditions import condition_config
-from studio.eval.experiments import default_config
-from studio.eval.perceive import perceive
-from studio.perception.cameras import RENDERERS, render_all
 from studio.perception.cloud import Region, scene_cloud
+from studio.perception.perceive import perceive
 from studio.perception.raycast import raycaster
+from studio.perception.rendering import RENDERERS, render_all
 from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe

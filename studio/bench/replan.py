@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from studio.bench import run_and_report, torch_threads
-from studio.eval.experiments import default_config
+from studio.configs import default_config
 from studio.eval.runner import trial_planner
 from studio.policies.checkpoint import load_policy
 from studio.policies.network import BasePolicy

@@ -11,7 +11,8 @@ from typing import Any
 from energies.config import CollisionTerm, GuidanceConfig, load
 from energies.files import write_atomically
 from studio import paths
-from studio.eval.experiments import CONFIG_DIR, EXPERIMENTS, default_config_name
+from studio.configs import CONFIG_DIR, default_config_name
+from studio.eval.experiments import EXPERIMENTS
 from studio.eval.recordings import human_drawer_path, recording_name
 from studio.eval.report import JOURNAL, check_out_dir, write_report
 from studio.eval.runner import Progress, Trial, read_journal, run_trials, summarise

@@ -24,10 +24,10 @@ from energies.config import GuidanceConfig
 from energies.field_cache import FieldCache
 from studio.eval.condition_names import CONDITIONS, GUIDED, TERMED
 from studio.eval.demodiffusion import DemoDiffusion
-from studio.eval.perceive import perceive
 from studio.eval.posthoc import PosthocSettings, posthoc_optimise
 from studio.mode_choice import LOOKAHEAD
 from studio.perception.cloud import Region
+from studio.perception.perceive import perceive
 from studio.planner import SEMANTIC, GuidedPlanner
 from studio.policies.network import BasePolicy
 from studio.rollout import BasePlanner, Plan, Planner, robot_model

@@ -26,10 +26,14 @@ import numpy as np
 
 from studio import paths
 
+# The shipped configs are read through studio.configs; these names stay importable from here.
+from studio.configs import CONFIG_DIR as CONFIG_DIR
+from studio.configs import default_config as default_config
+from studio.configs import default_config_name as default_config_name
+from studio.configs import shipped_config
+
 if TYPE_CHECKING:  # energies imports torch: the command line's parser imports this module
     from energies.config import GuidanceConfig
-
-CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 @dataclass(frozen=True)
@@ -123,25 +127,7 @@ EXPERIMENTS = {
 
 def experiment_config(experiment: Experiment, conditioned: bool = False) -> GuidanceConfig:
     """The experiment's config; `conditioned`: the one for a mode-conditioned policy."""
-    from energies.config import load
-
-    return load(CONFIG_DIR / experiment.config_name(conditioned))
-
-
-def default_config_name(task: str, conditioned: bool = False) -> str:
-    """The config file of the first experiment that runs `task` (for a single --task run); a
-    task no experiment names (single_pick, a scene of the user's) takes the families' config,
-    the one calibrated on layouts nobody placed by hand."""
-    for e in EXPERIMENTS.values():
-        if task in e.tasks:
-            return e.config_name(conditioned)
-    return EXPERIMENTS["families"].config_name(conditioned)
-
-
-def default_config(task: str, conditioned: bool = False) -> GuidanceConfig:
-    from energies.config import load
-
-    return load(CONFIG_DIR / default_config_name(task, conditioned))
+    return shipped_config(experiment.config_name(conditioned))
 
 
 def recording_path(task: str, instruction_drawer: str | None) -> Path | None:

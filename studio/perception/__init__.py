@@ -1,17 +1,12 @@
 """Perception: RGB-D rendering of scene cameras, fused point clouds, lifting, scale, .ply files."""
 
 from studio.perception.cameras import (
-    DEFAULT_RENDERER,
-    RENDERERS,
-    Renderer,
     RGBDFrame,
     extrinsics,
     intrinsics,
     metric_depth,
     project,
     projection_matrix,
-    render,
-    render_all,
     render_tiny,
     view_matrix,
 )
@@ -30,6 +25,13 @@ from studio.perception.cloud import (
 )
 from studio.perception.lifting import apply_scale, lift_depth, lift_pixel, metric_scale
 from studio.perception.ply import PlyError, read_ply, write_ply
+from studio.perception.rendering import (
+    DEFAULT_RENDERER,
+    RENDERERS,
+    Renderer,
+    render,
+    render_all,
+)
 
 __all__ = [
     "DEFAULT_RENDERER",

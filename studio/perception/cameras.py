@@ -1,9 +1,5 @@
-"""Pinhole cameras for scene files: intrinsics, extrinsics, PyBullet matrices and RGB-D rendering.
-
-Two renderers make the same RGBDFrame from the same cameras: "raycast" (the default:
-studio.perception.raycast, open3d ray casting of the world's meshes, built once per world) and
-"tiny" (PyBullet's TinyRenderer, CPU rasterisation of everything on every call). `omniguide bench
-perception` compares them: speed, fused clouds and the colour grounding's target.
+"""Pinhole cameras for scene files: intrinsics, extrinsics, PyBullet matrices, the RGB-D frame
+every renderer makes (studio.perception.rendering chooses one), and PyBullet's TinyRenderer.
 
 Frames: the world has z up; a camera frame follows OpenCV (x right, y down, z forward along the
 optical axis). Pixel centres sit at integer (u, v), u along a row, v down the rows, (0, 0) the
@@ -14,9 +10,7 @@ PyBullet's matrices are OpenGL's (camera looks down -z, y up), flattened column-
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, get_args
 
 import numpy as np
 import pybullet as pb
@@ -28,12 +22,6 @@ WORLD_UP = np.array([0.0, 0.0, 1.0])
 FALLBACK_UP = np.array([1.0, 0.0, 0.0])  # for a camera looking straight up or down
 BODY_BITS = 24  # PyBullet packs a mask value as body + ((link + 1) << 24)
 T_OPENGL_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])  # flips y and z; its own inverse
-
-Renderer = Literal["raycast", "tiny"]
-RENDERERS: tuple[Renderer, ...] = get_args(Renderer)
-# Ray-cast images are several times faster for the same fused cloud (within a voxel) and the same
-# colour-grounded target (`omniguide bench perception`; docs/calibration.md).
-DEFAULT_RENDERER: Renderer = "raycast"
 
 
 @dataclass(frozen=True)
@@ -133,21 +121,6 @@ def metric_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
     return (far * near / (far - (far - near) * d)).astype(np.float32)
 
 
-def check_renderer(renderer: str) -> Renderer:
-    if renderer not in RENDERERS:
-        raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
-    return renderer  # type: ignore[return-value]
-
-
-def render(world: World, camera: Camera, renderer: Renderer = DEFAULT_RENDERER) -> RGBDFrame:
-    """Renders one camera with `renderer` (both CPU and deterministic)."""
-    if check_renderer(renderer) == "raycast":
-        from studio.perception.raycast import raycaster
-
-        return raycaster(world).render(camera)
-    return render_tiny(world, camera)
-
-
 def render_tiny(world: World, camera: Camera) -> RGBDFrame:
     """Renders one camera with PyBullet's TinyRenderer (CPU, deterministic)."""
     w, h = camera.width, camera.height
@@ -177,28 +150,6 @@ def render_tiny(world: World, camera: Camera) -> RGBDFrame:
         near=camera.near,
         far=camera.far,
     )
-
-
-def render_all(
-    world: World,
-    renderer: Renderer = DEFAULT_RENDERER,
-    robot_mask: bool = False,
-    robot_where: Callable[[RGBDFrame, np.ndarray], np.ndarray] | None = None,
-) -> list[RGBDFrame]:
-    """Renders every camera of the world's scene, in the scene's order.
-
-    robot_mask: the robot's pixels are wanted for its mask only (to take it out), so the ray
-    caster may leave them without depth and colour, and, given `robot_where`, look for the
-    robot only where that says it matters (Raycaster.render_cameras); TinyRenderer draws the
-    robot whole either way.
-    """
-    if check_renderer(renderer) == "raycast":
-        from studio.perception.raycast import raycaster
-
-        return raycaster(world).render_cameras(
-            list(world.scene.cameras), robot_mask=robot_mask, robot_where=robot_where
-        )
-    return [render_tiny(world, camera) for camera in world.scene.cameras]
 
 
 def project(K: np.ndarray, T_world_camera: np.ndarray, p_world: np.ndarray) -> np.ndarray:

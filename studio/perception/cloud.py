@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from studio.open3d_import import o3d
-from studio.perception.cameras import DEFAULT_RENDERER, Renderer, RGBDFrame, render_all
+from studio.perception.cameras import RGBDFrame
+from studio.perception.rendering import DEFAULT_RENDERER, Renderer, render_all
 from studio.world import World
 
 UNKNOWN_BODY = -1

@@ -80,7 +80,7 @@ def test_a_cloud_in_the_drawer_scene_keeps_previews_running(app):
 def test_the_field_leaves_the_table_and_the_neutral_points_out_as_eval_does(app):
     """The table top is the support term's plane, not part of the field; cloud points within the
     target border of an attractor and around the hand do not repel; clicks keep every point."""
-    from studio.eval.perceive import field_floor
+    from studio.perception.perceive import field_floor
 
     floor = field_floor(app.world)
     assert (app.cloud[:, 2] < floor).sum() > 1000  # the captured table is still in the view
@@ -105,7 +105,7 @@ def test_repulsive_neutral_and_attractive_points_and_the_zones_on_demand(app):
     """The reference viewer's colours: the three sets partition the cloud above the table, the
     repulsive one is what the field is built from, the hand's set lies in its clearance sphere."""
     from studio.app.field_points import ATTRACTIVE, NEUTRAL, REPULSIVE
-    from studio.eval.perceive import field_floor
+    from studio.perception.perceive import field_floor
 
     scene = app.server.scene
     cube = app.world.object_position(app.world.scene.task.target)

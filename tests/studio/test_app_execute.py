@@ -126,7 +126,7 @@ def test_play_walks_the_steps_and_pauses_where_pressed_again(app):
 
 
 def test_an_import_says_what_it_loaded_and_a_reset_clears_the_report(app):
-    from studio.eval.experiments import CONFIG_DIR
+    from studio.configs import CONFIG_DIR
 
     config = load(CONFIG_DIR / "composition.json")
     before = app.session.guidance_config()

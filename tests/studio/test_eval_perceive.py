@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from studio.eval.perceive import named_colour, perceive
 from studio.perception.cloud import Region
+from studio.perception.perceive import named_colour, perceive
 from studio.rollout import robot_model
 from studio.scene import load_named
 from studio.world import World

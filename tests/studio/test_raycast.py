@@ -17,7 +17,6 @@ import pytest
 from scipy.spatial import cKDTree
 
 from studio.eval.experiments import default_config
-from studio.eval.perceive import perceive
 from studio.perception import (
     RENDERERS,
     Region,
@@ -30,6 +29,7 @@ from studio.perception import (
     render_all,
     scene_cloud,
 )
+from studio.perception.perceive import perceive
 from studio.perception.raycast import ROBOT_MASK_LINK, _nearest_per_pixel, raycaster
 from studio.scene import Camera, Scene, SceneObject, Task, load_named
 from studio.world import GRASP_LINK, World

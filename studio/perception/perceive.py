@@ -16,14 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from studio.perception.cameras import (
-    DEFAULT_RENDERER,
-    Renderer,
-    RGBDFrame,
-    depth_valid,
-    render_all,
-)
+from studio.perception.cameras import RGBDFrame, depth_valid
 from studio.perception.cloud import Region, maybe_within, pixel_points, scene_cloud
+from studio.perception.rendering import DEFAULT_RENDERER, Renderer, render_all
 from studio.world import World
 
 # Reference colours of the names an instruction may use, compared in chromaticity (r, g, b)/sum,
@@ -114,7 +109,7 @@ def perceive(
     frames: list[RGBDFrame] | None = None,
 ) -> Perception:
     """The obstacle cloud inside `bounds` and, if `instruction` names a colour, the target;
-    the scene's cameras are rendered by `renderer` (studio.perception.cameras), or `frames`
+    the scene's cameras are rendered by `renderer` (studio.perception.rendering), or `frames`
     (render_all's, of this world now) are used."""
     start = time.perf_counter()
     colour = named_colour(instruction) if instruction else None
