@@ -21,8 +21,8 @@ With `init_lookahead` the candidates are denoised fully instead (`steps` unguide
 the policy itself would make from that noise, not a two-step guess at it) and scored by where they
 lead: a caller that can imagine the policy's next observation passes `sample(lookahead=...)`, which
 rolls each candidate out and returns the energy of the whole imagined rollout (the studio's
-studio.noise_choice); without one (a VLA whose observation is camera images) the fully denoised
-chunk alone is scored. The candidates stay unguided so that their score is the policy's own
+studio.control.noise_choice); without one (a VLA whose observation is camera images) the fully
+denoised chunk alone is scored. The candidates stay unguided so that their score is the policy's own
 behaviour, which the guided pass then bends (docs/calibration.md, the noise look-ahead).
 """
 

@@ -1,3 +1,3 @@
 """OmniGuide Studio: the PyBullet world, the bundled policy, benchmarks and the CLI."""
 
-import studio.pybullet_import  # noqa: F401  (pybullet without its banner, before anything imports it)
+import studio.sim.pybullet_import  # noqa: F401  (pybullet without its banner, before anything imports it)

@@ -69,7 +69,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from studio import train_command
+    from studio.commands import train as train_command
 
     return train_command.main(
         args.out,
@@ -103,13 +103,13 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from studio import report_command
+    from studio.commands import report as report_command
 
     return report_command.main(args.results, args.out, args.overwrite, args.check)
 
 
 def _wrist_path(args: argparse.Namespace) -> int:
-    from studio import wrist_video_command
+    from studio.commands import wrist_path as wrist_video_command
 
     return wrist_video_command.main(args)
 
@@ -228,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--styles",
         action=argparse.BooleanOptionalAction,
         default=False,
-        help="draw an approach style per demonstration (studio.expert.draw_style: transit "
+        help="draw an approach style per demonstration (studio.sim.expert.draw_style: transit "
         "height, via point, speed, hover, grasp face, drawer); off, the bundled checkpoint's "
         "data: one approach per task",
     )
@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="with --styles: N more demonstrations of a reach (single_pick's table, the hand "
         "held at the cube), every one from the front, the approach a target under a board "
-        "needs (studio.demos.REACH_MIX)",
+        "needs (studio.policies.demos.REACH_MIX)",
     )
     train.set_defaults(run=_train)
 
@@ -337,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     report.set_defaults(run=_report)
 
-    from studio.wrist_video_command import add_arguments as add_wrist_path_arguments
+    from studio.commands.wrist_path import add_arguments as add_wrist_path_arguments
 
     wrist_path = commands.add_parser(
         "wrist-path",

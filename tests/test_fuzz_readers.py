@@ -22,8 +22,8 @@ from studio.app.state import Session, load_session
 from studio.app.wrist_import import parse_wrist_file
 from studio.perception.cloud import Cloud
 from studio.perception.ply import write_ply
-from studio.scene import load as load_scene
-from studio.wrist_path import load as load_wrist
+from studio.sim.scene import load as load_scene
+from studio.wrist.path import load as load_wrist
 
 FUZZ = settings(
     max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]

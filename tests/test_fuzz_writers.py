@@ -37,8 +37,8 @@ from studio.perception.cloud import Cloud
 from studio.perception.ply import PlyError, write_ply
 from studio.policies import BasePolicy, ChunkTransformer, TransformerShape
 from studio.policies.checkpoint import save_policy
-from studio.wrist_path import WristPath
-from studio.wrist_path import save as save_wrist
+from studio.wrist.path import WristPath
+from studio.wrist.path import save as save_wrist
 
 FUZZ = settings(
     max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]

@@ -62,12 +62,12 @@ from studio.app.views_panel import ViewsPanel
 from studio.app.watch_panel import WatchPanel
 from studio.app.worker import LatestWorker
 from studio.configs import default_config_name, shipped_config
-from studio.planner import table_top
+from studio.control.planner import table_top
+from studio.control.rollout import EpisodeResult, robot_model
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe
-from studio.rollout import EpisodeResult, robot_model
-from studio.scene import shipped_scenes
-from studio.world import World
+from studio.sim.scene import shipped_scenes
+from studio.sim.world import World
 
 
 class StudioApp:

@@ -10,8 +10,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from studio.scene import Scene
-from studio.world import World
+from studio.sim.scene import Scene
+from studio.sim.world import World
 
 # The 8 corners of a unit cube and its 12 outward triangles.
 CORNERS = np.array(

@@ -32,7 +32,7 @@ class LoadedCloud:
 
 
 def _read_pcd(path: Path) -> Cloud:
-    from studio.open3d_import import o3d
+    from studio.perception.open3d_import import o3d
 
     pcd = o3d.io.read_point_cloud(path, format="pcd")
     points = np.asarray(pcd.points, dtype=np.float32)

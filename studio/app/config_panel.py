@@ -19,7 +19,7 @@ from studio.app.inputs import guarded
 from studio.app.state import range_problems
 from studio.app.store import SessionStore
 from studio.paths import user_folder
-from studio.scene import GUIDANCE_SUFFIX
+from studio.sim.scene import GUIDANCE_SUFFIX
 
 
 def describe(config: GuidanceConfig) -> str:

@@ -9,8 +9,8 @@ import math
 import pybullet as pb
 
 from studio.app.lookahead_view import mode_label
-from studio.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult
-from studio.world import CONTROL_HZ, World
+from studio.control.rollout import EPISODE_SECONDS, EXECUTE, EpisodeResult
+from studio.sim.world import CONTROL_HZ, World
 
 # Enough re-plans of EXECUTE actions for the longest episode eval runs.
 ROLLOUT_CHUNKS = math.ceil(max(EPISODE_SECONDS.values()) * CONTROL_HZ / EXECUTE)

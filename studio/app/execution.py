@@ -20,9 +20,9 @@ from studio.app.preview import Preview
 from studio.app.scene_panel import ScenePanel
 from studio.app.stage import Stage
 from studio.app.store import SessionStore
-from studio.planner import GuidedPlanner
-from studio.rollout import EpisodeResult, run_episode
-from studio.world import StepReport
+from studio.control.planner import GuidedPlanner
+from studio.control.rollout import EpisodeResult, run_episode
+from studio.sim.world import StepReport
 
 
 class Studio(Protocol):
@@ -73,8 +73,9 @@ class Executor:
         self.run(lambda: self._rollout_job(chunks))
 
     def _rollout_job(self, chunks: int) -> None:
-        """studio.rollout.run_episode with studio.planner.GuidedPlanner, as eval runs it: each
-        re-plan perceives the world again (moved objects, the dynamic obstacle, demo progress)."""
+        """studio.control.rollout.run_episode with studio.control.planner.GuidedPlanner, as eval
+        runs it: each re-plan perceives the world again (moved objects, the dynamic obstacle, demo
+        progress)."""
         try:
             studio = self.studio
             with studio.store.lock:

@@ -1,12 +1,12 @@
 """The Look-ahead view, as pure functions: what a look-ahead imagined and how it scored, to draw.
 
-A mode-conditioned policy's mode is chosen by the mode look-ahead (studio.mode_choice): each
+A mode-conditioned policy's mode is chosen by the mode look-ahead (studio.control.mode_choice): each
 mode's policy rolled out in imagination for a few chunks and scored by the re-plan's guidance.
 The view shows each mode's imagined future as the grasp frame's path, coloured by that mode's
 look-ahead energy (green lowest, red highest: low is good), the mode the planner committed to
 highlighted, and the energies listed. The paths are read off the very chunks the chooser scored
 (ModeChooser.imagined), so what is drawn is what chose. For an unconditioned policy with the noise
-look-ahead on (studio.noise_choice) the groups are its initial-noise candidates instead.
+look-ahead on (studio.control.noise_choice) the groups are its initial-noise candidates instead.
 Nothing here touches viser (lookahead_panel.py draws it). Units: metres; world frame, z up.
 """
 
@@ -19,8 +19,8 @@ import numpy as np
 import torch
 
 from energies import Panda
-from studio.imagination import Imagined
-from studio.mode_choice import TIE
+from studio.control.imagination import Imagined
+from studio.control.mode_choice import TIE
 from studio.policies.modes import FRONT, Mode
 
 Colour = tuple[int, int, int]

@@ -28,10 +28,10 @@ from studio.app.ranges import DRAW_HEIGHT
 from studio.app.state import Session, WristTrack
 from studio.app.store import SessionStore
 from studio.app.wrist_import import parse_wrist_file, resample, smooth
-from studio.world import World
-from studio.wrist_path import WristPath
-from studio.wrist_path import load as load_wrist_path
-from studio.wrist_path import save as save_wrist_path
+from studio.sim.world import World
+from studio.wrist.path import WristPath
+from studio.wrist.path import load as load_wrist_path
+from studio.wrist.path import save as save_wrist_path
 
 RECORD_HZ = 20.0  # wrist gizmo sampling rate while recording
 NAME = re.compile(r"[A-Za-z0-9_.-]+")  # a recording's file name, without .json

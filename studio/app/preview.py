@@ -23,9 +23,9 @@ from energies.config import GuidanceConfig, build_field, build_guidance
 from energies.robot import Panda
 from energies.sampler import integrate
 from studio.app.lookahead_view import LookaheadView, noise_view
-from studio.imagination import Imagined, imaginable
-from studio.mode_choice import LOOKAHEAD
-from studio.noise_choice import noise_lookahead
+from studio.control.imagination import Imagined, imaginable
+from studio.control.mode_choice import LOOKAHEAD
+from studio.control.noise_choice import noise_lookahead
 
 
 @dataclass
@@ -53,7 +53,7 @@ class Preview:
     # the noise look-ahead's candidates of the chosen sample, as it scored them, if it ran
     lookahead: LookaheadView | None = None
     # a mode-conditioned policy's mode (slot, face), chosen as the rollout's first re-plan
-    # chooses it (studio.planner.GuidedPlanner.next_mode); None for a policy without modes
+    # chooses it (studio.control.planner.GuidedPlanner.next_mode); None for a policy without modes
     mode: tuple[int, int] | None = None
     mode_scores: dict[tuple[int, int], float] | None = None  # each mode's look-ahead energy
 

@@ -17,9 +17,9 @@ from energies.config import GuidanceConfig
 from energies.robot import Panda
 from studio.app.lookahead_view import LookaheadView, mode_view
 from studio.app.preview import decoder_for
-from studio.planner import GuidedPlanner
+from studio.control.planner import GuidedPlanner
 from studio.policies.modes import Mode
-from studio.world import World
+from studio.sim.world import World
 
 
 @dataclass(frozen=True)

@@ -20,11 +20,11 @@ from studio.app.field_points import FieldPoints, draw_field_points, split_cloud
 from studio.app.scene_panel import ScenePanel
 from studio.app.state import Session
 from studio.app.store import SessionStore
+from studio.control.planner import HOLD_OPENING
 from studio.perception.cloud import scene_cloud
 from studio.perception.perceive import field_floor
-from studio.planner import HOLD_OPENING
-from studio.scene import load_named
-from studio.world import World
+from studio.sim.scene import load_named
+from studio.sim.world import World
 
 
 class Stage:

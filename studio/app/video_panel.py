@@ -1,5 +1,5 @@
 """The Wrist path from video folder: a camera file, then a video of the ArUco marker on the wrist
-(studio.wrist_video); the recovered path joins the path list through the Wrist path panel, and
+(studio.wrist.video); the recovered path joins the path list through the Wrist path panel, and
 the folder says which frames lost the marker or were rejected as jumps.
 
 The camera's world_from_camera must be in the studio's world frame (the scene's). Recovering a
@@ -16,12 +16,12 @@ from pathlib import Path
 import viser
 
 from energies.validation import ConfigError
-from studio import video_camera
 from studio.app.hooks import Notify
 from studio.app.inputs import guarded, on_number
 from studio.app.paths_panel import PathsPanel
-from studio.video_camera import VideoCamera
-from studio.wrist_video import Marker, VideoTrack, recover
+from studio.wrist import video_camera
+from studio.wrist.video import Marker, VideoTrack, recover
+from studio.wrist.video_camera import VideoCamera
 
 NO_CAMERA = "Camera: none yet (upload its .json first)"
 

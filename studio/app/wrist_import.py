@@ -1,6 +1,6 @@
 """Wrist paths from files a hand tracker exports, and the studio's smoothing and resampling.
 
-Accepted: our JSON (studio.wrist_path), a JSON list of [x, y, z] or [x, y, z, t] rows, CSV with 3
+Accepted: our JSON (studio.wrist.path), a JSON list of [x, y, z] or [x, y, z, t] rows, CSV with 3
 or 4 numeric columns (an optional header line), and NPY arrays of shape (N, 3) or (N, 4). A 4th
 column is the timestamp in seconds.
 """
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from studio.wrist_path import WristPath, smooth
-from studio.wrist_path import from_json as wrist_from_json
+from studio.wrist.path import WristPath, smooth
+from studio.wrist.path import from_json as wrist_from_json
 
 
 def _from_rows(rows: np.ndarray, source: str) -> WristPath:

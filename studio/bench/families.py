@@ -1,7 +1,7 @@
 """`omniguide bench families`: which draw of each seed the obstacle-aware expert solves.
 
 For each family and seed, draws are tried in order until the expert solves one
-(studio.families.search); the kept draw is recorded in the family file ("kept"), so evaluation
+(studio.sim.families.search); the kept draw is recorded in the family file ("kept"), so evaluation
 and the studio load that layout without running the expert. Prints, per family, the share of
 seeds whose first draw was fair, the draws tried per seed and the smallest clearance kept.
 """
@@ -19,8 +19,8 @@ from energies.files import write_atomically
 from studio import paths
 from studio.bench import run_and_report
 from studio.bench.solvability import parse_seeds
-from studio.families import kept_attempt, search, with_kept
-from studio.scene import load, load_named, shipped_scenes, to_json
+from studio.sim.families import kept_attempt, search, with_kept
+from studio.sim.scene import load, load_named, shipped_scenes, to_json
 
 
 def family_names() -> list[str]:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from studio.video_camera import VideoCamera
+from studio.wrist.video_camera import VideoCamera
 
 MARGIN = 0.25  # the white margin around the printed black square, as a fraction of its edge
 PIXELS = 400  # the marker image's edge before warping
@@ -46,7 +46,7 @@ def camera(
 
 
 def camera_json(cam: VideoCamera) -> dict:
-    """The camera as a camera file's JSON (studio.video_camera)."""
+    """The camera as a camera file's JSON (studio.wrist.video_camera)."""
     K = cam.camera_matrix
     return {
         "width": cam.width,

@@ -33,17 +33,17 @@ from scipy.spatial import KDTree
 from energies import JointPositionDecoder, SamplerSettings
 from studio.bench import run_and_report, torch_threads
 from studio.configs import default_config
+from studio.control.planner import GuidedPlanner
+from studio.control.rollout import BasePlanner, robot_model
 from studio.eval.conditions import condition_config
 from studio.perception.cloud import Region, scene_cloud
 from studio.perception.perceive import perceive
 from studio.perception.raycast import raycaster
 from studio.perception.rendering import RENDERERS, render_all
-from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe
-from studio.rollout import BasePlanner, robot_model
-from studio.scene import load_named
-from studio.world import World
+from studio.sim.scene import load_named
+from studio.sim.world import World
 
 SCENES = (
     "single_pick",

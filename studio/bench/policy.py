@@ -19,9 +19,9 @@ import torch
 from scipy.stats import binomtest
 
 from studio.bench import run_and_report
+from studio.control.rollout import run_episode
 from studio.policies.checkpoint import load_policy
-from studio.rollout import run_episode
-from studio.scene import load_named
+from studio.sim.scene import load_named
 
 SCENES = ("single_pick", "multi_choice", "drawer", "clutter_pick", "shelf_reach")
 
@@ -84,7 +84,7 @@ def run(
 
 
 def _commitment(episodes: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """How often every executed chunk of an episode aimed at one object (studio.rollout
+    """How often every executed chunk of an episode aimed at one object (studio.control.rollout
     EpisodeResult.aims); None for scenes with a single candidate."""
     judged = [e for e in episodes if e["committed"] is not None]
     return rate(judged, "committed") if judged else None

@@ -1,11 +1,11 @@
 """`omniguide bench replan`: what a whole re-plan costs, unguided and guided, per shipped scene.
 
-A re-plan is what studio.rollout.run_episode times around the planner (studio.rollout.replan):
-the policy's context from the world's observation, the decoder, and planner.plan(), which for the
-guided planner perceives the scene, builds the field, runs any look-ahead and samples. The
-unguided planner is studio.rollout.BasePlanner; the guided one is what
-`omniguide eval --task NAME --condition full` runs (studio.eval.runner.trial_planner with the
-task's default config), the bundled policy in both, the scene at seed 0 and the sampling seeded
+A re-plan is what studio.control.rollout.run_episode times around the planner
+(studio.control.rollout.replan): the policy's context from the world's observation, the decoder, and
+planner.plan(), which for the guided planner perceives the scene, builds the field, runs any
+look-ahead and samples. The unguided planner is studio.control.rollout.BasePlanner; the guided one
+is what `omniguide eval --task NAME --condition full` runs (studio.eval.runner.trial_planner with
+the task's default config), the bundled policy in both, the scene at seed 0 and the sampling seeded
 with 0 as eval's first trial.
 
 Each repeat builds a fresh planner (not timed), so every repeat is an episode's first re-plan at
@@ -30,12 +30,12 @@ import torch
 
 from studio.bench import run_and_report, torch_threads
 from studio.configs import default_config
+from studio.control.rollout import EXECUTE, BasePlanner, Plan, Planner, replan, robot_model
 from studio.eval.runner import trial_planner
 from studio.policies.checkpoint import load_policy
 from studio.policies.network import BasePolicy
-from studio.rollout import EXECUTE, BasePlanner, Plan, Planner, replan, robot_model
-from studio.scene import Scene, load_named, shipped_scenes
-from studio.world import World
+from studio.sim.scene import Scene, load_named, shipped_scenes
+from studio.sim.world import World
 
 SEED = 0  # the scene's seed and the sampling's, as eval's first trial
 TARGET_RATIO = 2.0  # guided over unguided, per scene (the issue's aim)

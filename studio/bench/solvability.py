@@ -1,6 +1,6 @@
 """`omniguide bench solvability`: can a careful scripted expert do each clutter scene safely?
 
-For every clutter-type scene and seed, the obstacle-aware expert (studio.expert.
+For every clutter-type scene and seed, the obstacle-aware expert (studio.sim.expert.
 obstacle_aware_style: transit above the tallest obstacle, then a vertical descent; a front
 approach under a board) runs in PyBullet. A seed counts as solved when the task succeeds and
 every Panda collision sphere (energies.robot.Panda, placed by the scene's robot base) stays at
@@ -22,16 +22,16 @@ import torch
 
 from energies.robot import Panda
 from studio.bench import run_and_report
-from studio.expert import (
+from studio.control.rollout import robot_base
+from studio.sim.expert import (
     InverseKinematics,
     demonstrate,
     distance_to,
     obstacle_aware_style,
     obstacle_poses,
 )
-from studio.rollout import robot_base
-from studio.scene import Scene, SceneObject, load_named
-from studio.world import World
+from studio.sim.scene import Scene, SceneObject, load_named
+from studio.sim.world import World
 
 SCENES = ("clutter_pick", "shelf_reach", "clutter_multi_choice", "dynamic")
 CLEARANCE = 0.03  # m

@@ -22,8 +22,8 @@ import numpy as np
 from studio import paths
 from studio.bench import marker_video as mv
 from studio.bench import run_and_report
-from studio.wrist_path import WristPath
-from studio.wrist_path import load as load_wrist_path
+from studio.wrist.path import WristPath
+from studio.wrist.path import load as load_wrist_path
 
 DRAWERS = ("top", "bottom")
 FPS = 30.0

@@ -17,8 +17,8 @@ from studio.eval.recordings import human_drawer_path, recording_name
 from studio.eval.report import JOURNAL, check_out_dir, write_report
 from studio.eval.runner import Progress, Trial, read_journal, run_trials, summarise
 from studio.policies.checkpoint import load_policy
-from studio.scene import shipped_scenes
-from studio.wrist_path import save as save_wrist_path
+from studio.sim.scene import shipped_scenes
+from studio.wrist.path import save as save_wrist_path
 
 
 def _trials(

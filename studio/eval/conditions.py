@@ -2,13 +2,14 @@
 
     base                 the base policy unguided
     init / denoise / full  initial-noise selection only, denoising guidance only, both
-    lookahead            `full` with the noise look-ahead (studio.noise_choice)
+    lookahead            `full` with the noise look-ahead (studio.control.noise_choice)
     semantic, collision, semantic+collision   `full` with only those terms of the config
     posthoc              base chunk, then the cuRobo-style optimisation (studio.eval.posthoc)
     demodiffusion        the retargeted wrist path, noised to an intermediate time and denoised
 
-The guided conditions are settings of the one closed-loop planner, studio.planner.GuidedPlanner
-(perception, neutral points, field, freeze zone, sampling), which the studio's rollout runs too.
+The guided conditions are settings of the one closed-loop planner,
+studio.control.planner.GuidedPlanner (perception, neutral points, field, freeze zone, sampling),
+which the studio's rollout runs too.
 """
 
 from __future__ import annotations
@@ -22,17 +23,17 @@ import torch
 from energies import Panda, SamplerSettings
 from energies.config import GuidanceConfig
 from energies.field_cache import FieldCache
+from studio.control.mode_choice import LOOKAHEAD
+from studio.control.planner import SEMANTIC, GuidedPlanner
+from studio.control.rollout import BasePlanner, Plan, Planner, robot_model
 from studio.eval.condition_names import CONDITIONS, GUIDED, TERMED
 from studio.eval.demodiffusion import DemoDiffusion
 from studio.eval.posthoc import PosthocSettings, posthoc_optimise
-from studio.mode_choice import LOOKAHEAD
 from studio.perception.cloud import Region
 from studio.perception.perceive import perceive
-from studio.planner import SEMANTIC, GuidedPlanner
 from studio.policies.network import BasePolicy
-from studio.rollout import BasePlanner, Plan, Planner, robot_model
-from studio.world import World
-from studio.wrist_path import WristPath
+from studio.sim.world import World
+from studio.wrist.path import WristPath
 
 # the term kinds each of TERMED keeps
 TERMS_OF = dict(

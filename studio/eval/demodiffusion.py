@@ -15,11 +15,11 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
-from studio.expert import InverseKinematics
+from studio.control.rollout import Plan, robot_base, to_numpy
 from studio.policies.network import BasePolicy
-from studio.rollout import Plan, robot_base, to_numpy
-from studio.world import CONTROL_HZ, World
-from studio.wrist_path import WristPath
+from studio.sim.expert import InverseKinematics
+from studio.sim.world import CONTROL_HZ, World
+from studio.wrist.path import WristPath
 
 START_TAU = 0.5  # τ₀: how much of the demo survives the noising
 RETARGET_TOLERANCE = 0.005  # metres

@@ -10,7 +10,7 @@ inside the barrier:
 guidance there must keep success, not trade it for safety, so the collision experiment (and the
 sweep and the latency run on its clutter scene) takes the narrow barriers for every policy: the
 wide ones of collision.json hold the hand off a target the base policy reaches safely. The
-families experiment runs the four scene families (studio.scene_family), a new layout per seed,
+families experiment runs the four scene families (studio.sim.scene_family), a new layout per seed,
 with the narrow barriers too, chosen on family seeds 1000-1019 for the bundled and the
 mode-conditioned policy alike. The reactivity experiment keeps the wide barriers for the bundled
 policy: its single approach cannot pass the intruder either way, and the wide ones keep it clear.

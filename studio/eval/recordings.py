@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from studio.expert import drawer_waypoints, min_jerk
-from studio.scene import load_named
-from studio.world import World
-from studio.wrist_path import WristPath
+from studio.sim.expert import drawer_waypoints, min_jerk
+from studio.sim.scene import load_named
+from studio.sim.world import World
+from studio.wrist.path import WristPath
 
 WRIST_OFFSET = np.array([-0.02, 0.03, 0.025])  # metres from the grasp point to the wrist
 SPEED = 1.25  # the hand moves this many times faster than the scripted robot

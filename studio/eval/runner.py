@@ -21,13 +21,13 @@ import torch
 
 from energies.config import GuidanceConfig, from_json
 from studio.bench.policy import rate
+from studio.control.rollout import EXECUTE, Planner, run_episode
 from studio.eval.conditions import make_planner
 from studio.eval.experiments import recording_path
 from studio.policies.checkpoint import load_policy
 from studio.policies.network import BasePolicy
-from studio.rollout import EXECUTE, Planner, run_episode
-from studio.scene import Scene, load_named
-from studio.wrist_path import load as load_wrist_path
+from studio.sim.scene import Scene, load_named
+from studio.wrist.path import load as load_wrist_path
 
 
 @dataclass(frozen=True)

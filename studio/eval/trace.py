@@ -16,13 +16,13 @@ import numpy as np
 
 from energies.config import GuidanceConfig
 from energies.files import write_atomically
+from studio.control.planner import GuidedPlanner
+from studio.control.rollout import EXECUTE, run_episode
 from studio.eval.conditions import make_planner
 from studio.eval.experiments import recording_path
-from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
-from studio.rollout import EXECUTE, run_episode
-from studio.scene import load_named
-from studio.wrist_path import load as load_wrist_path
+from studio.sim.scene import load_named
+from studio.wrist.path import load as load_wrist_path
 
 
 def trace_episode(

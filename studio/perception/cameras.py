@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
-from studio.scene import Camera
-from studio.world import World
+from studio.sim.scene import Camera
+from studio.sim.world import World
 
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 FALLBACK_UP = np.array([1.0, 0.0, 0.0])  # for a camera looking straight up or down

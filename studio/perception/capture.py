@@ -6,8 +6,8 @@ from pathlib import Path
 
 from studio.perception.cloud import scene_cloud
 from studio.perception.ply import write_ply
-from studio.scene import load_named
-from studio.world import World
+from studio.sim.scene import load_named
+from studio.sim.world import World
 
 
 def capture(

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from studio.open3d_import import o3d
 from studio.perception.cameras import RGBDFrame
+from studio.perception.open3d_import import o3d
 from studio.perception.rendering import DEFAULT_RENDERER, Renderer, render_all
-from studio.world import World
+from studio.sim.world import World
 
 UNKNOWN_BODY = -1
 SMALL_ID_SPAN = 4096  # body ids spread less than this are counted, not sorted

@@ -17,7 +17,7 @@ import pybullet as pb
 import trimesh
 from trimesh.visual.color import uv_to_color
 
-from studio.world import World
+from studio.sim.world import World
 
 CYLINDER_SECTIONS = 64  # facets of a cylinder or capsule: 0.05 mm inside a 3 cm radius
 SPHERE_SUBDIVISIONS = 3  # icosphere: under 1 mm inside a 3 cm sphere

@@ -19,7 +19,7 @@ import numpy as np
 from studio.perception.cameras import RGBDFrame, depth_valid
 from studio.perception.cloud import Region, maybe_within, pixel_points, scene_cloud
 from studio.perception.rendering import DEFAULT_RENDERER, Renderer, render_all
-from studio.world import World
+from studio.sim.world import World
 
 # Reference colours of the names an instruction may use, compared in chromaticity (r, g, b)/sum,
 # which the renderer's shading scales but hardly shifts.

@@ -19,8 +19,8 @@ from typing import Literal
 import numpy as np
 
 from energies.files import write_atomically
-from studio.open3d_import import o3d
 from studio.perception.cloud import Cloud
+from studio.perception.open3d_import import o3d
 
 NonFinite = Literal["reject", "drop"]
 FORMATS = ("ascii", "binary_little_endian", "binary_big_endian")

@@ -36,11 +36,11 @@ from typing import Any
 import numpy as np
 import pybullet as pb
 
-from studio.open3d_import import o3d
 from studio.perception.cameras import RGBDFrame, extrinsics, intrinsics
 from studio.perception.meshes import Part, pose_matrix, world_parts
-from studio.scene import Camera
-from studio.world import World
+from studio.perception.open3d_import import o3d
+from studio.sim.scene import Camera
+from studio.sim.world import World
 
 # TinyRenderer's lighting with PyBullet's defaults, z up (TinyRendererVisualShapeConverter).
 LIGHT_DIRECTION = np.array([-50.0, 30.0, 100.0]) / np.linalg.norm([-50.0, 30.0, 100.0])

@@ -16,8 +16,8 @@ from typing import Literal, get_args
 import numpy as np
 
 from studio.perception.cameras import RGBDFrame, render_tiny
-from studio.scene import Camera
-from studio.world import World
+from studio.sim.scene import Camera
+from studio.sim.world import World
 
 Renderer = Literal["raycast", "tiny"]
 RENDERERS: tuple[Renderer, ...] = get_args(Renderer)

@@ -2,7 +2,7 @@
 
 A demonstration episode has one mode, (slot, face): the candidate it picks (its index among the
 scene's candidates; for the drawer task top 0 / bottom 1) and the grasp face drawn by its style
-(the index in studio.expert.YAW_FACES), or FRONT for a reach from the front (the approach a
+(the index in studio.sim.expert.YAW_FACES), or FRONT for a reach from the front (the approach a
 target under a board needs; reach tasks only). A mode-conditioned network sees the mode as a
 one-hot of SLOTS + FACES + 1 values appended to the normalised observation (checkpoints made
 before FRONT have SLOTS + FACES); trained with the mode dropped (all
@@ -11,10 +11,11 @@ zeros) in MODE_DROPOUT of the samples, so the zero vector is the unconditioned m
 
 Told a mode, such a network commits to it for the whole episode. Unguided, the mode is drawn once
 per episode from the demonstrators' own distribution: the object uniformly among the candidates
-(the drawer: either), the face uniformly among the four (studio.expert.draw_style); a reach
+(the drawer: either), the face uniformly among the four (studio.sim.expert.draw_style); a reach
 comes from the front in half the episodes and top-down, as a pick approaches, in the other half
-(mode_weights; the reach demonstrations all come from the front, studio.demos). A guided
-episode's mode is chosen by the guidance energy of an imagined look-ahead (studio.mode_choice).
+(mode_weights; the reach demonstrations all come from the front, studio.policies.demos). A guided
+episode's mode is chosen by the guidance energy of an imagined look-ahead
+(studio.control.mode_choice).
 
 A learnt p(mode | observation) head was tried and dropped: trained on every chunk's observation it
 was confident where the data is uniform (multi_choice, seed 100: p(slot) = 0.82 / 0.14 / 0.04 at
@@ -29,8 +30,8 @@ import torch
 from torch import Tensor
 
 SLOTS = 4  # studio.policies.observation.CANDIDATE_SLOTS; the drawer uses the first two
-FACES = 4  # len(studio.expert.YAW_FACES)
-FRONT = FACES  # the face index of a reach from the front (studio.expert's "front" approach)
+FACES = 4  # len(studio.sim.expert.YAW_FACES)
+FRONT = FACES  # the face index of a reach from the front (studio.sim.expert's "front" approach)
 MODE_SIZE = SLOTS + FACES + 1  # slot one-hot, face one-hot, front
 MODE_SIZES = (SLOTS + FACES, MODE_SIZE)  # a network's one-hot: made before FRONT, or now
 MODE_DROPOUT = 0.2
@@ -84,7 +85,7 @@ def task_modes(kind: str, slots: int, front: bool = False) -> list[Mode]:
 
 def mode_weights(modes: list[Mode]) -> list[float]:
     """The unguided draw's probabilities of `modes` (from task_modes): uniform, except that a
-    reach comes from the front in half the episodes (as studio.expert.draw_style draws a reach's
+    reach comes from the front in half the episodes (as studio.sim.expert.draw_style draws a reach's
     approach), so a front mode weighs as much as the FACES top-down ones of its slot together."""
     raw = [float(FACES) if face == FRONT else 1.0 for _, face in modes]
     return [w / sum(raw) for w in raw]

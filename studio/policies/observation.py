@@ -20,7 +20,7 @@ import numpy as np
 import pybullet as pb
 from torch import Tensor
 
-from studio.world import World
+from studio.sim.world import World
 
 CANDIDATE_SLOTS = 4
 OBSERVATION_DIM = 65

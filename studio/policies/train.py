@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from studio.demos import ChunkDataset
+from studio.policies.demos import ChunkDataset
 from studio.policies.modes import FACES, FRONT, MODE_DROPOUT, MODE_SIZE, SLOTS, one_hot
 from studio.policies.network import (
     ARCHITECTURES,
@@ -114,7 +114,9 @@ def train(
     mode_size = 0
     if settings.modes:
         if data.modes is None:
-            raise ValueError("TrainSettings.modes needs data with modes (studio.demos.generate)")
+            raise ValueError(
+                "TrainSettings.modes needs data with modes (studio.policies.demos.generate)"
+            )
         modes = torch.as_tensor(data.modes, dtype=torch.long)
         # the FRONT value only where the data has reaches from the front: without them the
         # network is the one made before FRONT (and a recipe's checkpoint stays reproducible)

@@ -1,7 +1,7 @@
 """The grasp yaw a mode asks for, as the network's input: how far the hand still has to turn.
 
 A mode's face (studio.policies.modes) is a multiple of 90° from the target cube's face-aligned
-yaw nearest the hand's start (studio.expert.grasp_yaw). To turn the wrist there, a network told
+yaw nearest the hand's start (studio.sim.expert.grasp_yaw). To turn the wrist there, a network told
 only the face has to work out that yaw from the cube's (cos 4ψ, sin 4ψ) and the hand's yaw from
 its seven joints; an MLP does so only roughly, and a hand far off the cube's faces lands a finger
 on the cube and jams it (the trace is in docs/calibration.md). With
@@ -25,9 +25,9 @@ import torch
 from torch import Tensor
 
 from energies.robot import Panda
-from studio.expert import YAW_FACES
 from studio.policies.modes import FACES, SLOTS
 from studio.policies.observation import DRAWER_KIND, SLOT_SIZE, SLOTS_AT
+from studio.sim.expert import YAW_FACES
 
 YAW_SIZE = 2  # (sin r, cos r)
 START_Q = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)  # every shipped scene's start pose
@@ -41,7 +41,7 @@ def _robot(device: str) -> Panda:
 
 def hand_yaw(rotation: Tensor) -> Tensor:
     """(N, 3, 3) grasp-frame rotations -> (N,) yaw: the direction of the frame's x axis (the
-    fingers' closing line) in the world x–y plane, as studio.expert.top_down(yaw) has it."""
+    fingers' closing line) in the world x–y plane, as studio.sim.expert.top_down(yaw) has it."""
     return torch.atan2(rotation[:, 1, 0], rotation[:, 0, 0])
 
 

@@ -75,7 +75,7 @@ def test_import_of_an_export_restores_it(app):
 
 
 def test_config_saved_beside_the_scene_is_no_scene(app, tmp_path, monkeypatch):
-    import studio.scene as scenes
+    import studio.sim.scene as scenes
 
     monkeypatch.setenv("OMNIGUIDE_HOME", str(tmp_path))  # the user data directory, not the package
     before = scenes.shipped_scenes()

@@ -61,7 +61,7 @@ def test_active_path_shows_none_after_an_import_without_one(app):
 
 def test_recordings_are_offered_and_load_as_the_active_path(app):
     from studio.paths import recordings_dir
-    from studio.wrist_path import load
+    from studio.wrist.path import load
 
     shipped = sorted(p.stem for p in recordings_dir().glob("*.json"))
     assert shipped and set(shipped) <= set(app.paths.recording_dropdown.options)

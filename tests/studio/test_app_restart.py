@@ -131,8 +131,8 @@ def test_a_corrupt_session_file_is_set_aside_and_the_studio_starts_fresh(policy,
 def test_rollout_chunks_cover_the_longest_episode_and_are_saved(app, tmp_path):
     import math
 
-    from studio.rollout import EPISODE_SECONDS, EXECUTE
-    from studio.world import CONTROL_HZ
+    from studio.control.rollout import EPISODE_SECONDS, EXECUTE
+    from studio.sim.world import CONTROL_HZ
 
     longest = math.ceil(max(EPISODE_SECONDS.values()) * CONTROL_HZ / EXECUTE)
     assert Session().rollout_chunks == longest == app.execution.rollout_chunks.max

@@ -160,7 +160,7 @@ def test_voxel_mesh_covers_every_point():
 
 def test_the_clearance_is_never_a_negative_zero():
     from studio.app.episodes import centimetres, episode_report
-    from studio.rollout import EpisodeResult
+    from studio.control.rollout import EpisodeResult
 
     assert [centimetres(m) for m in (-0.0004, -0.0, 0.0, -0.004, 0.0123)] == [
         "0.0",

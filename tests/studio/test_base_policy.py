@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from energies import FlowPolicy, JointPositionDecoder, Panda, sample
+from studio.control.rollout import run_episode
 from studio.policies.checkpoint import BUNDLED, checkpoint_meta, load_policy, save_policy
 from studio.policies.observation import OBSERVATION_DIM, observe
-from studio.rollout import run_episode
-from studio.scene import load_named
-from studio.world import World
+from studio.sim.scene import load_named
+from studio.sim.world import World
 
 
 @pytest.fixture(scope="module")

@@ -17,14 +17,14 @@ import torch
 from energies import JointPositionDecoder
 from studio.bench import replan as bench
 from studio.bench import run_and_report
+from studio.control.rollout import EXECUTE, robot_model
 from studio.eval.conditions import make_planner
 from studio.eval.experiments import default_config, recording_path
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe
-from studio.rollout import EXECUTE, robot_model
-from studio.scene import load_named
-from studio.world import World
-from studio.wrist_path import load as load_wrist_path
+from studio.sim.scene import load_named
+from studio.sim.world import World
+from studio.wrist.path import load as load_wrist_path
 
 SCENES = ["drawer", "clutter_pick"]  # the drawer's guided planner follows its wrist recording
 REPEATS = 3

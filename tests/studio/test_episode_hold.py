@@ -7,11 +7,11 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from studio.expert import InverseKinematics, joint_trajectory, pick_waypoints
+from studio.control.rollout import HOLD_SECONDS, Plan, run_episode
 from studio.policies.checkpoint import load_policy
-from studio.rollout import HOLD_SECONDS, Plan, run_episode
-from studio.scene import load_named
-from studio.world import CONTROL_HZ, StepReport, World
+from studio.sim.expert import InverseKinematics, joint_trajectory, pick_waypoints
+from studio.sim.scene import load_named
+from studio.sim.world import CONTROL_HZ, StepReport, World
 
 
 class ScriptedPick:

@@ -10,6 +10,8 @@ import torch
 from energies import JointPositionDecoder
 from energies.config import CollisionTerm, GuidanceConfig, load
 from studio.cli import main
+from studio.control.planner import GuidedPlanner
+from studio.control.rollout import robot_model
 from studio.eval.conditions import CONDITIONS, condition_config, make_planner
 from studio.eval.demodiffusion import DemoDiffusion, resample
 from studio.eval.experiments import (
@@ -22,13 +24,11 @@ from studio.eval.experiments import (
 from studio.eval.recordings import human_drawer_path
 from studio.eval.runner import Trial, run_trial, run_trials, summarise
 from studio.paths import recordings_dir
-from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import BUNDLED, load_policy
 from studio.policies.observation import observe
-from studio.rollout import robot_model
-from studio.scene import load_named
-from studio.world import CONTROL_HZ, World
-from studio.wrist_path import load as load_wrist_path
+from studio.sim.scene import load_named
+from studio.sim.world import CONTROL_HZ, World
+from studio.wrist.path import load as load_wrist_path
 
 
 @pytest.fixture(scope="module")

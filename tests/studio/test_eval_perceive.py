@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
+from studio.control.rollout import robot_model
 from studio.perception.cloud import Region
 from studio.perception.perceive import named_colour, perceive
-from studio.rollout import robot_model
-from studio.scene import load_named
-from studio.world import World
+from studio.sim.scene import load_named
+from studio.sim.world import World
 
 BOUNDS = Region((0.0, -0.6, 0.0), (1.1, 0.6, 0.8))
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from studio.demos import demo_scene
-from studio.expert import (
+from studio.policies.demos import demo_scene
+from studio.sim.expert import (
     GRASP_FACES,
     HOVERS,
     LATERAL,
@@ -22,8 +22,8 @@ from studio.expert import (
     demonstrate,
     draw_style,
 )
-from studio.scene import load_named
-from studio.world import World
+from studio.sim.scene import load_named
+from studio.sim.world import World
 
 DRAWS = 2000
 
@@ -84,7 +84,7 @@ def test_styled_episode_completes_its_task(scene: str, seed: int) -> None:
 @pytest.mark.slow  # the expert generates whole demonstration episodes
 def test_generate_with_styles_is_opt_in() -> None:
     """The default data is the shipped checkpoint's (no style drawn); styles=True changes it."""
-    from studio.demos import generate
+    from studio.policies.demos import generate
 
     plain = generate({"single_pick": 2}, seed=3, workers=1)
     again = generate({"single_pick": 2}, seed=3, workers=1, styles=False)
@@ -120,7 +120,7 @@ def _wrist_turn(demo) -> float:
 def test_generated_demonstrations_grasp_the_faces_they_are_given() -> None:
     """Real physics: with the nearest face the wrist turns at most 45° (plus the cube's yaw and
     the start jitter) before it grasps; with all four some episode turns a quarter or more."""
-    from studio.demos import _one
+    from studio.policies.demos import _one
 
     nearest = [_one(("single_pick", seed, True, "nearest")) for seed in range(3)]
     assert all(d.success for d in nearest)
@@ -133,7 +133,7 @@ def test_generated_demonstrations_grasp_the_faces_they_are_given() -> None:
 def test_generated_chunks_carry_their_episodes_mode() -> None:
     """Each chunk's mode is its episode's: the slot of the cube picked (multi_choice: the
     candidate's index in the scene) or the drawer opened, and the index of the face drawn."""
-    from studio.demos import _one, chunks_of, generate
+    from studio.policies.demos import _one, chunks_of, generate
 
     mix = {"multi_choice": 3, "drawer": 2}
     data = generate(mix, seed=5, workers=1, styles=True)
@@ -163,9 +163,9 @@ def test_reach_demonstrations_come_from_the_front_and_hold_the_hand_at_the_cube(
     1 and 10 end with the grasp frame within the task's tolerance of the cube, pitched about
     FRONT_PITCH below horizontal (the grasp axis' z near −sin 0.6; a top-down hand's is −1),
     and their chunks carry the mode FRONT."""
-    from studio.demos import _one, generate
-    from studio.expert import FRONT_PITCH
+    from studio.policies.demos import _one, generate
     from studio.policies.modes import FRONT
+    from studio.sim.expert import FRONT_PITCH
 
     demos = {seed: _one(("reach:single_pick", seed, True, "all")) for seed in (0, 1, 10)}
     robot = InverseKinematics().robot

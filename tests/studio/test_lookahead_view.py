@@ -20,15 +20,15 @@ from studio.app.lookahead_view import (
     lookahead_text,
 )
 from studio.app.preview_mode import planned_mode
+from studio.control.imagination import Imagined
+from studio.control.mode_choice import TIE, modes_of
+from studio.control.rollout import EXECUTE, robot_model, run_episode
 from studio.eval.conditions import make_planner
 from studio.eval.experiments import default_config
-from studio.imagination import Imagined
-from studio.mode_choice import TIE, modes_of
 from studio.policies.checkpoint import BUNDLED, load_policy
 from studio.policies.observation import observe
-from studio.rollout import EXECUTE, robot_model, run_episode
-from studio.scene import load_named
-from studio.world import World
+from studio.sim.scene import load_named
+from studio.sim.world import World
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -11,11 +11,11 @@ import pytest
 
 from energies.config import load
 from energies.zones import box_distance
+from studio.control.planner import GuidedPlanner
+from studio.control.rollout import EXECUTE, run_episode
 from studio.eval.conditions import make_planner
-from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
-from studio.rollout import EXECUTE, run_episode
-from studio.scene import load_named
+from studio.sim.scene import load_named
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 ROOT = Path(__file__).resolve().parents[2]

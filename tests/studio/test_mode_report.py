@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from studio.app.episodes import episode_report, mode_report
+from studio.control.rollout import EpisodeResult, Plan, run_episode
 from studio.policies.checkpoint import load_policy
-from studio.rollout import EpisodeResult, Plan, run_episode
-from studio.scene import load_named
+from studio.sim.scene import load_named
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -78,10 +78,10 @@ def test_a_kept_mode_has_no_switch_and_a_front_one_is_named_so():
 
 def test_a_mode_checkpoints_episode_records_the_modes_its_planner_chose():
     """Against the planner's own trace: each guided re-plan's step and mode."""
+    from studio.control.rollout import EXECUTE
     from studio.eval.conditions import make_planner
     from studio.eval.experiments import default_config
     from studio.policies.checkpoint import BUNDLED
-    from studio.rollout import EXECUTE
 
     policy = load_policy(BUNDLED.with_name("modes_mlp.pt"))
     planner = make_planner("full", policy, default_config("multi_choice", True), None, EXECUTE)

@@ -1,7 +1,8 @@
 """Mode-conditioned policies (studio.policies.modes) and the choice of an episode's mode
-(studio.mode_choice): one-hot layout, the task's modes, the checkpoint round trip, the imagined
-observation against the simulator's own, the look-ahead energy against the guidance evaluated
-chunk by chunk, the look-ahead's scored terms, the switching rule and the unguided draw."""
+(studio.control.mode_choice): one-hot layout, the task's modes, the checkpoint round trip, the
+imagined observation against the simulator's own, the look-ahead energy against the guidance
+evaluated chunk by chunk, the look-ahead's scored terms, the switching rule and the unguided
+draw."""
 
 from __future__ import annotations
 
@@ -19,8 +20,7 @@ from energies.config import load as load_config
 from energies.decoders import Unnormalizer
 from energies.sampler import integrate
 from studio.bench import torch_threads
-from studio.demos import ChunkDataset
-from studio.mode_choice import (
+from studio.control.mode_choice import (
     LOOKAHEAD,
     LookaheadSettings,
     ModeChooser,
@@ -30,8 +30,10 @@ from studio.mode_choice import (
     modes_of,
     switch_to,
 )
-from studio.planner import GuidedPlanner, table_top
+from studio.control.planner import GuidedPlanner, table_top
+from studio.control.rollout import BasePlanner, robot_model, run_episode
 from studio.policies.checkpoint import load_policy, save_policy
+from studio.policies.demos import ChunkDataset
 from studio.policies.modes import (
     DRAWER_FACE,
     FACES,
@@ -45,9 +47,8 @@ from studio.policies.modes import (
 from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
 from studio.policies.observation import OBSERVATION_DIM, imagined, observe, target_first
 from studio.policies.train import TrainSettings, train
-from studio.rollout import BasePlanner, robot_model, run_episode
-from studio.scene import load_named
-from studio.world import CONTROL_HZ, World
+from studio.sim.scene import load_named
+from studio.sim.world import CONTROL_HZ, World
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 CONFIGS = Path(__file__).resolve().parents[2] / "studio" / "eval" / "configs"
@@ -375,8 +376,8 @@ def test_guidance_raises_the_reach_policys_safe_reaches_under_the_shelf() -> Non
     episodes, and in more of them than unguided. On seeds 100-149 (docs/results/reach.json) the
     rates were 0.66 guided and 0.22 unguided: at those rates 7 or fewer of 20 guided has
     probability 0.5% (binomial), and guided no better than unguided 0.2%."""
+    from studio.control.rollout import EXECUTE
     from studio.eval.conditions import make_planner
-    from studio.rollout import EXECUTE
 
     policy = load_policy(REACH_CHECKPOINT)
     assert policy.knows_front

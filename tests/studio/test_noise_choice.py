@@ -1,6 +1,6 @@
-"""The noise look-ahead (studio.noise_choice) on the bundled unconditioned policy: the candidate
-kept against the imagined rollouts recomputed chunk by chunk, a seed's plan, the policies whose
-observation can be imagined, and the refusal of a mode-conditioned policy."""
+"""The noise look-ahead (studio.control.noise_choice) on the bundled unconditioned policy: the
+candidate kept against the imagined rollouts recomputed chunk by chunk, a seed's plan, the policies
+whose observation can be imagined, and the refusal of a mode-conditioned policy."""
 
 from __future__ import annotations
 
@@ -18,16 +18,16 @@ from energies.config import load as load_config
 from energies.decoders import Unnormalizer
 from energies.sampler import integrate
 from energies.standins import StandInPi0
-from studio.imagination import imaginable
-from studio.mode_choice import LookaheadSettings
-from studio.noise_choice import noise_lookahead
-from studio.planner import GuidedPlanner, table_top
+from studio.control.imagination import imaginable
+from studio.control.mode_choice import LookaheadSettings
+from studio.control.noise_choice import noise_lookahead
+from studio.control.planner import GuidedPlanner, table_top
+from studio.control.rollout import robot_model
 from studio.policies.checkpoint import load_policy
 from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
 from studio.policies.observation import imagined, observe
-from studio.rollout import robot_model
-from studio.scene import load_named
-from studio.world import CONTROL_HZ, World
+from studio.sim.scene import load_named
+from studio.sim.world import CONTROL_HZ, World
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 CONFIGS = Path(__file__).resolve().parents[2] / "studio" / "eval" / "configs"

@@ -11,7 +11,7 @@ import pytest
 
 from studio import paths
 from studio.cli import main
-from studio.scene import load_named, shipped_scenes
+from studio.sim.scene import load_named, shipped_scenes
 
 CHECKOUT = Path(__file__).resolve().parents[2]
 

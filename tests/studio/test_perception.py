@@ -45,8 +45,8 @@ from studio.perception import (
     write_ply,
 )
 from studio.perception.cloud import _height_slope, pixel_points
-from studio.scene import Camera, Scene, SceneObject, load_named
-from studio.world import World
+from studio.sim.scene import Camera, Scene, SceneObject, load_named
+from studio.sim.world import World
 
 VOXEL = 0.01
 SURFACE_TOLERANCE = VOXEL + 0.002

@@ -11,14 +11,14 @@ import torch
 from energies import JointPositionDecoder
 from energies.config import load
 from energies.field import VoxelDistanceField
+from studio.control.planner import GuidedPlanner
+from studio.control.rollout import robot_model
 from studio.eval.conditions import condition_config
 from studio.eval.experiments import CONFIG_DIR
-from studio.planner import GuidedPlanner
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe
-from studio.rollout import robot_model
-from studio.scene import load_named
-from studio.world import World
+from studio.sim.scene import load_named
+from studio.sim.world import World
 
 
 @pytest.fixture(scope="module")

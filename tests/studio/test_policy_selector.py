@@ -61,9 +61,9 @@ def test_the_dropdown_offers_the_shipped_checkpoints_bundled_first_and_a_launche
 def test_a_chosen_policy_brings_its_config_plans_the_rollouts_mode_and_survives_a_restart(
     tmp_path,
 ):
+    from studio.control.rollout import EXECUTE, run_episode
     from studio.eval.conditions import make_planner
-    from studio.rollout import EXECUTE, run_episode
-    from studio.scene import load_named
+    from studio.sim.scene import load_named
 
     path = tmp_path / "session.json"
     with studio_on(path, scene=SCENE, seed=SEED) as app:

@@ -31,8 +31,8 @@ from studio.perception import (
 )
 from studio.perception.perceive import perceive
 from studio.perception.raycast import ROBOT_MASK_LINK, _nearest_per_pixel, raycaster
-from studio.scene import Camera, Scene, SceneObject, Task, load_named
-from studio.world import GRASP_LINK, World
+from studio.sim.scene import Camera, Scene, SceneObject, Task, load_named
+from studio.sim.world import GRASP_LINK, World
 
 FACE_X = 0.95  # the wall's front face (its centre at x = 1.0, 0.1 thick)
 EYE = (0.3, 0.0, 0.4)  # the camera, level with the wall's centre, looking along +x

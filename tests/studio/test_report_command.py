@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from studio import report_command
 from studio.bench.policy import wilson
+from studio.commands import report as report_command
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results"

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from studio.expert import InverseKinematics, top_down
+from studio.control.rollout import Plan, robot_base, run_episode
 from studio.policies.checkpoint import load_policy
-from studio.rollout import Plan, robot_base, run_episode
-from studio.scene import load_named
+from studio.sim.expert import InverseKinematics, top_down
+from studio.sim.scene import load_named
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

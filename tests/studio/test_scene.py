@@ -16,7 +16,7 @@ import pytest
 
 from energies.validation import ConfigError
 from studio.paths import scenes_dir
-from studio.scene import from_json, load, load_named, shipped_scenes, to_json
+from studio.sim.scene import from_json, load, load_named, shipped_scenes, to_json
 
 SOURCE = "bad_scene.json"
 SEEDS = range(40)
@@ -379,7 +379,7 @@ def test_no_harm_obstacles_stand_beside_and_behind_the_cube_within_the_barrier()
     barrier), never in front of it (between it and the robot at the origin)."""
     import pybullet as pb
 
-    from studio.world import World
+    from studio.sim.world import World
 
     scene = load_named("no_harm")
     obstacles = [o for o in scene.objects if o.role == "obstacle"]

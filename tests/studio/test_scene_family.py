@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from energies.validation import ConfigError
-from studio import families
 from studio.bench.solvability import CLEARANCE, expert_check
-from studio.expert import distance_to
 from studio.paths import scenes_dir
-from studio.scene import Scene, from_json, load_named, shipped_scenes, to_json
-from studio.scene_family import COLOURS, CUBE_EDGE, GAP
+from studio.sim import families
+from studio.sim.expert import distance_to
+from studio.sim.scene import Scene, from_json, load_named, shipped_scenes, to_json
+from studio.sim.scene_family import COLOURS, CUBE_EDGE, GAP
 
 FAMILIES = [n for n in shipped_scenes() if n.startswith("family_")]
 SEEDS = range(1000, 1040)

@@ -11,8 +11,8 @@ import pytest
 
 from studio.bench.solvability import CLEARANCE, SCENES, expert_episode
 from studio.cli import build_parser
-from studio.expert import distance_to
-from studio.scene import SceneObject
+from studio.sim.expert import distance_to
+from studio.sim.scene import SceneObject
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

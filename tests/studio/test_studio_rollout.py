@@ -1,4 +1,5 @@
-"""The studio's closed-loop rollout is eval's episode: one planner (studio.planner), one runner."""
+"""The studio's closed-loop rollout is eval's episode: one planner (studio.control.planner), one
+runner."""
 
 from __future__ import annotations
 
@@ -13,11 +14,11 @@ from studio_fixtures import running_studio
 import studio as studio_package
 from energies.config import FreezeConfig, NeutralConfig, SupportTerm, load
 from studio.app.state import session_from_json
+from studio.control.rollout import EXECUTE, run_episode
 from studio.eval.conditions import make_planner
 from studio.eval.runner import Trial, run_trial
-from studio.rollout import EXECUTE, run_episode
-from studio.scene import load_named
-from studio.world import StepReport
+from studio.sim.scene import load_named
+from studio.sim.world import StepReport
 
 CONFIG = Path(studio_package.__file__).parent / "eval" / "configs" / "collision.json"
 

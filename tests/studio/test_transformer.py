@@ -21,9 +21,9 @@ from energies import (
     Term,
     sample,
 )
-from studio.demos import ChunkDataset
 from studio.policies import BasePolicy, ChunkTransformer, TransformerShape, build_network
 from studio.policies.checkpoint import load_policy, save_policy
+from studio.policies.demos import ChunkDataset
 from studio.policies.observation import OBSERVATION_DIM
 from studio.policies.train import TrainSettings, flow_matching_loss, train
 

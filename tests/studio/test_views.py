@@ -128,9 +128,9 @@ def test_arrows_point_down_the_gradient_and_are_capped():
 
 # ----------------------------------------------------------------------------- spheres
 def test_spheres_ride_on_the_links_pybullet_places_and_are_coloured_by_group():
-    from studio.rollout import robot_model
-    from studio.scene import load_named
-    from studio.world import World
+    from studio.control.rollout import robot_model
+    from studio.sim.scene import load_named
+    from studio.sim.world import World
 
     scene = load_named("tabletop", 0)
     world = World(scene)

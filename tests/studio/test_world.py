@@ -1,8 +1,9 @@
 """The PyBullet world against its own physics: rest, contacts, scripted picks, drawers, reach.
 
-Motions are scripted with the demonstrator's IK (studio.expert) and executed through World.apply,
-so every success or contact below is what the simulator did, not what the script intended.
-Surfaces: the table and boxes are |SDF| of a (yawed) box, the post that of an upright cylinder.
+Motions are scripted with the demonstrator's IK (studio.sim.expert) and executed through
+World.apply, so every success or contact below is what the simulator did, not what the script
+intended. Surfaces: the table and boxes are |SDF| of a (yawed) box, the post that of an upright
+cylinder.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from studio.expert import (
+from studio.paths import scenes_dir
+from studio.sim.expert import (
     DRAWER_PITCH,
     LIFT_HEIGHT,
     OPEN,
@@ -28,9 +30,8 @@ from studio.expert import (
     pick_waypoints,
     top_down,
 )
-from studio.paths import scenes_dir
-from studio.scene import Scene, from_json, load_named, shipped_scenes
-from studio.world import HIDDEN, Contact, StepReport, World
+from studio.sim.scene import Scene, from_json, load_named, shipped_scenes
+from studio.sim.world import HIDDEN, Contact, StepReport, World
 
 HOLD_STEPS = 5
 HAND_LINKS = {"panda_hand", "panda_leftfinger", "panda_rightfinger"}

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from energies.validation import ConfigError
-from studio.wrist_path import WristPath, from_json, load, save
+from studio.wrist.path import WristPath, from_json, load, save
 
 
 def _path() -> WristPath:

@@ -15,10 +15,10 @@ from scipy.spatial.transform import Rotation
 from studio.bench import marker_video as mv
 from studio.cli import build_parser
 from studio.cli import main as omniguide
-from studio.scene import load_named
-from studio.video_camera import VideoCamera
-from studio.wrist_path import load as load_wrist_path
-from studio.wrist_video import Marker, recover, reject_jumps
+from studio.sim.scene import load_named
+from studio.wrist.path import load as load_wrist_path
+from studio.wrist.video import Marker, recover, reject_jumps
+from studio.wrist.video_camera import VideoCamera
 
 FPS = 30.0
 SIZE = 0.06  # m, the marker's black square

@@ -14,17 +14,17 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from studio.demos import ChunkDataset
-from studio.expert import YAW_FACES, InverseKinematics, grasp_yaw, top_down
+from studio.control.rollout import BasePlanner, run_episode
 from studio.policies.checkpoint import load_policy, save_policy
+from studio.policies.demos import ChunkDataset
 from studio.policies.modes import DRAWER_FACE, FACES, FRONT, SLOTS
 from studio.policies.network import BasePolicy
 from studio.policies.observation import OBSERVATION_DIM, observe, target_first
 from studio.policies.train import TrainSettings, train
 from studio.policies.yaw_target import START_Q, YAW_SIZE, hand_yaw, yaw_feature
-from studio.rollout import BasePlanner, run_episode
-from studio.scene import load_named
-from studio.world import StepReport, World
+from studio.sim.expert import YAW_FACES, InverseKinematics, grasp_yaw, top_down
+from studio.sim.scene import load_named
+from studio.sim.world import StepReport, World
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 SCENES = Path(__file__).resolve().parents[2] / "scenes"

@@ -10,7 +10,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from studio.expert import (
+from studio.policies.modes import FRONT
+from studio.policies.observation import observe
+from studio.sim.expert import (
     GRASP_FACES,
     YAW_FACES,
     Demonstration,
@@ -18,16 +20,14 @@ from studio.expert import (
     demonstrate,
     draw_style,
 )
-from studio.policies.modes import FRONT
-from studio.policies.observation import observe
-from studio.scene import Scene, load_named
-from studio.world import World
+from studio.sim.scene import Scene, load_named
+from studio.sim.world import World
 
 # Obstacle-free skills: a single cube, several candidates (the expert picks one at random),
 # and the cabinet (the expert opens either drawer at random).
 DEFAULT_MIX = {"single_pick": 300, "multi_choice": 300, "drawer": 240}
 # A mix entry "reach:NAME" is scene NAME with its task made a reach of the same target (the
-# hand held at the cube, tolerance 3 cm), every episode from the front (studio.expert's "front"
+# hand held at the cube, tolerance 3 cm), every episode from the front (studio.sim.expert's "front"
 # approach, a target under a board's); the top-down approach is the picks'.
 REACH_PREFIX = "reach:"
 REACH_MIX = REACH_PREFIX + "single_pick"  # `omniguide train --reach N` adds N of these
@@ -55,7 +55,7 @@ Job = tuple[str, int] | tuple[str, int, bool] | tuple[str, int, bool, str]
 
 def _one(job: Job) -> Demonstration:
     """One demonstration from a start pose jittered per joint, so the data covers recoveries.
-    With a third element True the episode's approach style is drawn (studio.expert.draw_style)
+    With a third element True the episode's approach style is drawn (studio.sim.expert.draw_style)
     after the jitter, its grasp face among GRASP_FACES[fourth element] ("all" when absent);
     without it the draws are the shipped checkpoint's."""
     name, seed = job[0], job[1]
@@ -126,9 +126,9 @@ def generate(
     """Runs the demonstrator `mix[name]` times per scene (seed * 100000 + k); keeps successes.
 
     `styles` (default off, so the defaults still make the shipped checkpoint's data): each
-    episode draws an approach style (studio.expert.draw_style: transit height, via point, speed,
+    episode draws an approach style (studio.sim.expert.draw_style: transit height, via point, speed,
     hover, grasp face, drawer), the breadth a population of teleoperators would show;
-    `grasp_faces` ("all" or "nearest", studio.expert.GRASP_FACES) the faces it may grasp."""
+    `grasp_faces` ("all" or "nearest", studio.sim.expert.GRASP_FACES) the faces it may grasp."""
     if grasp_faces not in GRASP_FACES:
         raise ValueError(f"grasp_faces must be one of {sorted(GRASP_FACES)}, got {grasp_faces!r}")
     jobs: list[tuple[str, int, bool, str]] = [

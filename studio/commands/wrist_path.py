@@ -54,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         metavar="M/S",
         help="a detection that needs a faster hand is rejected as a jump (default: a quick "
-        "hand's top speed, studio.wrist_video.MAX_HAND_SPEED)",
+        "hand's top speed, studio.wrist.video.MAX_HAND_SPEED)",
     )
     parser.add_argument(
         "--calibrate",
@@ -90,7 +90,7 @@ def _anchor(
         if anchor is not None:
             raise ValueError("--anchor needs --scene (the layout the object stood in)")
         return None
-    from studio.scene import load_named
+    from studio.sim.scene import load_named
 
     scene = load_named(scene_name)
     if anchor == "none":
@@ -107,8 +107,8 @@ def _anchor(
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from studio.camera_calibration import calibrate
-    from studio.video_camera import intrinsics_json, save_intrinsics
+    from studio.wrist.camera_calibration import calibrate
+    from studio.wrist.video_camera import intrinsics_json, save_intrinsics
 
     if args.video is not None:
         raise ValueError("--calibrate takes the checkerboard video; leave VIDEO out")
@@ -140,8 +140,9 @@ def main(args: argparse.Namespace) -> int:
     ]
     if missing:
         raise ValueError(f"wrist-path needs {', '.join(missing)} (or --calibrate VIDEO)")
-    from studio import video_camera, wrist_path
-    from studio.wrist_video import MAX_HAND_SPEED, Marker, recover
+    from studio.wrist import path as wrist_path
+    from studio.wrist import video_camera
+    from studio.wrist.video import MAX_HAND_SPEED, Marker, recover
 
     if args.out.exists() and not args.overwrite:  # before the video's work, not after it
         raise FileExistsError(f"{args.out}: exists; pass --overwrite to replace it")

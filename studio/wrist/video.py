@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from studio.video_camera import VideoCamera
-from studio.wrist_path import WristPath, smooth
+from studio.wrist.path import WristPath, smooth
+from studio.wrist.video_camera import VideoCamera
 
 DICTIONARIES: tuple[str, ...] = tuple(
     sorted(name for name in dir(cv2.aruco) if name.startswith("DICT_") and name.upper() == name)
@@ -221,7 +221,7 @@ def recover(
 
     Args:
         video: a file OpenCV reads (mp4, mov, avi, ...).
-        camera: the camera that filmed it (studio.video_camera).
+        camera: the camera that filmed it (studio.wrist.video_camera).
         marker: the marker worn on the wrist.
         max_speed: m/s; a detection that would need a faster hand is rejected.
         smooth_window: a centred moving average over this many points (0 or 1: none).

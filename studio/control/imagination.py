@@ -1,8 +1,8 @@
 """The base policy rolled out in imagination, and the guidance energy of where it leads.
 
-What both look-aheads share (studio.mode_choice picks a mode-conditioned policy's mode,
-studio.noise_choice an unconditioned policy's initial noise): rows of the policy run batched for
-a few chunks, each chunk's next observation read off it without a simulator
+What both look-aheads share (studio.control.mode_choice picks a mode-conditioned policy's mode,
+studio.control.noise_choice an unconditioned policy's initial noise): rows of the policy run batched
+for a few chunks, each chunk's next observation read off it without a simulator
 (studio.policies.observation.imagined: joints and finger at the last executed target, the grasp
 frame by forward kinematics, its velocity from the last two executed targets, the objects where
 they are), and every imagined chunk scored by a guidance.
@@ -26,7 +26,7 @@ from energies.guidance import Guidance
 from energies.sampler import integrate
 from studio.policies.network import BasePolicy
 from studio.policies.observation import OBSERVATION_DIM, imagined
-from studio.world import CONTROL_HZ
+from studio.sim.world import CONTROL_HZ
 
 
 @dataclass(frozen=True)

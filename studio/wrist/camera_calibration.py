@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from studio.wrist_video import video_frames
+from studio.wrist.video import video_frames
 
 MOST_VIEWS = 40  # views handed to the calibration (more adds time, little accuracy)
 LEAST_VIEWS = 5

@@ -5,9 +5,9 @@ neutral points out of the cloud (around the hand and the target), build the fiel
 perceived target into the attractor and orientation terms and the wrist path into the demo term,
 check the freeze zone, sample, and return the chunk in robot units. Between re-plans it is told
 what ran, to advance the demo path's progress. A mode-conditioned policy's mode comes from the
-mode look-ahead (studio.mode_choice); with the sampler's `init_lookahead`, an unconditioned
-policy's initial noise from the noise look-ahead (studio.noise_choice), where its observation
-can be imagined (else the sampler scores each candidate's chunk alone).
+mode look-ahead (studio.control.mode_choice); with the sampler's `init_lookahead`, an unconditioned
+policy's initial noise from the noise look-ahead (studio.control.noise_choice), where its
+observation can be imagined (else the sampler scores each candidate's chunk alone).
 
 What comes from ground truth: the policy's own inputs, the table height for the support term,
 and the anchor object that places a recorded wrist path (the cabinet).
@@ -30,17 +30,17 @@ from energies.guidance import Guidance
 from energies.terms import registry
 from energies.terms.demo_path import Alignment, advance_progress
 from energies.zones import FreezeZone, box_distance, neutral_mask
-from studio.imagination import imaginable
-from studio.mode_choice import LOOKAHEAD, LookaheadSettings, ModeChooser
-from studio.noise_choice import noise_lookahead
+from studio.control.imagination import imaginable
+from studio.control.mode_choice import LOOKAHEAD, LookaheadSettings, ModeChooser
+from studio.control.noise_choice import noise_lookahead
+from studio.control.rollout import BasePlanner, Plan, robot_model, to_numpy
 from studio.perception.cloud import Region
 from studio.perception.perceive import Perception, perceive
 from studio.perception.rendering import DEFAULT_RENDERER, Renderer
 from studio.policies.modes import Mode
 from studio.policies.network import BasePolicy
-from studio.rollout import BasePlanner, Plan, robot_model, to_numpy
-from studio.world import World
-from studio.wrist_path import WristPath
+from studio.sim.world import World
+from studio.wrist.path import WristPath
 
 # The built-in kinds that need the perceived target (energies.terms.registry: reads "target").
 SEMANTIC = registry.reading("target")

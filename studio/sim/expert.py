@@ -21,8 +21,8 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from energies.ik import inverse_kinematics
 from energies.robot import Panda
-from studio.scene import Scene, SceneObject, Task
-from studio.world import CONTROL_HZ, World
+from studio.sim.scene import Scene, SceneObject, Task
+from studio.sim.world import CONTROL_HZ, World
 
 OPEN, CLOSED = 0.04, 0.0
 PREGRASP_HEIGHT = 0.12

@@ -33,9 +33,9 @@ Positions are metres in the world frame (z up, table top at z = 0); yaw in radia
 A placement with `relative_to` draws x and y as offsets from that object's position after the
 placements before it (so clutter keeps its distance to a randomised target); yaw stays absolute.
 A dynamic object with a placement appears at the placement's x and y and the dynamic block's z.
-A scene with a "generator" is a family (studio.scene_family): each seed draws the target's place
+A scene with a "generator" is a family (studio.sim.scene_family): each seed draws the target's place
 and a new set of obstacles and distractor cubes around it; `load_named` keeps only layouts the
-obstacle-aware expert solves (studio.families).
+obstacle-aware expert solves (studio.sim.families).
 """
 
 from __future__ import annotations
@@ -72,11 +72,11 @@ from energies.validation import (
     read_json_file,
 )
 from studio import paths
-from studio.scene_family import Generator, KeptDraws, draw
+from studio.sim.scene_family import Generator, KeptDraws, draw
 
 FORMAT = "omniguide.scene"
 VERSION = 1
-ASSET_URDF_DIR = Path(__file__).resolve().parent / "assets" / "urdf"
+ASSET_URDF_DIR = Path(__file__).resolve().parents[1] / "assets" / "urdf"  # studio/assets
 
 Role = Literal["obstacle", "furniture", "candidate", "target", "articulated"]
 Shape = Literal["box", "cylinder", "sphere", "urdf"]
@@ -439,7 +439,7 @@ def load_named(name: str, seed: int | None = None) -> Scene:
         return scene
     if scene.generator is not None:
         # Imported here: the check runs the expert in a World, which is built on this module.
-        from studio.families import fair_layout
+        from studio.sim.families import fair_layout
 
         return fair_layout(scene, seed)
     return scene.randomised(seed)

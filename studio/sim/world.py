@@ -20,7 +20,7 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from studio.scene import DRAWERS, STATIC_ROLES, Scene, SceneObject, resolve_urdf
+from studio.sim.scene import DRAWERS, STATIC_ROLES, Scene, SceneObject, resolve_urdf
 
 CONTROL_HZ = 10
 PHYSICS_HZ = 240

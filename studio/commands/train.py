@@ -8,8 +8,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from studio import paths
-from studio.demos import DEFAULT_MIX, REACH_MIX, generate
 from studio.policies.checkpoint import BUNDLED, save_policy
+from studio.policies.demos import DEFAULT_MIX, REACH_MIX, generate
 from studio.policies.network import Architecture
 from studio.policies.train import TrainSettings, summary, train
 

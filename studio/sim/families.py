@@ -16,8 +16,8 @@ from dataclasses import replace
 from typing import Any
 
 from energies.validation import ConfigError, dump
-from studio.scene import Scene
-from studio.scene_family import Generator, KeptDraws
+from studio.sim.scene import Scene
+from studio.sim.scene_family import Generator, KeptDraws
 
 ATTEMPTS = 12
 

@@ -32,7 +32,7 @@ The target and the distractor cubes take distinct colours from `colours`, their 
 "<colour>_cube", so the instruction's {colour} names the target. Posts, crates, walls and
 distractors are drawn again (up to PLACE_TRIES times) where they would overlap what is already
 placed or leave the table; one that still does not fit is left out. Whether a layout is fair is
-not decided here: studio.families keeps only layouts the obstacle-aware expert solves, and a
+not decided here: studio.sim.families keeps only layouts the obstacle-aware expert solves, and a
 family file may carry those findings as "kept": {"generator_sha256": ..., "draws": [[seed,
 attempt], ...]} (written by `omniguide bench families`), valid while the generator is unchanged.
 """

@@ -17,12 +17,12 @@ import numpy as np
 import torch
 
 from energies import JointPositionDecoder, Panda, SamplerSettings, sample
-from studio.mode_choice import ModeChooser
+from studio.control.mode_choice import ModeChooser
 from studio.policies.modes import Mode
 from studio.policies.network import BasePolicy
 from studio.policies.observation import observe
-from studio.scene import Scene
-from studio.world import CONTROL_HZ, StepReport, World
+from studio.sim.scene import Scene
+from studio.sim.world import CONTROL_HZ, StepReport, World
 
 EXECUTE = 8  # of each 16-action chunk
 EPISODE_SECONDS = {"pick": 9.0, "reach": 9.0, "drawer": 10.0}
@@ -39,7 +39,7 @@ class EpisodeResult:
     intended: str  # the target object, or the drawer to open
     achieved: str | None  # the candidate lifted or the drawer opened, if any
     success: bool  # the intended one, still achieved after the hold
-    safe: bool  # no collision (studio.world's strict count) and nothing moved, hold included
+    safe: bool  # no collision (studio.sim.world's strict count) and nothing moved, hold included
     contacts: list[dict] = field(default_factory=list)  # first contact per (link, body)
     moved: list[str] = field(default_factory=list)  # non-target objects displaced at the end
     safe_static: bool = True  # the lenient count: no contact with static geometry, drawers allowed
@@ -118,7 +118,8 @@ class Planner(Protocol):
 
 class BasePlanner:
     """The base policy unguided: one chunk from the flow sampler. A mode-conditioned policy
-    (studio.policies.modes) commits to a mode drawn at the first re-plan (studio.mode_choice)."""
+    (studio.policies.modes) commits to a mode drawn at the first re-plan
+    (studio.control.mode_choice)."""
 
     def __init__(self, policy: BasePolicy, settings: SamplerSettings | None = None) -> None:
         self.policy = policy

@@ -5,9 +5,9 @@ Unguided, the mode is drawn once, at the first re-plan, from the demonstrators' 
 hierarchical sample. Guided, every re-plan scores all the task's modes by the guidance energy of
 a look-ahead: each mode's policy is rolled out in imagination for a few chunks (executing
 `execute` actions of each, as eval does, the next observation read off the chunk: joints, finger,
-grasp frame by forward kinematics, objects where they are; studio.imagination, shared with
-studio.noise_choice), the same noise for every mode, and each imagined chunk is scored by the
-re-plan's guidance. A mode is kept until another one's look-ahead energy falls below
+grasp frame by forward kinematics, objects where they are; studio.control.imagination, shared with
+studio.control.noise_choice), the same noise for every mode, and each imagined chunk is scored by
+the re-plan's guidance. A mode is kept until another one's look-ahead energy falls below
 `switch_ratio` of its own, so an episode does not flip between near-equal modes; ties (say,
 every energy 0 before any obstacle is near) go to a uniform draw among the tied modes.
 
@@ -39,11 +39,11 @@ from torch import Tensor
 from energies import Panda
 from energies.config import TermConfig, term_kinds
 from energies.guidance import Guidance
-from studio.imagination import Imagined, imagined_rollout, rollout_energies
+from studio.control.imagination import Imagined, imagined_rollout, rollout_energies
 from studio.policies.modes import Mode, mode_weights, task_modes
 from studio.policies.network import BasePolicy
 from studio.policies.observation import CANDIDATE_SLOTS
-from studio.world import World
+from studio.sim.world import World
 
 TIE = 1e-6  # look-ahead energies this close count as equal
 
@@ -52,7 +52,7 @@ TIE = 1e-6  # look-ahead energies this close count as equal
 class LookaheadSettings:
     chunks: int = 6  # imagined chunks per mode
     samples: int = 4  # imagined rollouts per mode, their energies averaged
-    execute: int = 8  # of each imagined chunk, as eval executes (studio.rollout.EXECUTE)
+    execute: int = 8  # of each imagined chunk, as eval executes (studio.control.rollout.EXECUTE)
     switch_ratio: float = 0.5  # another mode must score below this fraction of the current one
     keep_below: float = 30.0  # a mode scoring at most this is kept whatever the others score
     unscored: tuple[str, ...] = ("support",)  # term kinds the look-ahead leaves out (see above)

@@ -1,0 +1,1 @@
+"""The simulated world: scene files and families, the PyBullet world, the scripted expert."""
