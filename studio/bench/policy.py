@@ -16,22 +16,15 @@ from functools import partial
 from typing import Any
 
 import torch
-from scipy.stats import binomtest
 
 from studio.bench import run_and_report
 from studio.control.rollout import run_episode
+from studio.eval.rates import rate
+from studio.eval.rates import wilson as wilson  # where the tests and older callers name it
 from studio.policies.checkpoint import load_policy
 from studio.sim.scene import load_named
 
 SCENES = ("single_pick", "multi_choice", "drawer", "clutter_pick", "shelf_reach")
-
-
-def wilson(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
-    """The Wilson score interval of a binomial rate (scipy.stats); (0, 1) for no trials."""
-    if trials == 0:
-        return (0.0, 1.0)
-    interval = binomtest(successes, trials).proportion_ci(confidence, method="wilson")
-    return (float(interval.low), float(interval.high))
 
 
 _POLICY = None
@@ -45,12 +38,6 @@ def _trial(job: tuple[str, int]) -> dict[str, Any]:
         _POLICY = load_policy(_CHECKPOINT)
     scene_name, seed = job
     return run_episode(load_named(scene_name, seed), seed, _POLICY).as_dict()
-
-
-def rate(episodes: list[dict[str, Any]], key: str) -> dict[str, Any]:
-    hits = sum(1 for e in episodes if e[key])
-    low, high = wilson(hits, len(episodes))
-    return {"rate": hits / len(episodes), "count": hits, "ci95": [low, high]}
 
 
 def run(

@@ -53,7 +53,7 @@ HEADLINE_ROWS = (
 
 
 def _wilson(count: int, trials: int) -> tuple[float, float]:
-    from studio.bench.policy import wilson  # here: the other commands' start stays quick
+    from studio.eval.rates import wilson  # here: the other commands' start stays quick
 
     return wilson(count, trials)
 

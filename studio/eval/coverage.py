@@ -14,7 +14,7 @@ from typing import Any
 
 from energies.config import GuidanceConfig
 from energies.files import write_atomically
-from studio.bench.policy import rate
+from studio.eval.rates import rate
 from studio.eval.runner import Progress, Trial, run_trials
 
 NOISE_STRIDE = 100_000

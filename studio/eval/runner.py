@@ -20,10 +20,10 @@ import numpy as np
 import torch
 
 from energies.config import GuidanceConfig, from_json
-from studio.bench.policy import rate
 from studio.control.rollout import EXECUTE, Planner, run_episode
 from studio.eval.conditions import make_planner
 from studio.eval.experiments import recording_path
+from studio.eval.rates import rate
 from studio.policies.checkpoint import load_policy
 from studio.policies.network import BasePolicy
 from studio.sim.scene import Scene, load_named
