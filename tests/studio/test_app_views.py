@@ -86,6 +86,10 @@ def test_energy_plot_marker_follows_the_step_and_the_weighting(app):
     until(lambda: "unweighted" in app.watch.energy_plot.title)
 
 
+def _drawn_on(points: np.ndarray, x: float) -> bool:
+    return len(points) > 0 and bool(np.allclose(points[:, 0], x, atol=5e-4))
+
+
 def test_slice_shows_the_fields_distance_at_the_chosen_plane(app):
     views = app.views
     views.show_slice.value = True
@@ -93,7 +97,8 @@ def test_slice_shows_the_fields_distance_at_the_chosen_plane(app):
     views.slice_axis.value = "x"
     until(lambda: views.slice_position.min == app.session.field.lower[0])
     views.slice_position.value = 0.55
-    until(lambda: np.allclose(_node(app, SLICE).points[:, 0], 0.55, atol=5e-4))
+    # drawn on the plane, and not empty (an empty drawing is on every plane)
+    until(lambda: _drawn_on(_node(app, SLICE).points, 0.55))
     assert app.worker.wait_idle(30)
     handle = _node(app, SLICE)
     field = app._field_cache[1]
