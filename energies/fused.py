@@ -69,8 +69,8 @@ BOUND_MARGIN = 1e-4  # metres
 # Up to this many configurations (B·H) a CPU step runs in NumPy (energies/fused_numpy.py), whose
 # operations cost 1-3 µs where torch's cost ~20; beyond it torch's two-thread kernels win (at
 # 512 the two take the same time, at 2048, initial-noise selection's size, NumPy 1.5x longer).
-# With its loops in C (energies/fused_native.py) the host path is faster at every size measured
-# (384 to 8192 configurations: value 1.1-1.8x, gradient 1.2-2.0x on 2 cores) and takes them all.
+# With its loops in C (energies/fused_native.py) the host path is faster than torch's kernels at
+# every batch size the sampler uses (`omniguide bench guidance`), and takes them all.
 HOST_MAX_CONFIGURATIONS = 384
 
 

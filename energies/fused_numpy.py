@@ -39,8 +39,8 @@ Array = np.ndarray
 
 def _mm(a: Array, b: Array) -> Array:
     """a @ b for 2-D arrays by torch: NumPy's OpenBLAS would start threads of its own for these
-    (a few hundred rows), which fight torch's spinning OpenMP threads for the cores (a 0.3 ms
-    step took 5-30 ms so); the rest of this file is too small to thread."""
+    (a few hundred rows), which fight torch's spinning OpenMP threads for the cores and make a
+    sub-millisecond step many times slower; the rest of this file is too small to thread."""
     return torch.mm(torch.from_numpy(a), torch.from_numpy(b)).numpy()
 
 

@@ -53,8 +53,8 @@ def monotonic_alignment(
     """points (B, H, 3), path (M, 3) -> matched reference index (B, H) and matched mask (B, H).
 
     Unmatched waypoints carry index M − 1 (a valid index, masked out). Computed by align() on
-    the host: a discrete choice made without gradient, a loop over the horizon that cost 3.5 ms
-    a chunk as torch operations and 0.18 ms as align's C loop."""
+    the host: a discrete choice made without gradient, a loop over the horizon, which costs far
+    less as align's C loop than as torch operations."""
     if path.ndim != 2 or path.shape[1] != 3 or path.shape[0] == 0:
         raise ValueError(f"path must be (M, 3) with M >= 1, got shape {tuple(path.shape)}")
     if points.ndim != 3 or points.shape[-1] != 3:

@@ -88,8 +88,8 @@ class StudioApp:
         the policy's type); `policy_file`: the checkpoint it was loaded from (None: no file, a
         factory's). With `restore_policy` (no --policy given) the policy the session file names
         replaces it, on the worker, before the first preview."""
-        # The studio's batches are small: one intra-op thread beats two here (bench studio:
-        # 63 ms vs 105 ms from a slider change to the update sent, on this 2-core machine).
+        # The studio's batches are small: one intra-op thread is faster than two for them
+        # (`omniguide bench studio` measures a slider change to the update sent).
         torch.set_num_threads(1)
         self.server = server
         self.policy = policy  # already on `device` (studio.app.command.on_device)

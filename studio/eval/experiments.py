@@ -11,8 +11,8 @@ guidance there must keep success, not trade it for safety, so the collision expe
 sweep and the latency run on its clutter scene) takes the narrow barriers for every policy: the
 wide ones of collision.json hold the hand off a target the base policy reaches safely. The
 families experiment runs the four scene families (studio.sim.scene_family), a new layout per seed,
-with the narrow barriers too, chosen on family seeds 1000-1019 for the bundled and the
-mode-conditioned policy alike. The reactivity experiment keeps the wide barriers for the bundled
+with the narrow barriers too, chosen on calibration seeds of the families for the bundled and
+the mode-conditioned policy alike. The reactivity experiment keeps the wide barriers for the bundled
 policy: its single approach cannot pass the intruder either way, and the wide ones keep it clear.
 """
 
