@@ -45,3 +45,9 @@ def test_readme_pi0_example_runs_and_steers_towards_the_target() -> None:
     guided_gap = (decoder(steered.actions).ee_pos - target).norm(dim=-1).mean()
     plain_gap = (decoder(plain.actions).ee_pos - target).norm(dim=-1).mean()
     assert guided_gap < plain_gap - 0.04, (guided_gap, plain_gap)  # measured 0.26 vs 0.34 m
+
+
+def test_readme_is_a_short_manual() -> None:
+    # Details live in docs/; the README stays a page a new user reads through.
+    lines = README.read_text().splitlines()
+    assert len(lines) <= 300, f"README.md has {len(lines)} lines; move details to docs/"
