@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # energies imports torch: the command line's parser imports this module
     from energies.config import GuidanceConfig
+    from studio.sim.scene import Scene
 
 CONFIG_DIR = Path(__file__).resolve().parent / "eval" / "configs"
 
@@ -38,3 +39,42 @@ def default_config_name(task: str, conditioned: bool = False) -> str:
 
 def default_config(task: str, conditioned: bool = False) -> GuidanceConfig:
     return shipped_config(default_config_name(task, conditioned))
+
+
+def placed_config(config: GuidanceConfig, scene: Scene) -> GuidanceConfig:
+    """`config` with what eval fills in at run time put in place for `scene` at its start, for
+    a session that edits fixed positions (the studio): a term that reads the perceived target
+    (the attractor, the orientation) is placed on the task's target, and one that reads the
+    task's wrist path gets the task's recording, moved with its anchor (eval's `placed`), or is
+    left out when the task has none. The studio's rollout then runs what eval runs."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from energies.terms import registry
+    from studio.eval.experiments import recording_path
+    from studio.wrist.path import load as load_wrist_path
+
+    drawer = scene.task.drawer if scene.task.kind == "drawer" else None
+    recording = recording_path(scene.name, drawer)
+    target = tuple(float(v) for v in scene.target.position)
+    terms = []
+    for term in config.terms:
+        reads = registry.kind_of(term).reads
+        if "target" in reads:
+            term = replace(term, target=target)
+        if "wrist_path" in reads:
+            if recording is None:
+                continue
+            path = load_wrist_path(recording)
+            anchor = None if path.anchor is None else scene.object(path.anchor).position
+            positions = path.placed(None if anchor is None else np.asarray(anchor))
+            timestamps = None if path.timestamps is None else tuple(path.timestamps.tolist())
+            term = replace(
+                term,
+                name=f"demo:{recording.stem}",
+                path=tuple(map(tuple, positions.tolist())),
+                timestamps=timestamps,
+            )
+        terms.append(term)
+    return replace(config, terms=tuple(terms))

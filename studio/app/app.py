@@ -61,12 +61,12 @@ from studio.app.views import SphereView, arm_sphere_view
 from studio.app.views_panel import ViewsPanel
 from studio.app.watch_panel import WatchPanel
 from studio.app.worker import LatestWorker
-from studio.configs import default_config_name, shipped_config
+from studio.configs import default_config_name, placed_config, shipped_config
 from studio.control.planner import table_top
 from studio.control.rollout import EpisodeResult, robot_model
 from studio.policies.checkpoint import load_policy
 from studio.policies.observation import observe
-from studio.sim.scene import shipped_scenes
+from studio.sim.scene import load_named, shipped_scenes
 from studio.sim.world import World
 
 
@@ -97,7 +97,9 @@ class StudioApp:
         self._launched = (policy, Path(policy_file) if policy_file is not None else None)
         self.device = device  # where the preview and the rollout compute
         # an unreadable file is set aside and out-of-range values clamped: the studio always starts
-        self.store = SessionStore.open(session_path, shipped_scenes(), scene, seed)
+        self.store = SessionStore.open(
+            session_path, shipped_scenes(), scene, seed, fresh=self._fresh_session
+        )
         self.store.subscribe(self._on_session_change)
         user_cloud: LoadedCloud | None = load_cloud_file(cloud_path) if cloud_path else None
         # after the checks above, so a refused start leaves no thread
@@ -125,6 +127,15 @@ class StudioApp:
         elif saved != launched:
             self.store.update(policy=launched)  # the session names the policy that runs
         self._run(self._load_scene_job)
+
+    def _fresh_session(self, session: Session) -> Session:
+        """A fresh session runs what eval runs on its scene with the launched policy: the config
+        made for them (studio.configs.default_config_name), placed on its scene
+        (studio.configs.placed_config), not the sliders' own defaults."""
+        conditioned = bool(getattr(self.policy, "conditioned", 0))
+        name = default_config_name(session.scene, conditioned=conditioned)
+        scene = load_named(session.scene, session.scene_seed)
+        return session.with_config(placed_config(shipped_config(name), scene), name)
 
     def _on_session_change(self, before: Session, after: Session) -> None:
         """Every change of the session re-samples, but the rollout's length, which no preview
@@ -230,7 +241,7 @@ class StudioApp:
     # ------------------------------------------------------------------------------ policy
     def choose_policy(self, label: str) -> None:
         """The policy of the dropdown's `label` and the guidance config made for it on this scene
-        (studio.eval.experiments.default_config_name), loaded on the worker; the newest choice
+        (studio.configs.default_config_name), loaded on the worker; the newest choice
         wins over one still waiting."""
         self.worker.submit(lambda: self._policy_job(label), key="policy")
 
@@ -244,7 +255,7 @@ class StudioApp:
             policy = self._load_policy(file)
             scene = self.session.scene
             name = default_config_name(scene, conditioned=bool(getattr(policy, "conditioned", 0)))
-            config = shipped_config(name)
+            config = placed_config(shipped_config(name), load_named(scene, self.session.scene_seed))
             with self.store.lock:
                 session = self.session.with_config(config, name)
                 problems = range_problems(session)

@@ -39,12 +39,16 @@ class SessionStore:
         scenes: Sequence[str],
         scene: str | None = None,
         seed: int | None = None,
+        fresh: Callable[[Session], Session] | None = None,
     ) -> SessionStore:
         """The session saved at `path` (a fresh one without a path or a file; an unreadable file
         is set aside and out-of-range values clamped, so the studio always starts), on one of
         `scenes`: a saved scene no longer among them gives way to the default one. `scene` and
-        `seed`, asked for on the command line, win over the saved ones."""
+        `seed`, asked for on the command line, win over the saved ones. `fresh` makes a fresh
+        session's guidance (the config made for its scene and policy), after the scene is set."""
         session = open_session(path) if path else Session()
+        # no file now: there was none, or an unreadable one was set aside
+        is_fresh = not path or not Path(path).exists()
         if session.scene not in scenes:
             log.warning(
                 "%s: no scene %r any more; starting on %r", path, session.scene, Session.scene
@@ -58,6 +62,8 @@ class SessionStore:
                 scene=scene if scene is not None else session.scene,
                 scene_seed=seed if seed is not None else session.scene_seed,
             )
+        if is_fresh and fresh is not None:
+            session = fresh(session)
         return cls(session, path)
 
     @property

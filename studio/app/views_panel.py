@@ -84,12 +84,16 @@ class ViewsPanel:
         self.fit_slider()
 
     def fit_slider(self) -> None:
-        """The slider spans the box along the chosen normal, its value kept inside."""
+        """The slider spans the box along the chosen normal, its value kept inside. The value is
+        read after the bounds are set and written only when it lies outside them: a move made
+        meanwhile (this runs on the worker) is never set back to an older value."""
         low, high = self._bounds(self.axis)
-        value = float(np.clip(self.slice_position.value, low, high))
-        self.slice_position.min, self.slice_position.max = low, high
-        if self.slice_position.value != value:
-            self.slice_position.value = value
+        if (self.slice_position.min, self.slice_position.max) != (low, high):
+            self.slice_position.min, self.slice_position.max = low, high
+        value = self.slice_position.value
+        inside = float(np.clip(value, low, high))
+        if inside != value:
+            self.slice_position.value = inside
 
     # ------------------------------------------------------------------------- drawing
     def draw_spheres(self, scene: Any, view: SphereView | None) -> None:

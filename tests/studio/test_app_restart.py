@@ -15,6 +15,7 @@ from studio_fixtures import running_studio
 from energies.config import load
 from studio.app.state import Attractor, Knobs, Session, session_from_json
 from studio.app.store import SessionStore
+from studio.configs import CONFIG_DIR
 
 
 @pytest.fixture(scope="module")
@@ -113,18 +114,26 @@ def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(policy, tmp_
     assert "no scene 'no_longer_shipped'" in warned
 
 
+def _is_fresh(session: Session) -> bool:
+    """A new session on the default scene: the sliders on the config eval runs there (the
+    families' narrow barriers: tabletop is in no experiment), the rest as a Session() has it."""
+    shipped = load(CONFIG_DIR / "collision_narrow.json")
+    rest = replace(Session().with_config(shipped), policy=session.policy)
+    return session.guidance_config() == shipped and session == rest
+
+
 def test_a_corrupt_session_file_is_set_aside_and_the_studio_starts_fresh(policy, tmp_path, caplog):
     path = tmp_path / "session.json"
     corrupt = b'\xff\xfe{"format": "omniguide.studio_session", trunc'
     path.write_bytes(corrupt)
     with caplog.at_level(logging.WARNING), running_studio(policy, path) as studio:
-        assert studio.session == Session()
+        assert _is_fresh(studio.session)
         kept = list(tmp_path.glob("session.json.bad-*"))
         assert len(kept) == 1 and kept[0].read_bytes() == corrupt  # never deleted
     assert any("set aside" in r.getMessage() for r in caplog.records)
     path.write_text('{"format": "omniguide.studio_session", "version": 1}')  # valid JSON, bad
     with running_studio(policy, path) as studio:
-        assert studio.session == Session()
+        assert _is_fresh(studio.session)
     assert len(list(tmp_path.glob("session.json.bad-*"))) == 2
 
 

@@ -8,6 +8,7 @@ import re
 import subprocess
 import sys
 import threading
+from dataclasses import replace
 
 import pytest
 
@@ -105,6 +106,25 @@ def test_open_restores_a_saved_session_and_the_command_line_wins(tmp_path):
     assert SessionStore.open(path, SCENES, seed=9).session.scene_seed == 9
     with pytest.raises(ValueError, match="no scene 'nowhere'"):
         SessionStore.open(path, SCENES, scene="nowhere")
+
+
+def test_fresh_makes_a_new_session_only_after_the_scene_is_set(tmp_path):
+    # `fresh` sees the command line's scene and seed; a saved session is never remade by it.
+    seen: list[tuple[str, int]] = []
+
+    def fresh(session: Session) -> Session:
+        seen.append((session.scene, session.scene_seed))
+        return replace(session, samples=7)
+
+    made = SessionStore.open(tmp_path / "none.json", SCENES, "single_pick", 3, fresh=fresh)
+    assert seen == [("single_pick", 3)] and made.session.samples == 7
+    path = tmp_path / "session.json"
+    path.write_text(json.dumps(Session(samples=5).to_json()))
+    assert SessionStore.open(path, SCENES, fresh=fresh).session.samples == 5
+    assert len(seen) == 1
+    path.write_text("{not json")  # set aside: the studio starts on a fresh session
+    assert SessionStore.open(path, SCENES, fresh=fresh).session.samples == 7
+    assert len(seen) == 2 and not path.exists()
 
 
 def test_open_moves_a_session_off_a_scene_no_longer_shipped(tmp_path, caplog):
