@@ -33,7 +33,7 @@ def default_config_name(task: str, conditioned: bool = False) -> str:
 
     for e in EXPERIMENTS.values():
         if task in e.tasks:
-            return e.config_name(conditioned)
+            return e.config_name(conditioned, task)
     return EXPERIMENTS["families"].config_name(conditioned)
 
 

@@ -51,7 +51,9 @@ def run(
     _CHECKPOINT = checkpoint
     jobs = [(name, seed + k) for name in scenes for k in range(trials)]
     start = time.perf_counter()
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
+    # one torch thread per worker, set first (a fork hangs in OpenMP after the parent used its)
+    fork = multiprocessing.get_context("fork")
+    with fork.Pool(workers, initializer=torch.set_num_threads, initargs=(1,)) as pool:
         episodes = pool.map(_trial, jobs, chunksize=2)
     seconds = time.perf_counter() - start
     report: dict[str, Any] = {"trials": trials, "seed": seed, "seconds": seconds, "scenes": {}}

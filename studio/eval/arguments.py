@@ -44,6 +44,8 @@ def epilog() -> str:
         lines.append(f"  {f'{e.number} {e.name}':<18}{EXPERIMENT_HELP.get(e.name, '')}")
         lines.append(f"{indent}tasks: {', '.join(e.tasks)}; config: {e.config}")
         lines.append(f"{indent}(a mode-conditioned --policy: {e.modes_config})")
+        for task, config, modes_config in e.task_configs:
+            lines.append(f"{indent}{task}: {config} (a mode-conditioned --policy: {modes_config})")
         lines.append(f"{indent}conditions: {', '.join(e.conditions)}")
     lines += [
         "",

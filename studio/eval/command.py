@@ -22,23 +22,26 @@ from studio.wrist.path import save as save_wrist_path
 
 
 def _trials(
-    tasks: tuple[str, ...],
+    configs: dict[str, GuidanceConfig],
     conditions: tuple[str, ...],
-    config: GuidanceConfig,
     args: argparse.Namespace,
     sweep: tuple[float, ...] = (),
 ) -> list[Trial]:
+    """Every task (the keys of `configs`, each with its config) under every condition, sweep
+    value and seed."""
     seeds = range(args.seed, args.seed + args.trials)
-    configs: list[tuple[str, GuidanceConfig]] = [("", config)]
-    if sweep:
-        configs = [(f"{w:.3g}", _with_collision_weight(config, w)) for w in sweep]
-    return [
-        Trial(task, condition, seed, cfg.to_json(), label, args.policy, device=args.device)
-        for task in tasks
-        for condition in conditions
-        for label, cfg in configs
-        for seed in seeds
-    ]
+    trials = []
+    for task, config in configs.items():
+        labelled: list[tuple[str, GuidanceConfig]] = [("", config)]
+        if sweep:
+            labelled = [(f"{w:.3g}", _with_collision_weight(config, w)) for w in sweep]
+        trials += [
+            Trial(task, condition, seed, cfg.to_json(), label, args.policy, device=args.device)
+            for condition in conditions
+            for label, cfg in labelled
+            for seed in seeds
+        ]
+    return trials
 
 
 def _with_collision_weight(config: GuidanceConfig, weight: float) -> GuidanceConfig:
@@ -91,6 +94,7 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
             raise ValueError("--condition goes with --task; an experiment has its own conditions")
         tasks, conditions = experiment.tasks, experiment.conditions
         source = args.guidance or CONFIG_DIR / experiment.config_name(modes)
+        sources = {t: args.guidance or CONFIG_DIR / experiment.config_name(modes, t) for t in tasks}
         sweep = experiment.sweep
         title = f"Experiment {experiment.number}: {experiment.name}"
     else:
@@ -98,9 +102,15 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
             raise ValueError(f"no scene {args.task!r}; shipped scenes are {shipped_scenes()}")
         tasks, conditions = (args.task,), tuple(args.condition or ("base", "full"))
         source = args.guidance or CONFIG_DIR / default_config_name(args.task, modes)
+        sources = {args.task: source}
         title = f"{args.task}: {', '.join(conditions)}"
     config = load(source)
+    configs = {task: config if path == source else load(path) for task, path in sources.items()}
     print(f"guidance config: {source}")
+    # A task that takes another config than the experiment's (Experiment.task_configs).
+    task_guidance = {task: str(path) for task, path in sources.items() if path != source}
+    for task, path in task_guidance.items():
+        print(f"guidance config for {task}: {path}")
     out = args.out or paths.results_dir(args.experiment or args.task)
     if args.trace is not None:
         if args.experiment or len(conditions) != 1:
@@ -124,7 +134,7 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         check_out_dir(out, args.overwrite)
         out.mkdir(parents=True, exist_ok=True)
         journal.unlink(missing_ok=True)
-    trials = _trials(tasks, conditions, config, args, sweep)
+    trials = _trials(configs, conditions, args, sweep)
     progress = Progress(len(trials))
     episodes = run_trials(trials, args.workers, args.ray, progress, journal, finished)
     seconds = progress.close()
@@ -141,6 +151,7 @@ def main(args: argparse.Namespace, argv: list[str]) -> int:
         "device": args.device,
         "guidance_file": str(source),
         "guidance": config.to_json(),
+        "task_guidance": task_guidance,
         "sweep": list(sweep),
         "rows": summarise(episodes),
         "episodes": episodes,

@@ -12,7 +12,9 @@ sweep and the latency run on its clutter scene) takes the narrow barriers for ev
 wide ones of collision.json hold the hand off a target the base policy reaches safely. The
 families experiment runs the four scene families (studio.sim.scene_family), a new layout per seed,
 with the narrow barriers too, chosen on calibration seeds of the families for the bundled and
-the mode-conditioned policy alike. The reactivity experiment keeps the wide barriers for the bundled
+the mode-conditioned policy alike; on family_choice, whose instruction names one of several cubes,
+the bundled policy (which does not read the instruction) takes the attractor as well
+(`task_configs`). The reactivity experiment keeps the wide barriers for the bundled
 policy: its single approach cannot pass the intruder either way, and the wide ones keep it clear.
 """
 
@@ -45,8 +47,14 @@ class Experiment:
     config: str  # file name in CONFIG_DIR
     modes_config: str  # the same, for a mode-conditioned policy
     sweep: tuple[float, ...] = ()  # collision weights, for the sensitivity sweep
+    # (task, config, modes_config) for a task that takes other configs than the experiment's
+    task_configs: tuple[tuple[str, str, str], ...] = ()
 
-    def config_name(self, conditioned: bool = False) -> str:
+    def config_name(self, conditioned: bool = False, task: str | None = None) -> str:
+        """The config file for `task` (the experiment's own unless `task_configs` names it)."""
+        for name, config, modes_config in self.task_configs:
+            if name == task:
+                return modes_config if conditioned else config
         return self.modes_config if conditioned else self.config
 
 
@@ -120,14 +128,20 @@ EXPERIMENTS = {
             ("base", "full"),
             "collision_narrow.json",  # calibrated on the families for both kinds of policy
             "collision_narrow.json",
+            # The instruction names one of several cubes: the bundled policy needs the attractor
+            # to choose one, the barriers narrow as in the rest of the families.
+            task_configs=(("family_choice", "composition_narrow.json", "collision_narrow.json"),),
         ),
     )
 }
 
 
-def experiment_config(experiment: Experiment, conditioned: bool = False) -> GuidanceConfig:
-    """The experiment's config; `conditioned`: the one for a mode-conditioned policy."""
-    return shipped_config(experiment.config_name(conditioned))
+def experiment_config(
+    experiment: Experiment, conditioned: bool = False, task: str | None = None
+) -> GuidanceConfig:
+    """The experiment's config for `task` (its own where the experiment names one);
+    `conditioned`: the one for a mode-conditioned policy."""
+    return shipped_config(experiment.config_name(conditioned, task))
 
 
 def recording_path(task: str, instruction_drawer: str | None) -> Path | None:

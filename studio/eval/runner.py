@@ -106,7 +106,11 @@ def _local(trials: list[Trial], workers: int) -> Iterator[dict[str, Any]]:
         return
     # CUDA does not survive a fork of a process that touched it: CUDA trials start fresh ones.
     start = "spawn" if any(t.device != "cpu" for t in trials) else "fork"
-    with multiprocessing.get_context(start).Pool(workers) as pool:
+    # One torch thread per worker, set before anything runs: a forked worker keeps its parent's
+    # thread count and policy cache, and hangs in its first parallel op when the parent had used
+    # its thread pool (OpenMP is not fork-safe).
+    context = multiprocessing.get_context(start)
+    with context.Pool(workers, initializer=torch.set_num_threads, initargs=(1,)) as pool:
         yield from pool.imap_unordered(run_trial_or_error, trials)
 
 

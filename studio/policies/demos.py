@@ -137,8 +137,11 @@ def generate(
         for k in range(count)
     ]
     observations, chunks, modes, failed = [], [], [], 0
-    # fork: workers inherit the imported modules; each builds its own PyBullet clients.
-    with multiprocessing.get_context("fork").Pool(workers) if workers > 1 else _Serial() as pool:
+    # fork: workers inherit the imported modules; each builds its own PyBullet clients and runs
+    # on one torch thread, set first (a fork hangs in OpenMP after the parent used its threads).
+    fork = multiprocessing.get_context("fork")
+    one_thread = {"initializer": torch.set_num_threads, "initargs": (1,)}
+    with fork.Pool(workers, **one_thread) if workers > 1 else _Serial() as pool:
         for done, demo in enumerate(pool.imap(_one, jobs, chunksize=4), start=1):
             if demo.success:
                 obs, windows = chunks_of(demo)

@@ -136,6 +136,8 @@ def test_eval_help_explains_every_condition_and_experiment_with_defaults() -> No
     for e in EXPERIMENTS.values():
         assert f"{e.number} {e.name} {' '.join(EXPERIMENT_HELP[e.name].split())}" in text, e.name
         assert f"tasks: {', '.join(e.tasks)}; config: {e.config}" in text
+        for task, config, modes_config in e.task_configs:
+            assert f"{task}: {config} (a mode-conditioned --policy: {modes_config})" in text
     assert "episodes per condition (default: 50)" in text
     assert "first scene seed (default: 0)" in text and "(default: None)" not in text
     assert "OMNIGUIDE_HOME" in text

@@ -110,6 +110,11 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
     assert default_config_name("no_harm", conditioned=True) == "collision_narrow.json"
     assert default_config_name("single_pick", conditioned=True) == "collision_narrow.json"
     assert default_config_name("single_pick") == "collision_narrow.json"  # the families' config
+    # the family whose instruction names one of several cubes adds the attractor for the bundled
+    # policy; the mode policies keep the families' config
+    assert default_config_name("family_choice") == "composition_narrow.json"
+    assert default_config_name("family_choice", conditioned=True) == "collision_narrow.json"
+    assert default_config_name("family_clutter") == "collision_narrow.json"
     checkpoint = BUNDLED.with_name("modes_mlp.pt")
     own = tmp_path / "mine.json"
     own.write_text((CONFIG_DIR / "semantic.json").read_text())
@@ -190,6 +195,37 @@ def test_trials_are_deterministic_and_summarised(policy):
     assert full["latency_ms"]["perception"] > 0 and full["latency_ms"]["field"] > 0
 
 
+FORK_AFTER_THE_PARENT_RAN = """
+import torch
+from studio.eval.experiments import EXPERIMENTS, experiment_config
+from studio.eval.runner import Trial, run_trial, run_trials
+
+config = experiment_config(EXPERIMENTS["collision"]).to_json()
+trials = [Trial("single_pick", "full", seed, config) for seed in (0, 1)]
+run_trial(trials[0])  # the parent's policy cache, as a run with one worker leaves it
+torch.set_num_threads(2)
+x = torch.randn(512, 512)
+for _ in range(5):
+    (x @ x).sum()  # the parent's thread pool in use before the fork
+episodes = run_trials(trials, workers=2)
+print(sorted(e["seed"] for e in episodes), [e.get("error") for e in episodes])
+"""
+
+
+def test_workers_forked_after_the_parent_used_its_threads_finish():
+    """A forked worker must not hang in its first parallel op when the parent process already
+    ran trials and used torch's thread pool (a test run or a notebook before an eval)."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", FORK_AFTER_THE_PARENT_RAN],
+        capture_output=True, text=True, timeout=240,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().endswith("[0, 1] [None, None]"), done.stdout
+
+
 @pytest.mark.slow  # starting a local ray instance takes most of it
 def test_two_trials_through_a_local_ray_instance(policy):
     ray = pytest.importorskip("ray")
@@ -243,9 +279,29 @@ def test_every_experiment_runs_with_two_trials(tmp_path, name):
         assert row["safe"]["count"] == sum(x["safe"] for x in mine)
         assert row["safe_success"]["count"] == sum(x["success"] and x["safe"] for x in mine)
     assert (out / "results.md").read_text().count("\n|") == len(report["rows"]) + 2
+    # each task ran its own config where the experiment names one, and the report says which
+    own = {t: e.config_name(False, t) for t in e.tasks if e.config_name(False, t) != e.config}
+    assert report["task_guidance"] == {t: str(CONFIG_DIR / name) for t, name in own.items()}
     assert (out / "rates.png").stat().st_size > 1000
     assert (out / "sensitivity.png").exists() == bool(e.sweep)
     assert main(argv) == 1  # refuses to overwrite the results
+
+
+def test_each_task_of_an_experiment_runs_its_own_config():
+    """An experiment's trials carry, task by task, the config its table names for that task."""
+    from argparse import Namespace
+
+    from studio.eval.command import _trials
+
+    e = EXPERIMENTS["families"]
+    configs = {t: experiment_config(e, task=t) for t in e.tasks}
+    assert configs["family_choice"] != configs["family_clutter"]
+    args = Namespace(seed=3, trials=2, policy=None, device="cpu")
+    trials = _trials(configs, ("base", "full"), args)
+    assert len(trials) == len(e.tasks) * 2 * 2
+    for trial in trials:
+        assert trial.config == configs[trial.task].to_json()
+    assert sorted({t.seed for t in trials}) == [3, 4]
 
 
 def test_eval_rejects_bad_arguments(tmp_path, capsys):
