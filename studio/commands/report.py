@@ -10,7 +10,8 @@ so a results.json that `omniguide eval` writes can be dropped in as it is:
   a bare fraction under a rate's name with the trials known from an enclosing "trials");
 - every other figure: listed under its file with its path, so nothing measured is left out.
 An "about" object at a file's top (command, commit, date, machine, note) heads its section.
-Per-episode lists ("episodes") and guidance configs ("guidance") are not rendered.
+Per-episode lists ("episodes") and guidance configs ("guidance") are not rendered. A file with
+eval rows gets a plot too (studio.commands.report_plots), in plots/ beside the page.
 
 The output depends only on the files (sorted by name, members in file order), so rendering
 twice gives the same bytes, and `--check` compares the page and the README's headline table
@@ -26,6 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from energies.files import write_atomically
+from studio.commands import report_plots
+
+PLOTS = "plots"  # the folder beside the page that holds its plots
 
 MARK = "<!-- made by `omniguide report` from docs/results/*.json: edit those, not this page -->"
 HEADLINE_BEGIN = "<!-- headline: made by `omniguide report` from docs/results/headline.json -->"
@@ -263,6 +267,8 @@ def render_file(path: Path) -> str:
     page.walk({k: v for k, v in data.items() if k != "about"}, (), None)
     page._flush()
     out = [f"## {path.stem}", "", f"From `docs/results/{path.name}`.", "", *_about(data), ""]
+    if report_plots.rows(data):
+        out += [f"![{path.stem}: safe success of every row]({PLOTS}/{path.stem}.svg)", ""]
     for block in page.blocks:
         out += [*block, ""]
     if page.figures:
@@ -284,7 +290,7 @@ def render(results: Path) -> str:
         MARK,
         "# Experiments",
         "",
-        "Every table here is rendered by `omniguide report` from the results files in",
+        "Every table and plot here is rendered by `omniguide report` from the results files in",
         "docs/results/; rates carry 95% Wilson intervals where the file gives the counts or the",
         "trials. Safe success is success and no contact in the same episode. What the figures",
         "mean and which choices they decided: docs/calibration.md.",
@@ -293,6 +299,49 @@ def render(results: Path) -> str:
         "",
     ]
     return "\n".join(head) + "\n" + "\n".join(render_file(p) for p in files)
+
+
+def plots(results: Path) -> dict[str, str]:
+    """The page's plots by file name: one per results file with eval rows."""
+    made = {}
+    for path in results_files(results):
+        entries = report_plots.rows(json.loads(path.read_text()))
+        if entries:
+            made[f"{path.stem}.svg"] = report_plots.svg(f"{path.stem}: safe success", entries)
+    return made
+
+
+def _stale_plots(folder: Path, made: dict[str, str]) -> list[Path]:
+    """Plots in `folder` that differ from what renders, are missing, or are ours and no longer
+    made."""
+    stale = [folder / n for n, text in made.items() if not _same(folder / n, text)]
+    if folder.is_dir():
+        stale += [p for p in sorted(folder.glob("*.svg")) if p.name not in made and _ours(p)]
+    return stale
+
+
+def _same(path: Path, text: str) -> bool:
+    return path.is_file() and path.read_text() == text
+
+
+def _ours(path: Path) -> bool:
+    return path.is_file() and report_plots.MARK in path.read_text().splitlines()[:2]
+
+
+def _write_plots(folder: Path, made: dict[str, str], overwrite: bool) -> None:
+    """Writes the plots atomically, replacing only plots this command made unless told to, and
+    removes the ones it made that no results file makes any more."""
+    foreign = [folder / n for n in made if (folder / n).exists() and not _ours(folder / n)]
+    if foreign and not overwrite:
+        raise FileExistsError(f"{foreign[0]}: exists and was not made by `omniguide report`; "
+                              "pass --overwrite")  # fmt: skip
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, text in made.items():
+        if not _same(folder / name, text):
+            write_atomically(folder / name, text, overwrite=True)
+    for path in sorted(folder.glob("*.svg")):
+        if path.name not in made and _ours(path):
+            path.unlink()
 
 
 def headline(results: Path) -> str:
@@ -346,8 +395,10 @@ def main(results: Path | None, out: Path | None, overwrite: bool, check: bool) -
     if page is None:
         raise ValueError("report: not run from a checkout; pass --out FILE")
     text = render(results)
+    made = plots(results)
     if check:
         stale = [] if page.is_file() and page.read_text() == text else [page]
+        stale += _stale_plots(page.parent / PLOTS, made)
         if readme is not None and readme.read_text() != with_headline(
             readme.read_text(), headline(results)
         ):
@@ -356,7 +407,8 @@ def main(results: Path | None, out: Path | None, overwrite: bool, check: bool) -
             print(f"{path}: not what `omniguide report` renders; run it again", file=sys.stderr)
         return 1 if stale else 0
     _write_page(page, text, overwrite)
-    print(f"wrote {page}")
+    _write_plots(page.parent / PLOTS, made, overwrite)
+    print(f"wrote {page} and {len(made)} plots in {page.parent / PLOTS}")
     if readme is not None:
         current = readme.read_text()
         updated = with_headline(current, headline(results))

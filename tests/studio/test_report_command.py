@@ -81,3 +81,59 @@ def test_out_replaces_its_own_page_but_not_a_users_file(tmp_path: Path) -> None:
     (results / "extra.json").write_text(json.dumps(eval_results()))
     assert report_command.main(results, out, False, check=False) == 0  # its own page: replaced
     assert out.read_text() == report_command.render(results) and "## extra" in out.read_text()
+
+
+def two_rows_results() -> dict:
+    """An eval results file with a base and a full row of different rates."""
+    run = eval_results()
+    base = dict(run["rows"][0], condition="base")
+    base["safe_success"] = {"rate": 0.25, "count": 5, "ci95": list(wilson(5, 20))}
+    run["rows"] = [base, run["rows"][0]]
+    return run
+
+
+def test_a_plot_draws_each_rows_safe_success_and_its_interval(tmp_path: Path) -> None:
+    import xml.etree.ElementTree as ET
+
+    from studio.commands import report_plots as plot
+
+    (tmp_path / "new_run.json").write_text(json.dumps(two_rows_results()))
+    made = report_command.plots(tmp_path)
+    assert list(made) == ["new_run.svg"]
+    assert "](plots/new_run.svg)" in report_command.render(tmp_path)
+    root = ET.fromstring(made["new_run.svg"])
+    ns = "{http://www.w3.org/2000/svg}"
+    bars = [r for r in root.iter(f"{ns}rect") if r.get("height") == str(plot.ROW - 6)]
+    whiskers = [w for w in root.iter(f"{ns}line") if w.get("stroke-width") == "1.5"]
+    expected = [(0.25, wilson(5, 20)), (0.8, wilson(16, 20))]  # base, then full: file order
+    assert len(bars) == len(whiskers) == 2
+    for bar, whisker, (rate, (low, high)) in zip(bars, whiskers, expected, strict=True):
+        assert float(bar.get("width")) == pytest.approx(plot.WIDTH * rate, abs=0.05)
+        assert float(whisker.get("x1")) == pytest.approx(plot.LABEL + plot.WIDTH * low, abs=0.05)
+        assert float(whisker.get("x2")) == pytest.approx(plot.LABEL + plot.WIDTH * high, abs=0.05)
+    names = [t.text for t in root.iter(f"{ns}text")]
+    assert "clutter_pick base" in names and "clutter_pick full" in names
+    assert report_command.plots(tmp_path) == made  # the same bytes again
+
+
+def test_check_finds_a_stale_plot_and_report_keeps_a_users_file(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    results.mkdir()
+    (results / "new_run.json").write_text(json.dumps(two_rows_results()))
+    page = tmp_path / "experiments.md"
+    assert report_command.main(results, page, False, check=False) == 0
+    plot = tmp_path / "plots" / "new_run.svg"
+    assert report_command.main(results, page, False, check=True) == 0
+    plot.write_text(plot.read_text().replace("80%", "81%"))
+    assert report_command.main(results, page, False, check=True) == 1
+    plot.unlink()
+    assert report_command.main(results, page, False, check=True) == 1
+    plot.write_text("<svg>my drawing</svg>\n")  # a user's file where a plot would go
+    with pytest.raises(FileExistsError, match="not made by"):
+        report_command.main(results, page, False, check=False)
+    assert plot.read_text() == "<svg>my drawing</svg>\n"
+    assert report_command.main(results, page, True, check=False) == 0
+    (results / "new_run.json").unlink()
+    (results / "other.json").write_text(json.dumps({"bench": {"ms": 1.0}}))
+    assert report_command.main(results, page, False, check=False) == 0
+    assert not plot.exists()  # a plot of ours that no file makes any more is removed
