@@ -148,6 +148,28 @@ def run_table(run: dict[str, Any]) -> list[str]:
             f"| {row['task']} | {_cell(label)} | {trials} | {rates} | {ms} | "
             f"{_cell(_achieved(row.get('achieved')))} |"
         )
+    return lines + drawer_table(run["rows"])
+
+
+def drawer_table(rows: list[dict[str, Any]]) -> list[str]:
+    """The drawer rows' rates per instructed drawer (eval's by_drawer), if any row has them."""
+    drawn = [r for r in rows if isinstance(r.get("by_drawer"), dict)]
+    if not drawn:
+        return []
+    lines = [
+        "",
+        "| task | condition | drawer | trials | "
+        + " | ".join(f"{name} (95% CI)" for _, name in ROW_RATES)
+        + " |",
+        "|" + "---|" * (4 + len(ROW_RATES)),
+    ]
+    for row in drawn:
+        label = row["condition"] + (f" {row['label']}" if row.get("label") else "")
+        for drawer, part in row["by_drawer"].items():
+            rates = " | ".join(_rate_text(part[k], part["trials"]) for k, _ in ROW_RATES)
+            lines.append(
+                f"| {row['task']} | {_cell(label)} | {drawer} | {part['trials']} | {rates} |"
+            )
     return lines
 
 

@@ -26,7 +26,7 @@ from studio.eval.experiments import recording_path
 from studio.eval.rates import rate
 from studio.policies.checkpoint import load_policy
 from studio.policies.network import BasePolicy
-from studio.sim.scene import Scene, load_named
+from studio.sim.scene import DRAWERS, Scene, load_named
 from studio.wrist.path import load as load_wrist_path
 
 
@@ -217,9 +217,30 @@ def summarise(episodes: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "replans": float(np.mean([e["replans"] for e in mine])),
                 "achieved": dict(Counter(str(e["achieved"]) for e in mine)),
                 "errors": errors[(task, condition, label)],
+                **({"by_drawer": by_drawer(mine)} if is_drawer_task(mine) else {}),
             }
         )
     return rows
+
+
+def is_drawer_task(episodes: list[dict[str, Any]]) -> bool:
+    return bool(episodes) and all(e.get("intended") in DRAWERS for e in episodes)
+
+
+def by_drawer(episodes: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """A drawer task's rates per instructed drawer: guidance must not trade one drawer for the
+    other, so each is judged against its own base."""
+    out = {}
+    for drawer in DRAWERS:
+        mine = [e for e in episodes if e["intended"] == drawer]
+        if mine:
+            out[drawer] = {
+                "trials": len(mine),
+                "success": rate(mine, "success"),
+                "safe": rate(mine, "safe"),
+                "safe_success": safe_success(mine),
+            }
+    return out
 
 
 class Progress:

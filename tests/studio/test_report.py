@@ -107,3 +107,22 @@ def test_the_wilson_interval_is_the_closed_form(k, n):
     assert low == pytest.approx(max(0.0, centre - half), abs=1e-12)
     assert high == pytest.approx(min(1.0, centre + half), abs=1e-12)
     assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_a_drawer_row_has_the_rates_of_each_drawer():
+    """Each instructed drawer is counted apart (guidance must not trade one for the other)."""
+    episodes = []
+    for seed, (drawer, success, safe) in enumerate(
+        [("top", True, True), ("top", True, False), ("top", False, True),
+         ("bottom", True, True), ("bottom", False, False)]
+    ):  # fmt: skip
+        e = episode(seed, success, safe)
+        episodes.append(dict(e, task="drawer", intended=drawer))
+    (row,) = summarise(episodes)
+    top, bottom = row["by_drawer"]["top"], row["by_drawer"]["bottom"]
+    assert (top["trials"], top["success"]["count"], top["safe_success"]["count"]) == (3, 2, 1)
+    assert (bottom["trials"], bottom["success"]["count"], bottom["safe"]["count"]) == (2, 1, 1)
+    assert bottom["safe_success"]["count"] == 1
+    assert top["trials"] + bottom["trials"] == row["trials"]
+    picks = [dict(episode(0, True, True), intended="red_cube")]
+    assert "by_drawer" not in summarise(picks)[0]

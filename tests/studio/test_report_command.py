@@ -137,3 +137,17 @@ def test_check_finds_a_stale_plot_and_report_keeps_a_users_file(tmp_path: Path) 
     (results / "other.json").write_text(json.dumps({"bench": {"ms": 1.0}}))
     assert report_command.main(results, page, False, check=False) == 0
     assert not plot.exists()  # a plot of ours that no file makes any more is removed
+
+
+def test_a_drawer_run_shows_each_drawer(tmp_path: Path) -> None:
+    run = eval_results()
+    row = dict(run["rows"][0], task="drawer")
+    part = {"rate": 0.5, "count": 5, "ci95": list(wilson(5, 10))}
+    row["by_drawer"] = {"top": {"trials": 10, "success": part, "safe": part, "safe_success": part}}
+    run["rows"] = [row]
+    (tmp_path / "drawer_run.json").write_text(json.dumps(run))
+    low, high = wilson(5, 10)
+    cell = f"50% [{low:.0%}, {high:.0%}]"
+    assert f"| drawer | full | top | 10 | {cell} | {cell} | {cell} |" in report_command.render(
+        tmp_path
+    )
