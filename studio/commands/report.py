@@ -14,8 +14,8 @@ Per-episode lists ("episodes") and guidance configs ("guidance") are not rendere
 eval rows gets a plot too (studio.commands.report_plots), in plots/ beside the page.
 
 The output depends only on the files (sorted by name, members in file order), so rendering
-twice gives the same bytes, and `--check` compares the page and the README's headline table
-with what they render.
+twice gives the same bytes, and `--check` compares the page, its plots and the README's headline
+table with what they render.
 """
 
 from __future__ import annotations
@@ -343,11 +343,13 @@ def _stale_plots(folder: Path, made: dict[str, str]) -> list[Path]:
 
 
 def _same(path: Path, text: str) -> bool:
-    return path.is_file() and path.read_text() == text
+    return path.is_file() and path.read_text(errors="replace") == text
 
 
 def _ours(path: Path) -> bool:
-    return path.is_file() and report_plots.MARK in path.read_text().splitlines()[:2]
+    """Whether `path` is a plot this command made (its mark on the second line)."""
+    head = path.read_text(errors="replace").splitlines()[:2] if path.is_file() else []
+    return report_plots.MARK in head
 
 
 def _write_plots(folder: Path, made: dict[str, str], overwrite: bool) -> None:
