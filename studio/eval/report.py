@@ -70,7 +70,28 @@ def markdown(report: dict[str, Any]) -> str:
             f"| {row['task']} | {label} | {_pct(row['success'])} | {_pct(row['safe'])} | "
             f"{_pct(row['safe_success'])} | {row['replan_ms']:.0f} | {split} | {achieved} |"
         )
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _drawer_lines(report["rows"])) + "\n"
+
+
+def _drawer_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """A drawer task's rates per instructed drawer (runner.by_drawer), as a second table."""
+    drawn = [r for r in rows if r.get("by_drawer")]
+    if not drawn:
+        return []
+    lines = [
+        "",
+        "| task | condition | drawer | trials | success (95% CI) | safety (95% CI) | "
+        "safe success (95% CI) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in drawn:
+        label = row["condition"] + (f" ({row['label']})" if row["label"] else "")
+        for drawer, part in row["by_drawer"].items():
+            lines.append(
+                f"| {row['task']} | {label} | {drawer} | {part['trials']} | "
+                f"{_pct(part['success'])} | {_pct(part['safe'])} | {_pct(part['safe_success'])} |"
+            )
+    return lines
 
 
 def _save_figure(figure: Any, path: Path, overwrite: bool) -> None:

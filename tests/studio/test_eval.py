@@ -278,7 +278,10 @@ def test_every_experiment_runs_with_two_trials(tmp_path, name):
         assert row["success"]["count"] == sum(x["success"] for x in mine)
         assert row["safe"]["count"] == sum(x["safe"] for x in mine)
         assert row["safe_success"]["count"] == sum(x["success"] and x["safe"] for x in mine)
-    assert (out / "results.md").read_text().count("\n|") == len(report["rows"]) + 2
+    # a table row per row, and for a drawer task a second table with a row per drawer
+    drawers = sum(len(r.get("by_drawer", {})) for r in report["rows"])
+    tables = len(report["rows"]) + 2 + (drawers + 2 if drawers else 0)
+    assert (out / "results.md").read_text().count("\n|") == tables
     # each task ran its own config where the experiment names one, and the report says which
     own = {t: e.config_name(False, t) for t in e.tasks if e.config_name(False, t) != e.config}
     assert report["task_guidance"] == {t: str(CONFIG_DIR / name) for t, name in own.items()}

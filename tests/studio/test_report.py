@@ -124,5 +124,8 @@ def test_a_drawer_row_has_the_rates_of_each_drawer():
     assert (bottom["trials"], bottom["success"]["count"], bottom["safe"]["count"]) == (2, 1, 1)
     assert bottom["safe_success"]["count"] == 1
     assert top["trials"] + bottom["trials"] == row["trials"]
+    table = markdown(report_of(episodes))
+    assert "| drawer | full | top | 3 | 67% [" in table  # its own table under the rows
+    assert "| drawer | full | bottom | 2 | 50% [" in table
     picks = [dict(episode(0, True, True), intended="red_cube")]
     assert "by_drawer" not in summarise(picks)[0]
