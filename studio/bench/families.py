@@ -9,11 +9,8 @@ seeds whose first draw was fair, the draws tried per seed and the smallest clear
 from __future__ import annotations
 
 import json
-import multiprocessing
 import time
 from typing import Any
-
-import torch
 
 from energies.files import write_atomically
 from studio import paths
@@ -21,6 +18,7 @@ from studio.bench import run_and_report
 from studio.bench.solvability import parse_seeds
 from studio.sim.families import kept_attempt, search, with_kept
 from studio.sim.scene import load, load_named, shipped_scenes, to_json
+from studio.workers import one_thread_pool
 
 
 def family_names() -> list[str]:
@@ -28,7 +26,6 @@ def family_names() -> list[str]:
 
 
 def _search(job: tuple[str, int]) -> dict[str, Any]:
-    torch.set_num_threads(1)  # one seed per core
     name, seed = job
     attempt, tried = search(load_named(name), seed)
     return {"family": name, "seed": seed, "attempt": attempt, "tried": tried}
@@ -52,7 +49,7 @@ def run(seeds: range, names: list[str], workers: int) -> dict[str, Any]:
     for name in names:
         scene = load_named(name)
         jobs += [(name, s) for s in seeds if kept_attempt(scene, s) is None]
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
+    with one_thread_pool(workers) as pool:
         results = pool.map(_search, jobs, chunksize=1)
     report: dict[str, Any] = {"seeds": [seeds.start, seeds.stop - 1], "families": {}}
     for name in names:

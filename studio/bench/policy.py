@@ -9,13 +9,10 @@ same object), each with a 95% Wilson interval.
 
 from __future__ import annotations
 
-import multiprocessing
 import time
 from collections import Counter
 from functools import partial
 from typing import Any
-
-import torch
 
 from studio.bench import run_and_report
 from studio.control.rollout import run_episode
@@ -23,6 +20,7 @@ from studio.eval.rates import rate
 from studio.eval.rates import wilson as wilson  # where the tests and older callers name it
 from studio.policies.checkpoint import load_policy
 from studio.sim.scene import load_named
+from studio.workers import one_thread_pool
 
 SCENES = ("single_pick", "multi_choice", "drawer", "clutter_pick", "shelf_reach")
 
@@ -34,7 +32,6 @@ _CHECKPOINT: str | None = None
 def _trial(job: tuple[str, int]) -> dict[str, Any]:
     global _POLICY
     if _POLICY is None:
-        torch.set_num_threads(1)
         _POLICY = load_policy(_CHECKPOINT)
     scene_name, seed = job
     return run_episode(load_named(scene_name, seed), seed, _POLICY).as_dict()
@@ -51,9 +48,7 @@ def run(
     _CHECKPOINT = checkpoint
     jobs = [(name, seed + k) for name in scenes for k in range(trials)]
     start = time.perf_counter()
-    # one torch thread per worker, set first (a fork hangs in OpenMP after the parent used its)
-    fork = multiprocessing.get_context("fork")
-    with fork.Pool(workers, initializer=torch.set_num_threads, initargs=(1,)) as pool:
+    with one_thread_pool(workers) as pool:
         episodes = pool.map(_trial, jobs, chunksize=2)
     seconds = time.perf_counter() - start
     report: dict[str, Any] = {"trials": trials, "seed": seed, "seconds": seconds, "scenes": {}}

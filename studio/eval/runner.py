@@ -7,7 +7,6 @@ label tells apart runs of one condition with different configs (the sensitivity 
 from __future__ import annotations
 
 import json
-import multiprocessing
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -27,6 +26,7 @@ from studio.eval.rates import rate
 from studio.policies.checkpoint import load_policy
 from studio.policies.network import BasePolicy
 from studio.sim.scene import DRAWERS, Scene, load_named
+from studio.workers import one_thread_pool
 from studio.wrist.path import load as load_wrist_path
 
 
@@ -106,11 +106,7 @@ def _local(trials: list[Trial], workers: int) -> Iterator[dict[str, Any]]:
         return
     # CUDA does not survive a fork of a process that touched it: CUDA trials start fresh ones.
     start = "spawn" if any(t.device != "cpu" for t in trials) else "fork"
-    # One torch thread per worker, set before anything runs: a forked worker keeps its parent's
-    # thread count and policy cache, and hangs in its first parallel op when the parent had used
-    # its thread pool (OpenMP is not fork-safe).
-    context = multiprocessing.get_context(start)
-    with context.Pool(workers, initializer=torch.set_num_threads, initargs=(1,)) as pool:
+    with one_thread_pool(workers, start) as pool:
         yield from pool.imap_unordered(run_trial_or_error, trials)
 
 

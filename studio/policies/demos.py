@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import random
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -22,6 +21,7 @@ from studio.sim.expert import (
 )
 from studio.sim.scene import Scene, load_named
 from studio.sim.world import World
+from studio.workers import one_thread_pool
 
 # Obstacle-free skills: a single cube, several candidates (the expert picks one at random),
 # and the cabinet (the expert opens either drawer at random).
@@ -137,11 +137,8 @@ def generate(
         for k in range(count)
     ]
     observations, chunks, modes, failed = [], [], [], 0
-    # fork: workers inherit the imported modules; each builds its own PyBullet clients and runs
-    # on one torch thread, set first (a fork hangs in OpenMP after the parent used its threads).
-    fork = multiprocessing.get_context("fork")
-    one_thread = {"initializer": torch.set_num_threads, "initargs": (1,)}
-    with fork.Pool(workers, **one_thread) if workers > 1 else _Serial() as pool:
+    # Each worker builds its own PyBullet clients.
+    with one_thread_pool(workers) if workers > 1 else _Serial() as pool:
         for done, demo in enumerate(pool.imap(_one, jobs, chunksize=4), start=1):
             if demo.success:
                 obs, windows = chunks_of(demo)
