@@ -206,6 +206,7 @@ class _Page:
     def __init__(self) -> None:
         self.blocks: list[list[str]] = []
         self.figures: list[str] = []
+        self.runs: list[tuple[tuple[str, ...], list[dict[str, Any]]]] = []  # eval runs' rows
         self._group: tuple[str, list[tuple[str, dict[str, Any], int | None]]] | None = None
 
     def _flush(self) -> None:
@@ -233,6 +234,7 @@ class _Page:
                 trials = node["trials"]
             if _is_run(node):
                 self._flush()
+                self.runs.append((path, node["rows"]))
                 where = " › ".join(path) or "run"
                 title = node.get("title")
                 block = [f"**{where}**" + (f": {title}" if title and title != where else "")]
@@ -281,15 +283,21 @@ def _about(data: dict[str, Any]) -> list[str]:
     return lines + ([f"- {about['note']}"] if "note" in about else [])
 
 
-def render_file(path: Path) -> str:
+def _walked(path: Path) -> tuple[dict[str, Any], _Page]:
+    """A results file and its walk."""
     data = json.loads(path.read_text())
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a results file holds a JSON object, got {type(data).__name__}")
     page = _Page()
     page.walk({k: v for k, v in data.items() if k != "about"}, (), None)
     page._flush()
+    return data, page
+
+
+def render_file(path: Path) -> str:
+    data, page = _walked(path)
     out = [f"## {path.stem}", "", f"From `docs/results/{path.name}`.", "", *_about(data), ""]
-    if report_plots.rows(data):
+    if report_plots.rows(page.runs):
         out += [f"![{path.stem}: safe success of every row]({PLOTS}/{path.stem}.svg)", ""]
     for block in page.blocks:
         out += [*block, ""]
@@ -327,7 +335,7 @@ def plots(results: Path) -> dict[str, str]:
     """The page's plots by file name: one per results file with eval rows."""
     made = {}
     for path in results_files(results):
-        entries = report_plots.rows(json.loads(path.read_text()))
+        entries = report_plots.rows(_walked(path)[1].runs)
         if entries:
             made[f"{path.stem}.svg"] = report_plots.svg(f"{path.stem}: safe success", entries)
     return made

@@ -19,33 +19,22 @@ TOP, BOTTOM, RIGHT = 34, 30, 60  # px: title and axis margins, the rate's text
 FONT = 'font-family="monospace" font-size="11"'
 
 
-def rows(node: Any, path: tuple[str, ...] = ()) -> list[tuple[str, dict[str, Any]]]:
-    """Every eval row under `node` with safe success, named by where it is and its task and
-    condition, in file order (the walk of the page's tables)."""
-    found: list[tuple[str, dict[str, Any]]] = []
-    if isinstance(node, dict):
-        listed = node.get("rows")
-        if isinstance(listed, list) and listed and all(_is_row(r) for r in listed):
-            where = " › ".join(path)
-            for row in listed:
-                label = f" {row['label']}" if row.get("label") else ""
-                name = f"{row['task']} {row['condition']}{label}"
-                found.append((f"{where}: {name}" if where else name, row))
-        for key, value in node.items():
-            if key not in ("rows", "episodes", "guidance", "about"):
-                found += rows(value, (*path, key))
-    elif isinstance(node, list):
-        for k, value in enumerate(node):
-            if isinstance(value, (dict, list)):
-                found += rows(value, (*path, str(k)))
+def rows(
+    runs: list[tuple[tuple[str, ...], list[dict[str, Any]]]],
+) -> list[tuple[str, dict[str, Any]]]:
+    """The rows with safe success and its interval of the eval runs a results file's walk found
+    (where, rows), named by where they are and their task and condition, in file order."""
+    found = []
+    for path, listed in runs:
+        where = " › ".join(path)
+        for row in listed:
+            rate = row.get("safe_success")
+            if not (isinstance(rate, dict) and {"rate", "ci95"} <= rate.keys()):
+                continue
+            label = f" {row['label']}" if row.get("label") else ""
+            name = f"{row['task']} {row['condition']}{label}"
+            found.append((f"{where}: {name}" if where else name, row))
     return found
-
-
-def _is_row(value: Any) -> bool:
-    if not isinstance(value, dict) or not {"task", "condition"} <= value.keys():
-        return False
-    rate = value.get("safe_success")
-    return isinstance(rate, dict) and {"rate", "ci95"} <= rate.keys()
 
 
 def _x(fraction: float) -> str:
