@@ -391,20 +391,12 @@ def drawer_waypoints(
     outward = Rotation.from_euler("z", cabinet_yaw).apply([-1.0, 0.0, 0.0])
     approach = handle - DRAWER_STANDOFF * inward
     pulled = handle + DRAWER_PULL * outward
-    if style is not None:
-        speed = style.speed
-        return [
-            Waypoint(approach + np.array([0.0, 0.0, 0.1]), front, OPEN, 2.2 / speed),
-            Waypoint(approach, front, OPEN, 0.8 / speed + style.hover),
-            Waypoint(handle, front, OPEN, 1.2),  # the grasp and pull keep their pace
-            Waypoint(handle, front, CLOSED, 0.8),
-            Waypoint(pulled, front, CLOSED, 1.8),
-            Waypoint(pulled, front, CLOSED, 0.4),
-        ]
+    # A style sets the approach's pace and hover (unstyled: 1 and none, exactly).
+    speed, hover = (style.speed, style.hover) if style is not None else (1.0, 0.0)
     return [
-        Waypoint(approach + np.array([0.0, 0.0, 0.1]), front, OPEN, 2.2),  # clear of the table
-        Waypoint(approach, front, OPEN, 0.8),
-        Waypoint(handle, front, OPEN, 1.2),
+        Waypoint(approach + np.array([0.0, 0.0, 0.1]), front, OPEN, 2.2 / speed),  # clear of table
+        Waypoint(approach, front, OPEN, 0.8 / speed + hover),
+        Waypoint(handle, front, OPEN, 1.2),  # the grasp and pull keep their pace
         Waypoint(handle, front, CLOSED, 0.8),
         Waypoint(pulled, front, CLOSED, 1.8),
         Waypoint(pulled, front, CLOSED, 0.4),
