@@ -1,16 +1,13 @@
-"""Fixtures shared by the studio's test files.
-
-(Not in tests/conftest.py: that would put tests/ on sys.path, where tests/energies/ would then
-shadow the installed energies package as a namespace package.)"""
+"""Fixtures shared by the studio's test files (tests/conftest.py's apply here too)."""
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
-from contextlib import contextmanager
+from typing import Any
 
 import pytest
 import torch
+from studio_fixtures import running_studio
 
 
 @pytest.fixture(scope="module")
@@ -23,34 +20,12 @@ def one_torch_thread() -> Iterator[None]:
     torch.set_num_threads(threads)
 
 
-@contextmanager
-def _process_state_kept() -> Iterator[None]:
-    """Puts back torch's thread count, default dtype and grad mode, and the working directory."""
-    threads, dtype, grad, cwd = (
-        torch.get_num_threads(),
-        torch.get_default_dtype(),
-        torch.is_grad_enabled(),
-        os.getcwd(),
-    )
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
-        torch.set_default_dtype(dtype)
-        torch.set_grad_enabled(grad)
-        os.chdir(cwd)
+@pytest.fixture(scope="module")
+def app(tmp_path_factory) -> Iterator[Any]:
+    """A studio on the bundled policy for each test file that asks for it, shared by that file's
+    few tests, each leaving it as it found it (a file that needs another defines its own)."""
+    from studio.policies.checkpoint import load_policy
 
-
-# The studio and the bench commands set one torch thread for the whole process, which would slow
-# or change every test after them: each test, and each file's own fixtures, leave the process as
-# they found it (autouse fixtures are set up before a scope's others, and torn down after).
-@pytest.fixture(scope="module", autouse=True)
-def restored_process_state_per_file() -> Iterator[None]:
-    with _process_state_kept():
-        yield
-
-
-@pytest.fixture(autouse=True)
-def restored_process_state() -> Iterator[None]:
-    with _process_state_kept():
-        yield
+    folder = tmp_path_factory.mktemp("studio")
+    with running_studio(load_policy(), folder / "session.json") as studio:
+        yield studio

@@ -5,20 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from studio_fixtures import running_studio, until
+from studio_fixtures import until
 
 from studio.app.clouds import prepare_cloud
 from studio.perception.cloud import Cloud
-
-
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    """One studio for this file's few tests; each test leaves it as it found it."""
-    from studio.policies.checkpoint import load_policy
-
-    folder = tmp_path_factory.mktemp("studio")
-    with running_studio(load_policy(), folder / "session.json") as studio:
-        yield studio
 
 
 def test_uploaded_cloud_builds_a_static_world_that_detects_contact(app):

@@ -7,21 +7,9 @@ import json
 from dataclasses import replace
 
 import numpy as np
-import pytest
-from studio_fixtures import running_studio
 
 from energies.config import load
 from studio.app.state import session_from_json
-
-
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    """One studio for this file's few tests; each test leaves it as it found it."""
-    from studio.policies.checkpoint import load_policy
-
-    folder = tmp_path_factory.mktemp("studio")
-    with running_studio(load_policy(), folder / "session.json") as studio:
-        yield studio
 
 
 def test_attractor_arrows_point_at_the_attractor(app):

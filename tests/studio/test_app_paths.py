@@ -8,17 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from studio_fixtures import running_studio, until
-
-
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    """One studio for this file's few tests; each test leaves it as it found it."""
-    from studio.policies.checkpoint import load_policy
-
-    folder = tmp_path_factory.mktemp("studio")
-    with running_studio(load_policy(), folder / "session.json") as studio:
-        yield studio
+from studio_fixtures import until
 
 
 def test_recorded_wrist_path_has_timestamps(app):

@@ -4,9 +4,8 @@ hidden until asked for, and what it draws is the value studio.app.views computes
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import torch
-from studio_fixtures import running_studio, until
+from studio_fixtures import until
 
 from studio.app.views import (
     arrow_points,
@@ -16,15 +15,6 @@ from studio.app.views import (
     total_gradient,
 )
 from studio.app.views_panel import CANDIDATES, SLICE, SPHERES, SPHERES_AT, TOTAL
-
-
-@pytest.fixture(scope="module")
-def app(tmp_path_factory):
-    from studio.policies.checkpoint import load_policy
-
-    folder = tmp_path_factory.mktemp("studio-views")
-    with running_studio(load_policy(), folder / "session.json") as studio:
-        yield studio
 
 
 def _node(app, name: str):

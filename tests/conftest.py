@@ -1,7 +1,5 @@
-"""Fixtures every test of the library gets.
-
-(The same as tests/studio/conftest.py's: a conftest in tests/ itself would put tests/ on sys.path,
-where tests/energies/ would then shadow the installed energies package.)"""
+"""Fixtures every test gets: each test, and each file's own fixtures, leave the process as they
+found it."""
 
 from __future__ import annotations
 
