@@ -233,7 +233,13 @@ class VoxelDistanceField:
         """(X-1)(Y-1)(Z-1) flat: the least distance at the 8 centres of each cell, so a lower bound
         of the trilinear distance anywhere in that cell (cached; the fused step's cheap test)."""
         if self._cell_minimum is None:
-            lowest = -F.max_pool3d(-self._values, kernel_size=2, stride=1)
+            # Three pairwise minima, one axis each: the same values as a 2×2×2 min-pool (a minimum
+            # is exact), at a small part of max_pool3d's cost on a CPU thread; a new field per
+            # re-plan builds this once.
+            lowest = self._values[0, 0]
+            lowest = torch.minimum(lowest[:-1], lowest[1:])
+            lowest = torch.minimum(lowest[:, :-1], lowest[:, 1:])
+            lowest = torch.minimum(lowest[:, :, :-1], lowest[:, :, 1:])
             self._cell_minimum = lowest.reshape(-1).contiguous()
         return self._cell_minimum
 

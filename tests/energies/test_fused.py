@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import pytest
 import torch
 from torch import Tensor
@@ -270,6 +271,23 @@ def test_cell_minimum_bounds_the_field_from_below_inside_and_outside_its_box():
     value = field(points)
     assert bool((bound <= value + 1e-12).all())
     assert float((value - bound).max()) < 3 * 0.04  # tight to a few voxels
+
+
+def test_cell_minimum_is_the_least_of_each_cells_eight_corners():
+    field = voxel_field(3, voxel=0.04)
+    grid = field.distance_grid.numpy()
+    x, y, z = grid.shape
+    corners = [
+        grid[a : x - 1 + a, b : y - 1 + b, c : z - 1 + c]
+        for a in (0, 1)
+        for b in (0, 1)
+        for c in (0, 1)
+    ]
+    expected = np.min(np.stack(corners), axis=0).reshape(-1)
+    np.testing.assert_array_equal(field.cell_minimum().numpy(), expected)
+    values = field.distance_grid[None, None]
+    pooled = -torch.nn.functional.max_pool3d(-values, kernel_size=2, stride=1)
+    assert torch.equal(field.cell_minimum(), pooled.reshape(-1))
 
 
 class TinyPolicy:
