@@ -294,16 +294,19 @@ def _walked(path: Path) -> tuple[dict[str, Any], _Page]:
     return data, page
 
 
-def render_file(path: Path) -> str:
+def render_file(path: Path) -> tuple[str, str | None]:
+    """A results file's section of the page and its plot (None without eval rows), from one walk."""
     data, page = _walked(path)
+    entries = report_plots.rows(page.runs)
     out = [f"## {path.stem}", "", f"From `docs/results/{path.name}`.", "", *_about(data), ""]
-    if report_plots.rows(page.runs):
+    if entries:
         out += [f"![{path.stem}: safe success of every row]({PLOTS}/{path.stem}.svg)", ""]
     for block in page.blocks:
         out += [*block, ""]
     if page.figures:
         out += ["Other figures:", "", *page.figures, ""]
-    return "\n".join(out)
+    plot = report_plots.svg(f"{path.stem}: safe success", entries) if entries else None
+    return "\n".join(out), plot
 
 
 def results_files(results: Path) -> list[Path]:
@@ -313,9 +316,16 @@ def results_files(results: Path) -> list[Path]:
     return files
 
 
-def render(results: Path) -> str:
-    """The experiments page: one section per results file, in the files' name order."""
+def rendered(results: Path) -> tuple[str, dict[str, str]]:
+    """The experiments page (one section per results file, in the files' name order) and its
+    plots by file name (one per results file with eval rows), each file read once."""
     files = results_files(results)
+    sections, made = [], {}
+    for path in files:
+        section, plot = render_file(path)
+        sections.append(section)
+        if plot is not None:
+            made[f"{path.stem}.svg"] = plot
     head = [
         MARK,
         "# Experiments",
@@ -328,26 +338,31 @@ def render(results: Path) -> str:
         "Files: " + ", ".join(f"[{p.stem}](#{p.stem})" for p in files) + ".",
         "",
     ]
-    return "\n".join(head) + "\n" + "\n".join(render_file(p) for p in files)
+    return "\n".join(head) + "\n" + "\n".join(sections), made
+
+
+def render(results: Path) -> str:
+    """The experiments page (see rendered)."""
+    return rendered(results)[0]
 
 
 def plots(results: Path) -> dict[str, str]:
-    """The page's plots by file name: one per results file with eval rows."""
-    made = {}
-    for path in results_files(results):
-        entries = report_plots.rows(_walked(path)[1].runs)
-        if entries:
-            made[f"{path.stem}.svg"] = report_plots.svg(f"{path.stem}: safe success", entries)
-    return made
+    """The page's plots by file name (see rendered)."""
+    return rendered(results)[1]
 
 
 def _stale_plots(folder: Path, made: dict[str, str]) -> list[Path]:
     """Plots in `folder` that differ from what renders, are missing, or are ours and no longer
     made."""
-    stale = [folder / n for n, text in made.items() if not _same(folder / n, text)]
-    if folder.is_dir():
-        stale += [p for p in sorted(folder.glob("*.svg")) if p.name not in made and _ours(p)]
-    return stale
+    differ = [folder / n for n, text in made.items() if not _same(folder / n, text)]
+    return differ + _orphans(folder, made)
+
+
+def _orphans(folder: Path, made: dict[str, str]) -> list[Path]:
+    """Plots in `folder` this command made that no results file makes any more."""
+    if not folder.is_dir():
+        return []
+    return [p for p in sorted(folder.glob("*.svg")) if p.name not in made and _ours(p)]
 
 
 def _same(path: Path, text: str) -> bool:
@@ -371,9 +386,8 @@ def _write_plots(folder: Path, made: dict[str, str], overwrite: bool) -> None:
     for name, text in made.items():
         if not _same(folder / name, text):
             write_atomically(folder / name, text, overwrite=True)
-    for path in sorted(folder.glob("*.svg")):
-        if path.name not in made and _ours(path):
-            path.unlink()
+    for path in _orphans(folder, made):
+        path.unlink()
 
 
 def headline(results: Path) -> str:
@@ -426,8 +440,7 @@ def main(results: Path | None, out: Path | None, overwrite: bool, check: bool) -
     page = out or (root / "docs" / "experiments.md" if root is not None else None)
     if page is None:
         raise ValueError("report: not run from a checkout; pass --out FILE")
-    text = render(results)
-    made = plots(results)
+    text, made = rendered(results)
     if check:
         stale = [] if page.is_file() and page.read_text() == text else [page]
         stale += _stale_plots(page.parent / PLOTS, made)
