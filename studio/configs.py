@@ -26,15 +26,26 @@ def shipped_config(name: str) -> GuidanceConfig:
 def default_config_name(task: str, conditioned: bool = False) -> str:
     """The config file of the first experiment that runs `task` (for a single --task run); a
     task no experiment names (single_pick, a scene of the user's) takes the families' config,
-    the one calibrated on layouts nobody placed by hand. `conditioned`: the config for a
-    mode-conditioned policy."""
+    the one calibrated on layouts nobody placed by hand, for the family of its kind: a scene
+    whose instruction names one of several cubes takes family_choice's, so a policy that does
+    not read the instruction is told which cube by the attractor. `conditioned`: the config
+    for a mode-conditioned policy."""
     # The experiments' table says which config each was calibrated with; it is plain data.
-    from studio.eval.experiments import EXPERIMENTS
+    from studio.eval.experiments import CHOICE_FAMILY, EXPERIMENTS
 
     for e in EXPERIMENTS.values():
         if task in e.tasks:
             return e.config_name(conditioned, task)
-    return EXPERIMENTS["families"].config_name(conditioned)
+    like = CHOICE_FAMILY if names_one_of_several(task) else None
+    return EXPERIMENTS["families"].config_name(conditioned, like)
+
+
+def names_one_of_several(task: str) -> bool:
+    """Whether scene `task`'s instruction names one of several objects it could pick."""
+    from studio.sim.scene import load_named
+
+    scene = load_named(task)
+    return scene.task.kind == "pick" and len(scene.candidates()) > 1
 
 
 def default_config(task: str, conditioned: bool = False) -> GuidanceConfig:

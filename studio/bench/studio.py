@@ -74,9 +74,7 @@ def measure(repeats: int, browser: bool = False) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as folder:
         app = StudioApp(server, load_policy(), session_path=Path(folder) / "session.json")
         try:
-            app.worker.wait_idle(120)
-            app.add_attractor((0.55, 0.15, 0.05))
-            app.worker.wait_idle(60)
+            app.worker.wait_idle(120)  # the default session: its scene's config, placed
             latencies = []
             for k in range(repeats):
                 start = time.perf_counter()

@@ -58,6 +58,10 @@ class Experiment:
         return self.modes_config if conditioned else self.config
 
 
+# The family a scene no experiment names is configured as when its instruction names one of
+# several cubes (studio.configs.default_config_name).
+CHOICE_FAMILY = "family_choice"
+
 # Around the shipped λ_C = 10 (the paper clip: per waypoint, per term, α = 1): 0.1 to 100.
 SENSITIVITY_WEIGHTS = tuple(float(w) for w in np.geomspace(0.1, 100.0, 7))
 
@@ -130,7 +134,7 @@ EXPERIMENTS = {
             "collision_narrow.json",
             # The instruction names one of several cubes: the bundled policy needs the attractor
             # to choose one, the barriers narrow as in the rest of the families.
-            task_configs=(("family_choice", "composition_narrow.json", "collision_narrow.json"),),
+            task_configs=((CHOICE_FAMILY, "composition_narrow.json", "collision_narrow.json"),),
         ),
     )
 }

@@ -15,7 +15,8 @@ from studio_fixtures import running_studio
 from energies.config import load
 from studio.app.state import Attractor, Knobs, Session, session_from_json
 from studio.app.store import SessionStore
-from studio.configs import CONFIG_DIR
+from studio.configs import CONFIG_DIR, placed_config
+from studio.sim.scene import load_named
 
 
 @pytest.fixture(scope="module")
@@ -115,11 +116,19 @@ def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(policy, tmp_
 
 
 def _is_fresh(session: Session) -> bool:
-    """A new session on the default scene: the sliders on the config eval runs there (the
-    families' narrow barriers: tabletop is in no experiment), the rest as a Session() has it."""
-    shipped = load(CONFIG_DIR / "collision_narrow.json")
+    """A new session on the default scene: the sliders on the config eval runs there (tabletop
+    is in no experiment and its instruction names one of two cubes: family_choice's narrow
+    barriers and attractor), placed on its scene, the rest as a Session() has it."""
+    shipped = placed_config(
+        load(CONFIG_DIR / "composition_narrow.json"), load_named("tabletop", Session().scene_seed)
+    )
     rest = replace(Session().with_config(shipped), policy=session.policy)
-    return session.guidance_config() == shipped and session == rest
+    # The session names the attractor's orientation term after it; the rest is the config's.
+    made = session.guidance_config()
+    same_terms = [replace(t, name="") for t in made.terms] == [
+        replace(t, name="") for t in shipped.terms
+    ]
+    return same_terms and made.sampler == shipped.sampler and session == rest
 
 
 def test_a_corrupt_session_file_is_set_aside_and_the_studio_starts_fresh(policy, tmp_path, caplog):

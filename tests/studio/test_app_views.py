@@ -15,6 +15,7 @@ from studio.app.views import (
     total_gradient,
 )
 from studio.app.views_panel import CANDIDATES, SLICE, SPHERES, SPHERES_AT, TOTAL
+from studio.sim.scene import load_named
 
 
 def _node(app, name: str):
@@ -86,14 +87,17 @@ def test_slice_shows_the_fields_distance_at_the_chosen_plane(app):
     until(lambda: _node(app, SLICE) is not None)
     views.slice_axis.value = "x"
     until(lambda: views.slice_position.min == app.session.field.lower[0])
-    views.slice_position.value = 0.55
+    # a plane through an obstacle of the scene (the target and the arm are neutral, not in it)
+    scene = load_named(app.session.scene, app.session.scene_seed)
+    plane = round(float(scene.object("grey_block").position[0]), 2)
+    views.slice_position.value = plane
     # drawn on the plane, and not empty (an empty drawing is on every plane)
-    until(lambda: _drawn_on(_node(app, SLICE).points, 0.55))
+    until(lambda: _drawn_on(_node(app, SLICE).points, plane))
     assert app.worker.wait_idle(30)
     handle = _node(app, SLICE)
     field = app._field_cache[1]
     box = app.session.field
-    view = field_slice(field, box.lower, box.upper, "x", 0.55, 2 * app.session.knobs.barrier)
+    view = field_slice(field, box.lower, box.upper, "x", plane, 2 * app.session.knobs.barrier)
     near = view.distance < view.top  # farther points are left out of the drawing
     assert 0 < near.sum() < len(near)
     np.testing.assert_allclose(handle.points, view.points[near], atol=5e-4)  # sent as float16
@@ -101,7 +105,7 @@ def test_slice_shows_the_fields_distance_at_the_chosen_plane(app):
     with torch.no_grad():
         queried = field(torch.from_numpy(view.points.astype(np.float32))).numpy()
     np.testing.assert_allclose(view.distance, queried, atol=1e-6)
-    assert view.distance.min() < 0.03  # the plane cuts the scene's objects
+    assert view.distance.min() < 0.03  # the plane cuts the obstacle
     views.show_slice.value = False
     until(lambda: _node(app, SLICE) is None)
     views.slice_axis.value = "z"

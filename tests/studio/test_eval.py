@@ -23,7 +23,7 @@ from studio.eval.experiments import (
 )
 from studio.eval.recordings import human_drawer_path
 from studio.eval.runner import Trial, run_trial, run_trials, summarise
-from studio.paths import recordings_dir
+from studio.paths import recordings_dir, scenes_dir
 from studio.policies.checkpoint import BUNDLED, load_policy
 from studio.policies.observation import observe
 from studio.sim.scene import load_named
@@ -115,6 +115,10 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
     assert default_config_name("family_choice") == "composition_narrow.json"
     assert default_config_name("family_choice", conditioned=True) == "collision_narrow.json"
     assert default_config_name("family_clutter") == "collision_narrow.json"
+    # a scene no experiment names whose instruction names one of two cubes is configured as
+    # that family; the mode policies are told the cube
+    assert default_config_name("tabletop") == "composition_narrow.json"
+    assert default_config_name("tabletop", conditioned=True) == "collision_narrow.json"
     checkpoint = BUNDLED.with_name("modes_mlp.pt")
     own = tmp_path / "mine.json"
     own.write_text((CONFIG_DIR / "semantic.json").read_text())
@@ -130,6 +134,26 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
         source = own if expected == str(own) else CONFIG_DIR / expected
         assert report["guidance"] == load(source).to_json()
         assert f"guidance config: {report['guidance_file']}" in capsys.readouterr().out
+
+
+def test_a_users_scene_is_configured_by_how_many_cubes_its_instruction_chooses_from(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setenv("OMNIGUIDE_HOME", str(tmp_path))  # the user's scenes folder
+    (tmp_path / "scenes").mkdir()
+    several = json.loads(load_named_text("multi_choice"))
+    several["name"] = "my_three_cubes"
+    (tmp_path / "scenes" / "my_three_cubes.json").write_text(json.dumps(several))
+    one = json.loads(load_named_text("single_pick"))
+    one["name"] = "my_one_cube"
+    (tmp_path / "scenes" / "my_one_cube.json").write_text(json.dumps(one))
+    assert default_config_name("my_three_cubes") == "composition_narrow.json"
+    assert default_config_name("my_one_cube") == "collision_narrow.json"
+    assert default_config_name("my_three_cubes", conditioned=True) == "collision_narrow.json"
+
+
+def load_named_text(name: str) -> str:
+    return (scenes_dir() / f"{name}.json").read_text()
 
 
 def test_shipped_recordings_are_the_mismatched_human_paths():
