@@ -41,11 +41,14 @@ def default_config_name(task: str, conditioned: bool = False) -> str:
 
 
 def names_one_of_several(task: str) -> bool:
-    """Whether scene `task`'s instruction names one of several objects it could pick."""
+    """Whether scene `task`'s pick instruction names one of several objects it could pick: the
+    file's candidates, or a family's drawn distractor cubes."""
     from studio.sim.scene import load_named
 
     scene = load_named(task)
-    return scene.task.kind == "pick" and len(scene.candidates()) > 1
+    variants = scene.generator.variants if scene.generator is not None else ()
+    drawn = any(d.kind == "cube" and d.count[1] > 0 for variant in variants for d in variant)
+    return scene.task.kind == "pick" and (len(scene.candidates()) > 1 or drawn)
 
 
 def default_config(task: str, conditioned: bool = False) -> GuidanceConfig:

@@ -147,7 +147,11 @@ def test_a_users_scene_is_configured_by_how_many_cubes_its_instruction_chooses_f
     one = json.loads(load_named_text("single_pick"))
     one["name"] = "my_one_cube"
     (tmp_path / "scenes" / "my_one_cube.json").write_text(json.dumps(one))
+    family = json.loads(load_named_text("family_choice"))  # its cubes are drawn per seed
+    family["name"] = "my_cube_family"
+    (tmp_path / "scenes" / "my_cube_family.json").write_text(json.dumps(family))
     assert default_config_name("my_three_cubes") == "composition_narrow.json"
+    assert default_config_name("my_cube_family") == "composition_narrow.json"
     assert default_config_name("my_one_cube") == "collision_narrow.json"
     assert default_config_name("my_three_cubes", conditioned=True) == "collision_narrow.json"
 
