@@ -125,23 +125,28 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
 
         before = app.preview
         assert before is not None
+        # (the default scene's session already attracts to its target: one more is added)
+        names = {a.name for a in app.session.attractors}
         page.get_by_role("button", name="Add attractor").click()
-        _wait(lambda: len(app.session.attractors) == 1, what="the attractor")
+        _wait(lambda: len(app.session.attractors) == len(names) + 1, what="the attractor")
         assert app.worker.wait_idle(60)
         with_attractor = app.preview
         assert with_attractor is not before
         assert not np.allclose(with_attractor.final_paths, before.final_paths)
-        pull = with_attractor.gradients["attractor1"]
+        (added,) = {a.name for a in app.session.attractors} - names
+        pull = with_attractor.gradients[added]
         assert np.abs(pull).max() > 0  # the attractor's arrows exist and are not zero
 
-        weight = app.session.knobs.collision_weight
-        thumb = gui_input(page, "λ collision").get_by_role("slider")
+        # The attractors' weight: their pull acts on every preview (the default session's
+        # paths stay outside the narrow collision barriers, so λ collision moves no arrow).
+        pull_weight = app.session.knobs.attractor_weight
+        thumb = gui_input(page, "λ attractor").get_by_role("slider")
         computed_before = app.worker.completed  # (counts since the app started)
         thumb.focus()
-        for _ in range(30):  # drag by keyboard: 30 steps of 0.01
+        for _ in range(30):  # drag by keyboard: 30 steps of 0.1
             thumb.press("ArrowRight")
         _wait(
-            lambda: abs(app.session.knobs.collision_weight - (weight + 0.3)) < 1e-6,
+            lambda: abs(app.session.knobs.attractor_weight - (pull_weight + 3.0)) < 1e-6,
             what="the slider's last value",
         )
         assert app.worker.wait_idle(60)
@@ -169,13 +174,14 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
         )
 
         # The latency a person sees: key press to the preview in the page, 20 changes.
+        weight = app.session.knobs.collision_weight
         latencies = slider_latencies(page, "λ collision", 20, lambda: app.worker.wait_idle(60))
         seen = summary(latencies)
         print(
             f"browser latency, slider to preview: median {seen['median']:.0f} ms, "
             f"p90 {seen['p90']:.0f} ms over 20 changes (target <= 100 ms on 2 idle cores)"
         )
-        assert app.session.knobs.collision_weight == pytest.approx(weight + 0.5)  # all 20 landed
+        assert app.session.knobs.collision_weight == pytest.approx(weight + 0.2)  # all 20 landed
 
         other = browser.new_page(viewport={"width": 1400, "height": 900})
         other.set_default_timeout(120_000)
