@@ -43,6 +43,7 @@ from studio.control.imagination import Imagined, imagined_rollout, rollout_energ
 from studio.policies.modes import Mode, mode_weights, task_modes
 from studio.policies.network import BasePolicy
 from studio.policies.observation import CANDIDATE_SLOTS
+from studio.sim.scene import DRAWERS
 from studio.sim.world import World
 
 TIE = 1e-6  # look-ahead energies this close count as equal
@@ -87,8 +88,16 @@ def slot_count(world: World) -> int:
 
 
 def modes_of(world: World, front: bool = False) -> list[Mode]:
-    """The task's modes; a reach's front ones with `front` (a policy that knows them)."""
-    return task_modes(world.scene.task.kind, slot_count(world), front)
+    """The task's modes; a reach's front ones with `front` (a policy that knows them). For the
+    drawer task only the drawer the instruction names: its word is the mode's slot (top 0,
+    bottom 1, as the demonstrations are labelled), so the policy is told it as one that reads
+    the instruction is. A pick's named colour is not a slot: which candidate it names is left to
+    the look-ahead and the guidance."""
+    task = world.scene.task
+    modes = task_modes(task.kind, slot_count(world), front)
+    if task.kind == "drawer":
+        return [m for m in modes if m[0] == DRAWERS.index(task.drawer)]
+    return modes
 
 
 def draw_mode(modes: list[Mode], generator: torch.Generator) -> Mode:
@@ -178,6 +187,10 @@ class ModeChooser:
     ) -> Mode:
         settings = self.settings
         options = modes_of(world, policy.knows_front)
+        if len(options) == 1:  # nothing to choose: no imagined rollout could change it
+            self.mode, self.imagined = options[0], None
+            self.history.append((self.mode, {}))
+            return self.mode
         chunks = imagine(policy, robot, context, options, generator, settings)
         energy = lookahead_energies(chunks, robot, guidance, settings.samples)
         self.imagined = (options, Imagined(chunks, energy, settings.samples, settings.execute))

@@ -107,7 +107,8 @@ EXPERIMENTS = {
             ("drawer",),
             ("base", "demodiffusion", "full"),
             "imitation.json",
-            "imitation.json",
+            # told its drawer, a mode policy loses episodes to the demo energy's noise selection
+            "imitation_modes.json",
         ),
         Experiment(
             "reactivity",

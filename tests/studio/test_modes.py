@@ -18,6 +18,7 @@ from energies import JointPositionDecoder, SamplerSettings, sample
 from energies.config import build_field, build_guidance
 from energies.config import load as load_config
 from energies.decoders import Unnormalizer
+from energies.guidance import Guidance
 from energies.sampler import integrate
 from studio.bench import torch_threads
 from studio.control.mode_choice import (
@@ -296,6 +297,35 @@ def test_unguided_mode_is_drawn_uniformly_once_and_kept() -> None:
         first = chooser.drawn(world, generator)
         assert all(chooser.drawn(world, generator) == first for _ in range(5))
         assert first in task_modes("pick", 3)
+
+
+def test_the_drawer_the_instruction_names_is_the_only_mode_and_needs_no_lookahead() -> None:
+    """A drawer task's instruction names its drawer, whose slot is the mode's (top 0, bottom 1):
+    the unguided draw and the guided choice both give that mode, and the guided choice imagines
+    nothing, having nothing to choose between."""
+    policy = tiny_conditioned_policy()
+    robot = robot_model(load_named("drawer", 0))
+    seen = set()
+    for seed in range(100, 120):
+        scene = load_named("drawer", seed)
+        slot = ("top", "bottom").index(scene.task.drawer)
+        seen.add(slot)
+        with World(scene) as world:
+            assert modes_of(world) == [(slot, DRAWER_FACE)]
+            assert ModeChooser().drawn(world, torch.Generator().manual_seed(seed)) == (
+                slot,
+                DRAWER_FACE,
+            )
+            chooser = ModeChooser()
+            context = policy.prepare(observe(world))
+            guidance = Guidance([])  # (nothing is scored)
+            generator = torch.Generator().manual_seed(seed)
+            before = generator.get_state()
+            mode = chooser.chosen(policy, world, context, robot, guidance, generator)
+            assert mode == (slot, DRAWER_FACE)
+            assert chooser.imagined is None and chooser.history == [(mode, {})]
+            assert torch.equal(generator.get_state(), before)  # no imagined rollout drew noise
+    assert seen == {0, 1}  # both drawers were named
 
 
 def test_a_reach_is_drawn_from_the_front_half_the_time() -> None:
