@@ -9,7 +9,8 @@ grasp frame by forward kinematics, objects where they are; studio.control.imagin
 studio.control.noise_choice), the same noise for every mode, and each imagined chunk is scored by
 the re-plan's guidance. A mode is kept until another one's look-ahead energy falls below
 `switch_ratio` of its own, so an episode does not flip between near-equal modes; ties (say,
-every energy 0 before any obstacle is near) go to a uniform draw among the tied modes.
+every energy 0 before any obstacle is near) go to a uniform draw among the tied modes. A task
+whose instruction leaves one mode (the drawer it names, `modes_of`) imagines nothing.
 
 A mode whose own look-ahead energy is at most `keep_below` is kept whatever the others score. A
 change of face mid-episode costs the hand a turn that no demonstration makes so late, and most

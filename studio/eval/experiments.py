@@ -2,8 +2,9 @@
 
 Each names its tasks, conditions and guidance config (studio/eval/configs/NAME.json), and the
 config it takes for a mode-conditioned policy (studio.policies.modes): the mode checkpoints were
-calibrated with narrower barriers, a weaker attractor and the freeze zone in composition
-(docs/calibration.md). The sensitivity sweep runs `denoise` (initial-noise selection off, as the
+calibrated with narrower barriers, a weaker attractor and the freeze zone in composition, and,
+told the drawer the instruction names, the imitation guidance without the initial-noise
+selection (docs/calibration.md). The sensitivity sweep runs `denoise` (initial-noise selection off, as the
 paper does) with the collision weight set to each value of SENSITIVITY_WEIGHTS. The collision
 experiment includes no_harm, where the base policy already succeeds safely next to obstacles
 inside the barrier:
