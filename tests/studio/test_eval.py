@@ -142,13 +142,13 @@ def test_a_users_scene_is_configured_by_how_many_cubes_its_instruction_chooses_f
 ):
     monkeypatch.setenv("OMNIGUIDE_HOME", str(tmp_path))  # the user's scenes folder
     (tmp_path / "scenes").mkdir()
-    several = json.loads(load_named_text("multi_choice"))
+    several = json.loads(shipped_scene_text("multi_choice"))
     several["name"] = "my_three_cubes"
     (tmp_path / "scenes" / "my_three_cubes.json").write_text(json.dumps(several))
-    one = json.loads(load_named_text("single_pick"))
+    one = json.loads(shipped_scene_text("single_pick"))
     one["name"] = "my_one_cube"
     (tmp_path / "scenes" / "my_one_cube.json").write_text(json.dumps(one))
-    family = json.loads(load_named_text("family_choice"))  # its cubes are drawn per seed
+    family = json.loads(shipped_scene_text("family_choice"))  # its cubes are drawn per seed
     family["name"] = "my_cube_family"
     (tmp_path / "scenes" / "my_cube_family.json").write_text(json.dumps(family))
     assert default_config_name("my_three_cubes") == "composition_narrow.json"
@@ -157,7 +157,7 @@ def test_a_users_scene_is_configured_by_how_many_cubes_its_instruction_chooses_f
     assert default_config_name("my_three_cubes", conditioned=True) == "collision_narrow.json"
 
 
-def load_named_text(name: str) -> str:
+def shipped_scene_text(name: str) -> str:
     return (scenes_dir() / f"{name}.json").read_text()
 
 
