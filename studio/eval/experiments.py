@@ -4,13 +4,13 @@ Each names its tasks, conditions and guidance config (studio/eval/configs/NAME.j
 config it takes for a mode-conditioned policy (studio.policies.modes): the mode checkpoints were
 calibrated with narrower barriers, a weaker attractor and the freeze zone in composition, and,
 told the drawer the instruction names, the imitation guidance without the initial-noise
-selection (docs/calibration.md). The sensitivity sweep runs `denoise` (initial-noise selection off, as the
-paper does) with the collision weight set to each value of SENSITIVITY_WEIGHTS. The collision
-experiment includes no_harm, where the base policy already succeeds safely next to obstacles
-inside the barrier:
-guidance there must keep success, not trade it for safety, so the collision experiment (and the
-sweep and the latency run on its clutter scene) takes the narrow barriers for every policy: the
-wide ones of collision.json hold the hand off a target the base policy reaches safely. The
+selection (docs/calibration.md). The sensitivity sweep runs `denoise` (initial-noise selection
+off, as the paper does) with the collision weight set to each value of SENSITIVITY_WEIGHTS. The
+collision experiment includes no_harm, where the base policy already succeeds safely next to
+obstacles inside the barrier: guidance there must keep success, not trade it for safety, so the
+collision experiment (and the sweep and the latency run on its clutter scene) takes the narrow
+barriers for every policy: the wide ones of collision.json hold the hand off a target the base
+policy reaches safely. The
 families experiment runs the four scene families (studio.sim.scene_family), a new layout per seed,
 with the narrow barriers too, chosen on calibration seeds of the families for the bundled and
 the mode-conditioned policy alike; on family_choice, whose instruction names one of several cubes,
