@@ -117,7 +117,7 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
     assert default_config_name("family_choice", conditioned=True) == "collision_narrow.json"
     assert default_config_name("family_clutter") == "collision_narrow.json"
     # a scene no experiment names whose instruction names one of two cubes is configured as
-    # that family; the mode policies are told the cube
+    # that family; the mode policies keep the families' config, as on family_choice
     assert default_config_name("tabletop") == "composition_narrow.json"
     assert default_config_name("tabletop", conditioned=True) == "collision_narrow.json"
     checkpoint = BUNDLED.with_name("modes_mlp.pt")
