@@ -10,13 +10,13 @@ collision experiment includes no_harm, where the base policy already succeeds sa
 obstacles inside the barrier: guidance there must keep success, not trade it for safety, so the
 collision experiment (and the sweep and the latency run on its clutter scene) takes the narrow
 barriers for every policy: the wide ones of collision.json hold the hand off a target the base
-policy reaches safely. The
-families experiment runs the four scene families (studio.sim.scene_family), a new layout per seed,
-with the narrow barriers too, chosen on calibration seeds of the families for the bundled and
-the mode-conditioned policy alike; on family_choice, whose instruction names one of several cubes,
-the bundled policy (which does not read the instruction) takes the attractor as well
-(`task_configs`). The reactivity experiment keeps the wide barriers for the bundled
-policy: its single approach cannot pass the intruder either way, and the wide ones keep it clear.
+policy reaches safely. The families experiment runs the four scene families
+(studio.sim.scene_family), a new layout per seed, with the narrow barriers too, chosen on
+calibration seeds of the families for the bundled and the mode-conditioned policy alike; on
+family_choice, whose instruction names one of several cubes, the bundled policy (which does not
+read the instruction) takes the attractor as well (`task_configs`). The reactivity experiment
+keeps the wide barriers for the bundled policy: its single approach cannot pass the intruder
+either way, and the wide ones keep it clear.
 """
 
 from __future__ import annotations

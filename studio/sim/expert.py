@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from energies.ik import inverse_kinematics
 from energies.robot import Panda
-from studio.sim.scene import Scene, SceneObject, Task
+from studio.sim.scene import DRAWERS, Scene, SceneObject, Task
 from studio.sim.world import CONTROL_HZ, World
 
 OPEN, CLOSED = 0.04, 0.0
@@ -506,7 +506,7 @@ def demonstrate(
         succeeded = world.lifted(choice) >= task.lift
     face = style.yaw_face if style is not None and task.kind != "drawer" else 0
     if task.kind == "drawer":
-        slot = ("top", "bottom").index(choice)
+        slot = DRAWERS.index(choice)  # the mode slot a told drawer takes (mode_choice.modes_of)
     else:
         slot = [o.name for o in world.scene.candidates()].index(choice)
     front = style is not None and style.approach == "front" and task.kind != "drawer"
