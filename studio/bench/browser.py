@@ -25,10 +25,13 @@ CHROMIUM_FLAGS = [
     "--disable-background-networking",
 ]
 
-# Installs the two stamps; each preview line change after a press is recorded once.
+# Installs the two stamps; each preview line change after a press is recorded once. A second call
+# replaces the first's listener and observer: left in place, every earlier observer would run its
+# search of the page before the newest one stamps, and the times would grow with each call.
 _STAMPS = """(prefix) => {
+  const old = window.__latency;
+  if (old) { document.removeEventListener('keydown', old.press, true); old.observer.disconnect(); }
   const lat = {down: [], up: [], text: null};
-  window.__latency = lat;
   const line = () => {
     const hit = document.evaluate(
       `//*[starts-with(normalize-space(text()), "${prefix}")]`, document.body, null,
@@ -36,11 +39,14 @@ _STAMPS = """(prefix) => {
     return hit ? hit.textContent : null;
   };
   lat.text = line();
-  document.addEventListener('keydown', () => lat.down.push(performance.now()), true);
-  new MutationObserver(() => {
+  lat.press = () => lat.down.push(performance.now());
+  document.addEventListener('keydown', lat.press, true);
+  lat.observer = new MutationObserver(() => {
     const now = performance.now(), text = line();
     if (text !== lat.text) { lat.text = text; lat.up.push(now); }
-  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+  });
+  lat.observer.observe(document.body, {subtree: true, childList: true, characterData: true});
+  window.__latency = lat;
   return lat.text;
 }"""
 
