@@ -114,6 +114,18 @@ class StudioApp:
         self._fields = FieldCache()
         self.arm_spheres: SphereView | None = None  # the arm's collision spheres as it stands
         robot, ghost = arm_meshes(server)
+        # Lit for a browser without a GPU, which draws every frame on the CPU: no shadow maps
+        # (each draws the meshes again; nothing but the arm would take a shadow), and a sky light
+        # in place of the environment map, whose lookups were the costliest part of each pixel.
+        server.scene.configure_default_lights(cast_shadow=False)
+        server.scene.configure_environment_map(None)
+        server.scene.add_light_hemisphere(  # three.js lights it from its position: from above
+            "/sky",
+            sky_color=(255, 255, 255),
+            ground_color=(120, 110, 100),
+            intensity=1.5,
+            position=(0.0, 0.0, 1.0),
+        )
         server.initial_camera.position = (1.45, -1.05, 0.95)
         server.initial_camera.look_at = (0.45, 0.0, 0.15)
         self._build_gui(robot, ghost, user_cloud)

@@ -1,13 +1,28 @@
 """The Panda's meshes in the scene: the arm as it stands and the ghost arm of a preview, both
-from pybullet_data's URDF."""
+from pybullet_data's URDF.
+
+The arm is drawn light: each visual mesh flat in its own colour (the URDF's meshes sample one
+1024² texture atlas in regions of nearly one colour) and, above DECIMATE_ABOVE triangles,
+decimated to a quarter of them, within 2 mm of the original surface. A browser without a GPU draws
+every frame on the CPU, at a cost that grows with the triangles and the texture lookups drawn, and
+a preview reaches the page only with a frame."""
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
+import numpy as np
+import trimesh
 import viser
 import yourdfpy
 from viser.extras import ViserUrdf
+
+DECIMATE_ABOVE = 1000  # triangles; smaller meshes (the fingers, screws, caps) are kept whole
+DECIMATE_TO = 4  # a decimated mesh keeps 1/DECIMATE_TO of its triangles
+# The meshes are open surfaces: weighted this much, their rims stay where they are (at weight 1 a
+# flange of link 6 collapsed by 34 mm).
+RIM_WEIGHT = 1000.0
 
 
 def panda_urdf(collision: bool = False) -> yourdfpy.URDF:
@@ -29,9 +44,50 @@ def panda_urdf(collision: bool = False) -> yourdfpy.URDF:
     )
 
 
+def flat_and_decimated(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """`mesh` in one colour, its mean over the surface, with no texture; above DECIMATE_ABOVE
+    triangles decimated (quadric error) to 1/DECIMATE_TO of them."""
+    from studio.perception.open3d_import import o3d
+
+    visual = mesh.visual
+    if isinstance(visual, trimesh.visual.TextureVisuals):
+        image = getattr(visual.material, "image", None)
+        if visual.uv is None or image is None:
+            colours = np.full((1, 4), 255.0)  # a texture visual with nothing to sample: white
+        else:
+            colours = trimesh.visual.color.uv_to_color(visual.uv, image)
+    else:
+        colours = visual.vertex_colors
+    colour = np.asarray(colours, dtype=np.float64).mean(axis=0)
+    # Vertices split at texture seams are merged, so that the decimation sees one surface.
+    merged = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
+    vertices, faces = np.asarray(merged.vertices), np.asarray(merged.faces)
+    if len(faces) > DECIMATE_ABOVE:
+        simple = o3d.geometry.TriangleMesh(
+            o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(faces)
+        ).simplify_quadric_decimation(len(faces) // DECIMATE_TO, boundary_weight=RIM_WEIGHT)
+        vertices, faces = np.asarray(simple.vertices), np.asarray(simple.triangles)
+    material = trimesh.visual.material.PBRMaterial(
+        baseColorFactor=np.round(colour).astype(np.uint8), metallicFactor=0.0, roughnessFactor=0.6
+    )
+    flat = trimesh.visual.TextureVisuals(material=material)
+    return trimesh.Trimesh(vertices, faces, visual=flat, process=False)
+
+
+@functools.cache
+def light_panda_urdf() -> yourdfpy.URDF:
+    """panda_urdf() with every visual mesh flat_and_decimated; built once a process (~1 s), and
+    only read after (ViserUrdf copies each mesh it adds)."""
+    urdf = panda_urdf()
+    geometry = urdf.scene.geometry
+    for name in list(geometry):
+        geometry[name] = flat_and_decimated(geometry[name])
+    return urdf
+
+
 def arm_meshes(server: viser.ViserServer) -> tuple[ViserUrdf, ViserUrdf]:
-    """The arm (its visual meshes, at /robot) and the translucent ghost arm (at /ghost)."""
-    robot = ViserUrdf(server, panda_urdf(), root_node_name="/robot")
+    """The arm (its light visual meshes, at /robot) and the translucent ghost arm (at /ghost)."""
+    robot = ViserUrdf(server, light_panda_urdf(), root_node_name="/robot")
     # The ghost is drawn with the URDF's collision meshes: with two visual Panda meshes a
     # software-WebGL browser drew 0.85 frames a second (27 with one), with these 15.
     ghost = ViserUrdf(
