@@ -4,8 +4,12 @@ viser sends an edit to every tab but the one it came from. When two tabs edit on
 lagging tab can receive the other tab's earlier values after its own last edit and keep showing
 them, while the server holds its edit (seen in the three-tab browser test: the last tab to edit
 showed 2.56 while the server and the other tabs held 1.58). So once an input has had no edit for
-`quiet_s`, its value goes once more to every tab, the editing one included; during a drag nothing
-extra is sent, so the dragging tab's thumb is never pulled back.
+`quiet_s`, its value goes once more to every tab, the editing one included.
+
+The window must outlast the longest pause between a dragging tab's own sends, or the re-sent value
+(older than the thumb) pulls the thumb back and the keys pressed since are lost. A tab sends a
+drag's values from a timer, and a busy page runs its timers after input and frames, so a page
+drawing on the CPU can go most of a second without sending while keys keep arriving.
 
 This is the studio's one use of viser's private parts (a GuiUpdateMessage queued on the handle's
 websocket interface): viser has no public call that sends a value a tab may already hold.
@@ -20,7 +24,7 @@ from typing import Any, Protocol
 
 from viser._messages import GuiUpdateMessage
 
-QUIET_S = 0.3
+QUIET_S = 2.0  # s
 
 
 class Cancellable(Protocol):

@@ -147,7 +147,7 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
             thumb.press("ArrowRight")
         _wait(
             lambda: abs(app.session.knobs.attractor_weight - (pull_weight + 3.0)) < 1e-6,
-            what="the slider's last value",
+            what=lambda: f"the slider's last value (at {app.session.knobs.attractor_weight})",
         )
         assert app.worker.wait_idle(60)
         moved = app.preview
