@@ -16,6 +16,9 @@ import numpy as np
 import trimesh
 import viser
 import yourdfpy
+from trimesh.visual import ColorVisuals, TextureVisuals
+from trimesh.visual.color import uv_to_color
+from trimesh.visual.material import PBRMaterial
 from viser.extras import ViserUrdf
 
 DECIMATE_ABOVE = 1000  # triangles; smaller meshes (the fingers, screws, caps) are kept whole
@@ -50,13 +53,12 @@ def flat_and_decimated(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     from studio.perception.open3d_import import o3d
 
     visual = mesh.visual
-    if isinstance(visual, trimesh.visual.TextureVisuals):
+    colours = np.full((1, 4), 255.0)  # white where there is nothing to sample
+    if isinstance(visual, TextureVisuals):
         image = getattr(visual.material, "image", None)
-        if visual.uv is None or image is None:
-            colours = np.full((1, 4), 255.0)  # a texture visual with nothing to sample: white
-        else:
-            colours = trimesh.visual.color.uv_to_color(visual.uv, image)
-    else:
+        if visual.uv is not None and image is not None:
+            colours = uv_to_color(visual.uv, image)
+    elif isinstance(visual, ColorVisuals):
         colours = visual.vertex_colors
     colour = np.asarray(colours, dtype=np.float64).mean(axis=0)
     # Vertices split at texture seams are merged, so that the decimation sees one surface.
@@ -67,10 +69,10 @@ def flat_and_decimated(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
             o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(faces)
         ).simplify_quadric_decimation(len(faces) // DECIMATE_TO, boundary_weight=RIM_WEIGHT)
         vertices, faces = np.asarray(simple.vertices), np.asarray(simple.triangles)
-    material = trimesh.visual.material.PBRMaterial(
+    material = PBRMaterial(
         baseColorFactor=np.round(colour).astype(np.uint8), metallicFactor=0.0, roughnessFactor=0.6
     )
-    flat = trimesh.visual.TextureVisuals(material=material)
+    flat = TextureVisuals(material=material)
     return trimesh.Trimesh(vertices, faces, visual=flat, process=False)
 
 

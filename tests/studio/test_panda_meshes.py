@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 import trimesh
 from PIL import Image
+from trimesh.visual import TextureVisuals
+from trimesh.visual.material import PBRMaterial
 
 from studio.app.panda import DECIMATE_ABOVE, flat_and_decimated, light_panda_urdf, panda_urdf
 
@@ -31,7 +33,9 @@ def test_the_light_arm_draws_a_third_of_the_triangles_with_no_texture(arms) -> N
     full, light = arms
     assert sum(len(m.faces) for m in light.values()) < sum(len(m.faces) for m in full.values()) / 3
     for name, mesh in light.items():
-        assert getattr(mesh.visual.material, "baseColorTexture", None) is None, name
+        assert isinstance(mesh.visual, TextureVisuals), name
+        assert isinstance(mesh.visual.material, PBRMaterial), name
+        assert mesh.visual.material.baseColorTexture is None, name
         if len(full[name].faces) <= DECIMATE_ABOVE:
             assert len(mesh.faces) == len(full[name].faces), name
 
@@ -44,7 +48,9 @@ def test_a_textured_mesh_takes_the_mean_colour_its_uvs_sample() -> None:
     vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
     faces = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])
     uv = np.array([[0.1, 0.5], [0.2, 0.5], [0.3, 0.5], [0.9, 0.5]])
-    visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(image))
+    visual = TextureVisuals(uv=uv, image=Image.fromarray(image))
     flat = flat_and_decimated(trimesh.Trimesh(vertices, faces, visual=visual, process=False))
+    assert isinstance(flat.visual, TextureVisuals)
+    assert isinstance(flat.visual.material, PBRMaterial)
     np.testing.assert_array_equal(flat.visual.material.baseColorFactor, [191, 0, 64, 255])
     assert len(flat.faces) == 4  # under DECIMATE_ABOVE: kept whole
