@@ -48,8 +48,8 @@ def panda_urdf(collision: bool = False) -> yourdfpy.URDF:
 
 
 def flat_and_decimated(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """`mesh` in one colour, its mean over the surface, with no texture; above DECIMATE_ABOVE
-    triangles decimated (quadric error) to 1/DECIMATE_TO of them."""
+    """`mesh` in one colour, the mean of its colours at its vertices (its texture's at their uvs),
+    with no texture; above DECIMATE_ABOVE triangles decimated (quadric error) to 1/DECIMATE_TO."""
     from studio.perception.open3d_import import o3d
 
     visual = mesh.visual
