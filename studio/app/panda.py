@@ -78,7 +78,7 @@ def flat_and_decimated(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 
 @functools.cache
 def light_panda_urdf() -> yourdfpy.URDF:
-    """panda_urdf() with every visual mesh flat_and_decimated; built once a process (~1 s), and
+    """panda_urdf() with every visual mesh flat_and_decimated; built once a process (~2 s), and
     only read after (ViserUrdf copies each mesh it adds)."""
     urdf = panda_urdf()
     geometry = urdf.scene.geometry
