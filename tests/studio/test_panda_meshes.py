@@ -1,5 +1,5 @@
-"""The light arm the studio draws: the URDF's surface within 2 mm, a quarter of its triangles, and
-each mesh in the colour its texture gives it."""
+"""The light arm the studio draws: the URDF's surface within 2 mm, under a third of its triangles,
+and each mesh in the colour its texture gives it."""
 
 from __future__ import annotations
 
