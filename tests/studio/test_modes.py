@@ -48,7 +48,7 @@ from studio.policies.modes import (
 from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
 from studio.policies.observation import OBSERVATION_DIM, imagined, observe, target_first
 from studio.policies.train import TrainSettings, train
-from studio.sim.scene import load_named
+from studio.sim.scene import DRAWERS, load_named
 from studio.sim.world import CONTROL_HZ, World
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -308,7 +308,7 @@ def test_the_drawer_the_instruction_names_is_the_only_mode_and_needs_no_lookahea
     seen = set()
     for seed in range(100, 120):
         scene = load_named("drawer", seed)
-        slot = ("top", "bottom").index(scene.task.drawer)
+        slot = DRAWERS.index(scene.task.drawer)
         seen.add(slot)
         with World(scene) as world:
             assert modes_of(world) == [(slot, DRAWER_FACE)]
