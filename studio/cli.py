@@ -85,6 +85,7 @@ def _train(args: argparse.Namespace) -> int:
         args.target_first,
         args.reach,
         args.yaw_target,
+        args.support,
     )
 
 
@@ -269,6 +270,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --styles: N more demonstrations of a reach (single_pick's table, the hand "
         "held at the cube), every one from the front, the approach a target under a board "
         "needs (studio.policies.demos.REACH_MIX)",
+    )
+    train.add_argument(
+        "--support",
+        type=int,
+        default=0,
+        metavar="N",
+        help="N more pick demonstrations on family_support's layouts (the cube on a platform, "
+        "in a pen, beside posts, under a board), drawn from seeds no evaluation uses "
+        "(studio.policies.demos.SUPPORT_MIX)",
     )
     train.set_defaults(run=_train)
 

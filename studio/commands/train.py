@@ -9,7 +9,7 @@ from tqdm import tqdm
 
 from studio import paths
 from studio.policies.checkpoint import BUNDLED, save_policy
-from studio.policies.demos import DEFAULT_MIX, REACH_MIX, generate
+from studio.policies.demos import DEFAULT_MIX, REACH_MIX, SUPPORT_MIX, generate
 from studio.policies.network import Architecture
 from studio.policies.train import TrainSettings, summary, train
 
@@ -28,6 +28,7 @@ def main(
     target_first: bool = False,
     reach: int = 0,
     yaw_target: bool = False,
+    support: int = 0,
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
@@ -40,6 +41,8 @@ def main(
         raise ValueError("--yaw-target needs --modes (it reads the mode's grasp face)")
     if reach < 0 or (reach and not styles):
         raise ValueError("--reach takes a count ≥ 0, and needs --styles (the front approach)")
+    if support < 0:
+        raise ValueError(f"--support takes a count ≥ 0, got {support}")
     settings = TrainSettings(
         iterations=iterations,
         seed=seed,
@@ -50,7 +53,11 @@ def main(
     )
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
-    counts = {**DEFAULT_MIX, **({REACH_MIX: reach} if reach else {})}
+    counts = {
+        **DEFAULT_MIX,
+        **({REACH_MIX: reach} if reach else {}),
+        **({SUPPORT_MIX: support} if support else {}),
+    }
     mix = {name: max(1, round(count * scale)) for name, count in counts.items()}
     start = time.perf_counter()
     with tqdm(total=sum(mix.values()), desc="demonstrations", unit="episode") as bar:

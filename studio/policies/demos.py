@@ -31,6 +31,11 @@ DEFAULT_MIX = {"single_pick": 300, "multi_choice": 300, "drawer": 240}
 # approach, a target under a board's); the top-down approach is the picks'.
 REACH_PREFIX = "reach:"
 REACH_MIX = REACH_PREFIX + "single_pick"  # `omniguide train --reach N` adds N of these
+# The cube on a platform, in a pen, beside posts or under a board: `omniguide train --support N`
+# adds N of these. A scene family's demonstrations draw their layouts from seeds no evaluation
+# uses (reported 0-99, calibration 1000-9999), so no layout a policy is scored on is trained on.
+SUPPORT_MIX = "family_support"
+FAMILY_DEMO_SEEDS = 90_000
 HORIZON = 16
 
 
@@ -95,6 +100,14 @@ def demo_scene(name: str, seed: int) -> Scene:
     return replace(scene, task=reach)
 
 
+def episode_seeds(name: str, count: int, seed: int = 0) -> range:
+    """The seeds of mix entry `name`'s `count` episodes: seed * 100000 + k, from
+    FAMILY_DEMO_SEEDS on for a scene family."""
+    family = load_named(name.removeprefix(REACH_PREFIX)).generator is not None
+    first = seed * 100_000 + (FAMILY_DEMO_SEEDS if family else 0)
+    return range(first, first + count)
+
+
 _IK: InverseKinematics | None = None
 
 
@@ -132,9 +145,9 @@ def generate(
     if grasp_faces not in GRASP_FACES:
         raise ValueError(f"grasp_faces must be one of {sorted(GRASP_FACES)}, got {grasp_faces!r}")
     jobs: list[tuple[str, int, bool, str]] = [
-        (name, seed * 100_000 + k, styles, grasp_faces)
+        (name, episode_seed, styles, grasp_faces)
         for name, count in mix.items()
-        for k in range(count)
+        for episode_seed in episode_seeds(name, count, seed)
     ]
     observations, chunks, modes, failed = [], [], [], 0
     # Each worker builds its own PyBullet clients.

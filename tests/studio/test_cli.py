@@ -269,6 +269,16 @@ def test_train_defaults_to_the_bundled_checkpoints_data() -> None:
     assert parse(["train", "--iterations", "7"]).iterations == 7
     assert parse(["train"]).modes is False
     assert parse(["train"]).yaw_target is False
+    assert parse(["train"]).support == 0
+    assert parse(["train", "--support", "5"]).support == 5
+
+
+def test_train_refuses_a_negative_support_count(tmp_path: Path) -> None:
+    from studio.commands.train import main
+
+    with pytest.raises(ValueError, match="--support takes a count"):
+        main(str(tmp_path / "p.pt"), 0, 1, 1.0, 1, False, support=-1)
+    assert not (tmp_path / "p.pt").exists()
 
 
 @pytest.mark.slow  # a CLI training run

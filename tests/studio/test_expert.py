@@ -183,3 +183,17 @@ def test_reach_demonstrations_come_from_the_front_and_hold_the_hand_at_the_cube(
     assert data.modes is not None
     np.testing.assert_array_equal(data.modes, np.tile([0, FRONT], (len(data.modes), 1)))
     assert len(data.modes) == len(demos[0].actions) + len(demos[1].actions)
+
+
+def test_family_demonstrations_never_draw_an_evaluated_layout() -> None:
+    """A scene family's demonstration seeds start at FAMILY_DEMO_SEEDS, past the reported
+    (0-99) and calibration (1000-9999) seeds, for the largest mix a seed's block holds; a shipped
+    scene's keep the bundled checkpoint's seeds (seed * 100000 + k)."""
+    from studio.policies.demos import FAMILY_DEMO_SEEDS, SUPPORT_MIX, episode_seeds
+
+    for seed in (0, 1):
+        seeds = episode_seeds(SUPPORT_MIX, 10_000, seed)
+        assert seeds[0] == seed * 100_000 + FAMILY_DEMO_SEEDS
+        assert min(seeds) >= 10_000 and max(seeds) < (seed + 1) * 100_000
+        assert episode_seeds("single_pick", 3, seed) == range(seed * 100_000, seed * 100_000 + 3)
+        assert episode_seeds("reach:single_pick", 3, seed)[0] == seed * 100_000
