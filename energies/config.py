@@ -37,6 +37,9 @@ placement "sum"; they have no neutral zone and no freeze zone, so they guide as 
 `sampler.init_lookahead` (energies.sampler.SamplerSettings) may be left out of a version 2
 document: it reads as false, the paper's selection every earlier document meant.
 
+A version 2 document may name another config it extends ("extends": "semantic.json", beside
+it) and write only what differs; energies/config_extends.py says how the two merge.
+
 Loading validates every field and names the bad one with the expected form; saving is atomic and
 refuses to replace an existing file unless told to; load(save(c)) == c exactly.
 """
@@ -49,11 +52,13 @@ import operator
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 import torch
 
+from energies.config_extends import EXTENDS, resolve
 from energies.field import DistanceField, SphereRepeller, UnionField, VoxelDistanceField
 from energies.files import write_atomically
 from energies.guidance import Guidance, Term
@@ -236,16 +241,32 @@ def _upgrade_version_1(body: dict[str, Any], source: str) -> dict[str, Any]:
     return {**body, "sampler": sampler}
 
 
-def from_json(data: Any, source: str = "<guidance config>") -> GuidanceConfig:
-    """Validates a parsed JSON document; `source` (a file name) prefixes every error."""
+def from_json(
+    data: Any,
+    source: str = "<guidance config>",
+    folder: str | os.PathLike[str] | None = None,
+    _chain: tuple[Path, ...] = (),
+) -> GuidanceConfig:
+    """Validates a parsed JSON document; `source` (a file name) prefixes every error. A version 2
+    document may extend another config (energies.config_extends), found in `folder`."""
     version, body = read_envelope(data, source, FORMAT, READABLE_VERSIONS)
     if version == 1:
         body = _upgrade_version_1(body, source)
+    elif EXTENDS in body:
+        where = None if folder is None else Path(folder)
+        body = resolve(body, source, where, _chain, _whole_body)
     return read(GuidanceConfig, body, source, also_known=("format", "version"))
 
 
+def _whole_body(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    """The config at `path` read and validated (its own bases too), written out whole."""
+    config = from_json(read_json_file(path), str(path), path.parent, chain)
+    return {k: v for k, v in config.to_json().items() if k not in ("format", "version")}
+
+
 def load(path: str | os.PathLike[str]) -> GuidanceConfig:
-    return from_json(read_json_file(path), str(path))
+    where = Path(path)
+    return from_json(read_json_file(path), str(path), where.parent, (where.resolve(),))
 
 
 def save(config: GuidanceConfig, path: str | os.PathLike[str], overwrite: bool = False) -> None:

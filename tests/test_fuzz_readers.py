@@ -20,6 +20,7 @@ from studio import paths
 from studio.app.clouds import load_cloud_bytes
 from studio.app.state import Session, load_session
 from studio.app.wrist_import import parse_wrist_file
+from studio.configs import shipped_config
 from studio.perception.cloud import Cloud
 from studio.perception.ply import write_ply
 from studio.sim.scene import load as load_scene
@@ -83,9 +84,7 @@ def _write(tmp_path: Path, name: str, data: bytes) -> Path:
 
 
 def _documents() -> dict[str, Any]:
-    config = json.loads(
-        (Path(__file__).parents[1] / "studio/eval/configs/composition.json").read_text()
-    )
+    config = shipped_config("composition.json").to_json()  # written whole: no "extends"
     scene = json.loads((paths.scenes_dir() / "clutter_pick.json").read_text())
     wrist = json.loads((paths.recordings_dir() / "drawer_top.json").read_text())
     wrist["positions"] = wrist["positions"][:5]

@@ -18,6 +18,7 @@ from studio.app.hooks import Notify
 from studio.app.inputs import guarded
 from studio.app.state import range_problems
 from studio.app.store import SessionStore
+from studio.configs import CONFIG_DIR
 from studio.paths import user_folder
 from studio.sim.scene import GUIDANCE_SUFFIX
 
@@ -68,7 +69,8 @@ class ConfigPanel:
         """The config in `text` (from `source`) replaces the session's guidance; refused, with a
         notification, when it does not parse or the sliders could not show it."""
         try:
-            config = from_json(json.loads(text), source)
+            # An upload has no folder: an "extends" names a shipped config.
+            config = from_json(json.loads(text), source, CONFIG_DIR)
             with self.store.lock:
                 session = self.store.session.with_config(config, source)
             problems = range_problems(session)  # what the sliders could not show

@@ -62,6 +62,19 @@ def test_import_of_an_export_restores_it(app):
     assert app.session.guidance_config().to_json() == exported
 
 
+def test_an_uploaded_config_that_extends_one_extends_the_shipped_one(app):
+    from studio.configs import CONFIG_DIR, shipped_config
+
+    text = (CONFIG_DIR / "semantic_modes.json").read_text()
+    assert '"extends"' in text  # written as what it changes in semantic.json
+    assert app.config.import_config_text(text, "semantic_modes.json")
+    attractor = next(t for t in app.session.guidance_config().terms if t.name == "attractor")
+    assert attractor.weight == 1.0  # semantic.json's is 5
+    assert attractor == next(
+        t for t in shipped_config("semantic_modes.json").terms if t.name == "attractor"
+    )
+
+
 def test_config_saved_beside_the_scene_is_no_scene(app, tmp_path, monkeypatch):
     import studio.sim.scene as scenes
 
