@@ -46,8 +46,8 @@ def names_one_of_several(task: str) -> bool:
     from studio.sim.scene import load_named
 
     scene = load_named(task)
-    variants = scene.generator.variants if scene.generator is not None else ()
-    drawn = any(d.kind == "cube" and d.count[1] > 0 for variant in variants for d in variant)
+    family = scene.generator
+    drawn = family is not None and any(family.most_cubes(v) for v in range(len(family.variants)))
     return scene.task.kind == "pick" and (len(scene.candidates()) > 1 or drawn)
 
 

@@ -120,6 +120,10 @@ class Generator:
     variants: tuple[tuple[Draw, ...], ...]
     colours: tuple[Text, ...] = ("red", "green", "blue", "yellow")
 
+    def most_cubes(self, variant: int) -> int:
+        """The most cubes besides the target that variant `variant` can draw."""
+        return sum(d.count[1] for d in self.variants[variant] if d.kind == "cube")
+
     def check(self) -> None:
         if not self.variants:
             raise FieldError("variants", "must be a non-empty list of lists of draws", [])
@@ -129,7 +133,7 @@ class Generator:
         if len(set(self.colours)) != len(self.colours):
             raise FieldError("colours", "must not repeat a colour", list(self.colours))
         for v, variant in enumerate(self.variants):
-            cubes = sum(d.count[1] for d in variant if d.kind == "cube")
+            cubes = self.most_cubes(v)
             if 1 + cubes > len(self.colours):
                 expected = f"needs a colour for the target and each of up to {cubes} cubes"
                 raise FieldError(f"variants[{v}]", expected, list(self.colours))
