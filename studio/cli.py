@@ -86,6 +86,7 @@ def _train(args: argparse.Namespace) -> int:
         args.reach,
         args.yaw_target,
         args.support,
+        args.keep_first_mode,
     )
 
 
@@ -279,6 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="N more pick demonstrations on family_support's layouts (the cube on a platform, "
         "in a pen, beside posts, under a board), drawn from seeds no evaluation uses "
         "(studio.policies.demos.SUPPORT_MIX)",
+    )
+    train.add_argument(
+        "--keep-first-mode",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="with --modes: the look-ahead keeps its first guided choice of mode for the whole "
+        "episode (studio.control.mode_choice.committed), recorded in the checkpoint",
     )
     train.set_defaults(run=_train)
 

@@ -29,6 +29,7 @@ def main(
     reach: int = 0,
     yaw_target: bool = False,
     support: int = 0,
+    keep_first_mode: bool = False,
 ) -> int:
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
@@ -41,6 +42,8 @@ def main(
         raise ValueError("--yaw-target needs --modes (it reads the mode's grasp face)")
     if reach < 0 or (reach and not styles):
         raise ValueError("--reach takes a count ≥ 0, and needs --styles (the front approach)")
+    if keep_first_mode and not modes:
+        raise ValueError("--keep-first-mode needs --modes (it is the look-ahead's mode rule)")
     if support < 0:
         raise ValueError(f"--support takes a count ≥ 0, got {support}")
     settings = TrainSettings(
@@ -82,6 +85,7 @@ def main(
             bar.set_postfix(loss=f"{loss:.4f}")
 
         policy, losses = train(data, settings, progress=progress)
+    policy.keeps_first_mode = keep_first_mode  # read at test time, not in training
     train_seconds = time.perf_counter() - start
     meta = {
         "architecture": architecture,
@@ -90,6 +94,7 @@ def main(
         "modes": modes,
         "target_first": target_first,
         "yaw_target": yaw_target,
+        "keep_first_mode": keep_first_mode,
         "seed": seed,
         "mix": mix,
         "episodes": data.episodes,

@@ -19,6 +19,8 @@ touching an obstacle at one imagined waypoint under collision_narrow.json's weig
 (10 × -log 0.05, energies.terms.collision); a smaller energy is an intrusion into the barrier,
 which the guidance of the sampled chunk pushes back. Never changing at all (keep_below = inf)
 costs a scene whose obstacle comes after the first choice. The evidence: docs/calibration.md.
+A checkpoint calibrated so (`keeps_first_mode`, `committed`) never changes: its first guided
+choice holds, and later re-plans imagine nothing, since no imagined rollout could change it.
 
 The look-ahead leaves the support term unscored (`unscored`). Imagined chunks are the policy's
 commanded joint targets fed back as observations: at the grasp the policy commands the fingers
@@ -32,7 +34,8 @@ energy, this picks the behaviour the noise is decoded into, by the energy of whe
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
@@ -145,6 +148,12 @@ def lookahead_energies(
     return rollout_energies(chunks, robot, guidance, samples)
 
 
+def committed(settings: LookaheadSettings, policy: BasePolicy) -> LookaheadSettings:
+    """`settings` for `policy`: keep_below = inf (the first choice holds) for a checkpoint that
+    keeps its first mode, else as they are."""
+    return replace(settings, keep_below=math.inf) if policy.keeps_first_mode else settings
+
+
 def switch_to(
     current: Mode | None, scores: dict[Mode, float], ratio: float, keep_below: float = 0.0
 ) -> list[Mode] | None:
@@ -190,6 +199,9 @@ class ModeChooser:
         options = modes_of(world, policy.knows_front)
         if len(options) == 1:  # nothing to choose: no imagined rollout could change it
             self.mode, self.imagined = options[0], None
+            self.history.append((self.mode, {}))
+            return self.mode
+        if self.mode in options and settings.keep_below == math.inf:  # kept whatever they score
             self.history.append((self.mode, {}))
             return self.mode
         chunks = imagine(policy, robot, context, options, generator, settings)

@@ -31,7 +31,7 @@ from energies.terms import registry
 from energies.terms.demo_path import Alignment, advance_progress
 from energies.zones import FreezeZone, box_distance, neutral_mask
 from studio.control.imagination import imaginable
-from studio.control.mode_choice import LOOKAHEAD, LookaheadSettings, ModeChooser
+from studio.control.mode_choice import LOOKAHEAD, LookaheadSettings, ModeChooser, committed
 from studio.control.noise_choice import noise_lookahead
 from studio.control.rollout import BasePlanner, Plan, robot_model, to_numpy
 from studio.perception.cloud import Region
@@ -121,8 +121,8 @@ class GuidedPlanner:
         self.base = BasePlanner(policy, replace(config.sampler, init_selection=False))
         # A mode-conditioned policy's mode: chosen by the look-ahead's guidance energy (None: drawn
         # as unguided); the frozen re-plans keep it.
-        self.lookahead = lookahead
-        self.modes = self.base.modes = ModeChooser(lookahead or LOOKAHEAD)
+        self.lookahead = lookahead if lookahead is None else committed(lookahead, policy)
+        self.modes = self.base.modes = ModeChooser(self.lookahead or committed(LOOKAHEAD, policy))
         self.records: list[dict[str, Any]] | None = None  # per re-plan details when tracing
         # The field is rebuilt only when the obstacle cloud's occupancy changed (static scenes).
         self.fields = FieldCache()

@@ -3,8 +3,8 @@
 The payload names its network's architecture ("mlp" or "transformer", see
 studio.policies.network.ARCHITECTURES) beside the shape, so load_policy rebuilds the right one; a
 checkpoint written before the field existed is an MLP. A mode-conditioned policy's checkpoint says
-so (`modes`; studio.policies.modes), and says how it reads the mode (`target_first`,
-`yaw_target`).
+so (`modes`; studio.policies.modes), says how it reads the mode (`target_first`,
+`yaw_target`) and whether the look-ahead keeps its first choice (`keeps_first_mode`).
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ def save_policy(
         payload["modes"] = True
         payload["target_first"] = policy.target_first
         payload["yaw_target"] = policy.yaw_target
+        payload["keeps_first_mode"] = policy.keeps_first_mode
     buffer = io.BytesIO()
     torch.save(payload, buffer)  # in memory first: a failure here leaves the target as it was
     write_atomically(path, buffer.getvalue(), overwrite)
@@ -92,6 +93,7 @@ def load_policy(path: str | os.PathLike[str] | None = None) -> BasePolicy:
             modes=bool(payload.get("modes", False)),
             target_first=bool(payload.get("target_first", False)),
             yaw_target=bool(payload.get("yaw_target", False)),
+            keeps_first_mode=bool(payload.get("keeps_first_mode", False)),
         )
     except ValueError as error:  # say which file (say, a mode one-hot of an unknown size)
         raise ValueError(f"{source}: {error}") from error

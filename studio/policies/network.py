@@ -230,7 +230,9 @@ class BasePolicy:
     mode: zeros, the unconditioned mixture). With `target_first` as well, the mode's object is
     also moved into the observation's first place (studio.policies.observation.target_first).
     With `yaw_target` the mode's input also carries the hand's remaining turn to the mode's grasp
-    yaw (studio.policies.yaw_target), after the one-hot.
+    yaw (studio.policies.yaw_target), after the one-hot. `keeps_first_mode`: the look-ahead keeps
+    the mode it first chose for the whole episode (studio.control.mode_choice.committed), the
+    setting calibrated for such a checkpoint.
     """
 
     def __init__(
@@ -244,17 +246,21 @@ class BasePolicy:
         modes: bool = False,
         target_first: bool = False,
         yaw_target: bool = False,
+        keeps_first_mode: bool = False,
     ) -> None:
         if target_first and not modes:
             raise ValueError("target_first needs a mode-conditioned network (modes=True)")
         if yaw_target and not modes:
             raise ValueError("yaw_target needs a mode-conditioned network (modes=True)")
+        if keeps_first_mode and not modes:
+            raise ValueError("keeps_first_mode needs a mode-conditioned network (modes=True)")
         shape = network.shape
         self.network = network.eval()
         self.spec = PolicySpec(shape.horizon, shape.action_dim, "joint_position", steps)
         self.conditioned = modes  # whether the network takes a mode (studio.policies.modes)
         self.target_first = target_first
         self.yaw_target = yaw_target
+        self.keeps_first_mode = keeps_first_mode
         extra = YAW_SIZE if yaw_target else 0
         # a mode one-hot of MODE_SIZE values, or one fewer in checkpoints made before FRONT
         raw_dim = observation_mean.shape[0] if observation_mean is not None else None

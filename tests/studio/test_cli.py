@@ -271,13 +271,16 @@ def test_train_defaults_to_the_bundled_checkpoints_data() -> None:
     assert parse(["train"]).yaw_target is False
     assert parse(["train"]).support == 0
     assert parse(["train", "--support", "5"]).support == 5
+    assert parse(["train"]).keep_first_mode is False
 
 
-def test_train_refuses_a_negative_support_count(tmp_path: Path) -> None:
+def test_train_refuses_a_negative_support_count_and_a_mode_rule_without_modes(tmp_path: Path) -> None:
     from studio.commands.train import main
 
     with pytest.raises(ValueError, match="--support takes a count"):
         main(str(tmp_path / "p.pt"), 0, 1, 1.0, 1, False, support=-1)
+    with pytest.raises(ValueError, match="--keep-first-mode needs --modes"):
+        main(str(tmp_path / "p.pt"), 0, 1, 1.0, 1, False, keep_first_mode=True)
     assert not (tmp_path / "p.pt").exists()
 
 
