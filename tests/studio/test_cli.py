@@ -274,7 +274,7 @@ def test_train_defaults_to_the_bundled_checkpoints_data() -> None:
     assert parse(["train"]).keep_first_mode is False
 
 
-def test_train_refuses_a_negative_support_count_and_a_mode_rule_without_modes(tmp_path: Path) -> None:
+def test_train_refuses_a_negative_support_and_a_mode_rule_without_modes(tmp_path: Path) -> None:
     from studio.commands.train import main
 
     with pytest.raises(ValueError, match="--support takes a count"):
