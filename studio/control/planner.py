@@ -121,8 +121,8 @@ class GuidedPlanner:
         self.base = BasePlanner(policy, replace(config.sampler, init_selection=False))
         # A mode-conditioned policy's mode: chosen by the look-ahead's guidance energy (None: drawn
         # as unguided); the frozen re-plans keep it.
-        self.lookahead = lookahead if lookahead is None else committed(lookahead, policy)
-        self.modes = self.base.modes = ModeChooser(self.lookahead or committed(LOOKAHEAD, policy))
+        self.lookahead = lookahead
+        self.modes = self.base.modes = ModeChooser(committed(lookahead or LOOKAHEAD, policy))
         self.records: list[dict[str, Any]] | None = None  # per re-plan details when tracing
         # The field is rebuilt only when the obstacle cloud's occupancy changed (static scenes).
         self.fields = FieldCache()
