@@ -71,22 +71,26 @@ def _bench(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     from studio.commands import train as train_command
 
+    settings = train_command.recipe_settings(
+        args.recipe,
+        iterations=args.iterations,
+        styles=args.styles,
+        modes=args.modes,
+        target_first=args.target_first,
+        yaw_target=args.yaw_target,
+        reach=args.reach,
+        support=args.support,
+        keep_first_mode=args.keep_first_mode,
+    )
     return train_command.main(
         args.out,
         args.seed,
-        args.iterations,
-        args.scale,
-        args.workers,
-        args.overwrite,
-        args.architecture,
-        args.styles,
-        args.grasp_faces,
-        args.modes,
-        args.target_first,
-        args.reach,
-        args.yaw_target,
-        args.support,
-        args.keep_first_mode,
+        scale=args.scale,
+        workers=args.workers,
+        overwrite=args.overwrite,
+        architecture=args.architecture,
+        grasp_faces=args.grasp_faces,
+        **settings,
     )
 
 
@@ -207,6 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
     train = commands.add_parser(
         "train",
         help="generate demonstrations and train the base policy",
+        description="With no flags, the bundled checkpoint's recipe (--recipe default): a "
+        "mode-conditioned prior for every task. --recipe unconditioned: the plain MLP kept as "
+        "unconditioned.pt. A flag given replaces that one setting of the recipe.",
         formatter_class=HelpFormatter,
     )
     train.add_argument(
@@ -215,8 +222,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="checkpoint to write (default: the bundled one in a checkout, from an install "
         "DATA_DIR/checkpoints/base_policy.pt)",
     )
+    train.add_argument(
+        "--recipe",
+        choices=("default", "unconditioned"),
+        default="default",
+        help="the settings the flags below start from (studio.commands.train.RECIPES)",
+    )
     train.add_argument("--seed", type=int, default=0, help="demonstration and training seed")
-    train.add_argument("--iterations", type=int, default=160_000, help="training iterations")
+    train.add_argument(
+        "--iterations",
+        type=int,
+        help="training iterations (default recipe: 30000; unconditioned 160000)",
+    )
     train.add_argument("--scale", type=float, default=1.0, help="multiply the demonstration counts")
     train.add_argument("--workers", type=int, default=2, help="processes for the demonstrations")
     train.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint")
@@ -229,10 +246,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--styles",
         action=argparse.BooleanOptionalAction,
-        default=False,
         help="draw an approach style per demonstration (studio.sim.expert.draw_style: transit "
-        "height, via point, speed, hover, grasp face, drawer); off, the bundled checkpoint's "
-        "data: one approach per task",
+        "height, via point, speed, hover, grasp face, drawer); off, one approach per task "
+        "(default recipe: on; unconditioned: off)",
     )
     train.add_argument(
         "--grasp-faces",
@@ -244,49 +260,45 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--modes",
         action=argparse.BooleanOptionalAction,
-        default=False,
         help="with --styles: condition the network on each episode's mode (the object and the "
-        "grasp face; studio.policies.modes)",
+        "grasp face; studio.policies.modes) (default recipe: on; unconditioned: off)",
     )
     train.add_argument(
         "--target-first",
         action=argparse.BooleanOptionalAction,
-        default=False,
         help="with --modes: also move the mode's object into the observation's first place, so "
         "the network reads its target there in every task (studio.policies.observation."
-        "target_first)",
+        "target_first) (default recipe: on; unconditioned: off)",
     )
     train.add_argument(
         "--yaw-target",
         action=argparse.BooleanOptionalAction,
-        default=False,
         help="with --modes: also give the network the hand's remaining turn to the mode's grasp "
-        "yaw, computed from the observation (studio.policies.yaw_target)",
+        "yaw, computed from the observation (studio.policies.yaw_target) (default recipe: on; "
+        "unconditioned: off)",
     )
     train.add_argument(
         "--reach",
         type=int,
-        default=0,
         metavar="N",
         help="with --styles: N more demonstrations of a reach (single_pick's table, the hand "
         "held at the cube), every one from the front, the approach a target under a board "
-        "needs (studio.policies.demos.REACH_MIX)",
+        "needs (studio.policies.demos.REACH_MIX) (default recipe: 400; unconditioned: 0)",
     )
     train.add_argument(
         "--support",
         type=int,
-        default=0,
         metavar="N",
         help="N more pick demonstrations on family_support's layouts (the cube on a platform, "
         "in a pen, beside posts, under a board), drawn from seeds no evaluation uses "
-        "(studio.policies.demos.SUPPORT_MIX)",
+        "(studio.policies.demos.SUPPORT_MIX) (default recipe: 200; unconditioned: 0)",
     )
     train.add_argument(
         "--keep-first-mode",
         action=argparse.BooleanOptionalAction,
-        default=False,
         help="with --modes: the look-ahead keeps its first guided choice of mode for the whole "
-        "episode (studio.control.mode_choice.committed), recorded in the checkpoint",
+        "episode (studio.control.mode_choice.committed), recorded in the checkpoint "
+        "(default recipe: on; unconditioned: off)",
     )
     train.set_defaults(run=_train)
 

@@ -1,9 +1,16 @@
-"""`omniguide train`: generate the scripted demonstrations, train the base policy, save it."""
+"""`omniguide train`: generate the scripted demonstrations, train the base policy, save it.
+
+Two recipes: the default makes the bundled checkpoint (base_policy.pt: the mode-conditioned
+prior for every task, whose look-ahead keeps its first guided choice), "unconditioned" the plain
+flow-matching MLP kept as unconditioned.pt for the ablation. A flag given on its own replaces
+that one setting of the recipe.
+"""
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -12,6 +19,48 @@ from studio.policies.checkpoint import BUNDLED, save_policy
 from studio.policies.demos import DEFAULT_MIX, REACH_MIX, SUPPORT_MIX, generate
 from studio.policies.network import Architecture
 from studio.policies.train import TrainSettings, summary, train
+
+# Each recipe's settings; a flag the command line leaves out (None) takes its recipe's value.
+RECIPES: dict[str, dict[str, Any]] = {
+    "default": {
+        "iterations": 30_000,
+        "styles": True,
+        "modes": True,
+        "target_first": True,
+        "yaw_target": True,
+        "reach": 400,
+        "support": 200,
+        "keep_first_mode": True,
+    },
+    "unconditioned": {
+        "iterations": 160_000,
+        "styles": False,
+        "modes": False,
+        "target_first": False,
+        "yaw_target": False,
+        "reach": 0,
+        "support": 0,
+        "keep_first_mode": False,
+    },
+}
+
+
+def recipe_settings(recipe: str, **given: Any) -> dict[str, Any]:
+    """`recipe`'s settings with each `given` one that is not None in its place."""
+    if recipe not in RECIPES:
+        raise ValueError(f"--recipe must be one of {', '.join(RECIPES)}, got {recipe!r}")
+    return {**RECIPES[recipe], **{k: v for k, v in given.items() if v is not None}}
+
+
+def demonstration_mix(reach: int, support: int, scale: float = 1.0) -> dict[str, int]:
+    """Demonstrations per scene (as `generate` takes them): the three tasks', then the front
+    reaches and the support picks where asked, each count scaled and at least one."""
+    counts = {
+        **DEFAULT_MIX,
+        **({REACH_MIX: reach} if reach else {}),
+        **({SUPPORT_MIX: support} if support else {}),
+    }
+    return {name: max(1, round(count * scale)) for name, count in counts.items()}
 
 
 def main(
@@ -31,6 +80,7 @@ def main(
     support: int = 0,
     keep_first_mode: bool = False,
 ) -> int:
+    """Train one checkpoint with these settings (`recipe_settings` gives a recipe's)."""
     # A checkout's bundled checkpoint is the source; an install never writes into its package.
     default = BUNDLED if paths.checkout_root() else paths.user_dir() / "checkpoints" / BUNDLED.name
     target = Path(out) if out else default
@@ -56,12 +106,7 @@ def main(
     )
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists; pass --overwrite to replace it")
-    counts = {
-        **DEFAULT_MIX,
-        **({REACH_MIX: reach} if reach else {}),
-        **({SUPPORT_MIX: support} if support else {}),
-    }
-    mix = {name: max(1, round(count * scale)) for name, count in counts.items()}
+    mix = demonstration_mix(reach, support, scale)
     start = time.perf_counter()
     with tqdm(total=sum(mix.values()), desc="demonstrations", unit="episode") as bar:
         data = generate(

@@ -27,7 +27,11 @@ from studio.policies.network import (
     build_network,
 )
 
+# The default everywhere: the mode-conditioned prior for every task (`omniguide train`'s default
+# recipe). Beside it the unconditioned flow-matching MLP, kept for the ablation and the noise
+# look-ahead (`--recipe unconditioned`).
 BUNDLED = Path(__file__).resolve().parent / "checkpoints" / "base_policy.pt"
+UNCONDITIONED = BUNDLED.with_name("unconditioned.pt")
 
 
 def save_policy(

@@ -115,13 +115,13 @@ def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(policy, tmp_
     assert "no scene 'no_longer_shipped'" in warned
 
 
-def _is_fresh(session: Session) -> bool:
+def _is_fresh(session: Session, conditioned: bool) -> bool:
     """A new session on the default scene: the sliders on the config eval runs there (tabletop
     is in no experiment and its instruction names one of two cubes: family_choice's narrow
-    barriers and attractor), placed on its scene, the rest as a Session() has it."""
-    shipped = placed_config(
-        load(CONFIG_DIR / "composition_narrow.json"), load_named("tabletop", Session().scene_seed)
-    )
+    barriers, with the attractor for a policy that does not read the instruction), placed on
+    its scene, the rest as a Session() has it."""
+    name = "collision_narrow.json" if conditioned else "composition_narrow.json"
+    shipped = placed_config(load(CONFIG_DIR / name), load_named("tabletop", Session().scene_seed))
     rest = replace(Session().with_config(shipped), policy=session.policy)
     # The session names the attractor's orientation term after it; the rest is the config's.
     made = session.guidance_config()
@@ -136,13 +136,13 @@ def test_a_corrupt_session_file_is_set_aside_and_the_studio_starts_fresh(policy,
     corrupt = b'\xff\xfe{"format": "omniguide.studio_session", trunc'
     path.write_bytes(corrupt)
     with caplog.at_level(logging.WARNING), running_studio(policy, path) as studio:
-        assert _is_fresh(studio.session)
+        assert _is_fresh(studio.session, policy.conditioned)
         kept = list(tmp_path.glob("session.json.bad-*"))
         assert len(kept) == 1 and kept[0].read_bytes() == corrupt  # never deleted
     assert any("set aside" in r.getMessage() for r in caplog.records)
     path.write_text('{"format": "omniguide.studio_session", "version": 1}')  # valid JSON, bad
     with running_studio(policy, path) as studio:
-        assert _is_fresh(studio.session)
+        assert _is_fresh(studio.session, policy.conditioned)
     assert len(list(tmp_path.glob("session.json.bad-*"))) == 2
 
 

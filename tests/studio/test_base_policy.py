@@ -12,7 +12,9 @@ import torch
 from energies import FlowPolicy, JointPositionDecoder, Panda, sample
 from studio.control.rollout import run_episode
 from studio.policies.checkpoint import BUNDLED, checkpoint_meta, load_policy, save_policy
+from studio.policies.modes import MODE_SIZE
 from studio.policies.observation import OBSERVATION_DIM, observe
+from studio.policies.yaw_target import YAW_SIZE
 from studio.sim.scene import load_named
 from studio.sim.world import World
 
@@ -23,11 +25,14 @@ def policy():
 
 
 def test_bundled_checkpoint_is_small_and_describes_its_training(policy) -> None:
-    """A few MB, the protocol's spec, and the training record `omniguide train` wrote."""
+    """A few MB, the protocol's spec, the observation with a mode and the remaining turn as
+    input (a one-hot of object slot, grasp face and the front reach; the turn's sine and cosine),
+    and the training record `omniguide train` wrote."""
     assert BUNDLED.stat().st_size < 8e6
     assert isinstance(policy, FlowPolicy)
     assert (policy.spec.horizon, policy.spec.action_dim) == (16, 8)
-    assert policy.network.shape.observation_dim == OBSERVATION_DIM
+    assert policy.conditioned and policy.knows_front and policy.yaw_target
+    assert policy.network.shape.observation_dim == OBSERVATION_DIM + MODE_SIZE + YAW_SIZE
     meta = checkpoint_meta()
     assert meta["episodes"] > 100 and meta["final_loss"] < meta["first_loss"]
 

@@ -258,20 +258,41 @@ def test_capture_writes_a_cloud_and_refuses_to_overwrite(tmp_path: Path) -> None
     assert bad.returncode != 0 and "no_such_scene" in bad.stderr
 
 
-def test_train_defaults_to_the_bundled_checkpoints_data() -> None:
+@pytest.mark.parametrize(
+    ("flags", "checkpoint"),
+    [((), "base_policy.pt"), (("--recipe", "unconditioned"), "unconditioned.pt")],
+)
+def test_train_recipes_are_the_shipped_checkpoints_training(flags, checkpoint) -> None:
+    """No flags give the settings and demonstrations the bundled checkpoint records it was
+    trained with; --recipe unconditioned those of the MLP kept for the ablation (a checkpoint
+    older than a setting does not record it: that setting was off)."""
     from studio.cli import build_parser
+    from studio.commands.train import demonstration_mix, recipe_settings
+    from studio.policies.checkpoint import BUNDLED, checkpoint_meta
+
+    args = build_parser().parse_args(["train", *flags])
+    settings = recipe_settings(args.recipe, styles=args.styles, reach=args.reach)
+    meta = checkpoint_meta(BUNDLED.with_name(checkpoint))
+    for key in ("styles", "modes", "target_first", "yaw_target", "keep_first_mode"):
+        assert settings[key] is meta.get(key, False), key
+    assert settings["iterations"] == meta["iterations"]
+    assert demonstration_mix(settings["reach"], settings["support"]) == meta["mix"]
+    assert (args.grasp_faces, args.architecture) == ("all", "mlp")
+
+
+def test_a_train_flag_replaces_one_setting_of_its_recipe() -> None:
+    from studio.cli import build_parser
+    from studio.commands.train import RECIPES, recipe_settings
 
     parse = build_parser().parse_args
-    assert parse(["train"]).styles is False  # the bundled checkpoint was not trained on styles
-    assert parse(["train", "--styles"]).styles is True
-    assert parse(["train"]).grasp_faces == "all"
+    given = parse(["train", "--no-yaw-target", "--support", "5", "--iterations", "7"])
+    settings = recipe_settings(
+        given.recipe, yaw_target=given.yaw_target, support=given.support, iterations=7
+    )
+    assert settings == {**RECIPES["default"], "yaw_target": False, "support": 5, "iterations": 7}
     assert parse(["train", "--grasp-faces", "nearest"]).grasp_faces == "nearest"
-    assert parse(["train", "--iterations", "7"]).iterations == 7
-    assert parse(["train"]).modes is False
-    assert parse(["train"]).yaw_target is False
-    assert parse(["train"]).support == 0
-    assert parse(["train", "--support", "5"]).support == 5
-    assert parse(["train"]).keep_first_mode is False
+    with pytest.raises(ValueError, match="--recipe must be one of default, unconditioned"):
+        recipe_settings("bigger")
 
 
 def test_train_refuses_a_negative_support_and_a_mode_rule_without_modes(tmp_path: Path) -> None:
@@ -286,26 +307,35 @@ def test_train_refuses_a_negative_support_and_a_mode_rule_without_modes(tmp_path
 
 @pytest.mark.slow  # a CLI training run
 def test_train_writes_a_loadable_checkpoint_that_records_its_data(tmp_path: Path) -> None:
-    """A tiny real run (one demonstration per scene, 100 iterations, mode-conditioned, with the
-    remaining-turn input): the checkpoint loads with its mode head, samples finite chunks for a
-    mode and names the demonstrations it came from."""
+    """A tiny real run of the default recipe (one demonstration per scene, 100 iterations): the
+    checkpoint loads with its mode head, its remaining-turn input and its first-mode rule,
+    samples finite chunks for a mode and names the demonstrations it came from."""
     import torch
 
     from studio.policies.checkpoint import checkpoint_meta, load_policy
 
     out = tmp_path / "policy.pt"
     args = ["train", "--out", str(out), "--scale", "0.001", "--iterations", "100"]
-    styled = ["--styles", "--grasp-faces", "nearest", "--modes", "--yaw-target"]
-    command = [sys.executable, "-m", "studio.cli", *args, "--workers", "1", *styled]
+    command = [
+        sys.executable,
+        "-m",
+        "studio.cli",
+        *args,
+        "--workers",
+        "1",
+        "--grasp-faces",
+        "nearest",
+    ]
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     meta = checkpoint_meta(out)
     assert meta["styles"] is True and meta["grasp_faces"] == "nearest" and meta["modes"] is True
-    assert meta["yaw_target"] is True
-    assert meta["mix"] == {"single_pick": 1, "multi_choice": 1, "drawer": 1}
+    assert meta["yaw_target"] is True and meta["target_first"] is True
+    tasks = ("single_pick", "multi_choice", "drawer", "reach:single_pick", "family_support")
+    assert meta["mix"] == dict.fromkeys(tasks, 1)
     assert meta["iterations"] == 100 and meta["chunks"] > 0
     policy = load_policy(out)
-    assert policy.conditioned and policy.yaw_target
+    assert policy.conditioned and policy.yaw_target and policy.keeps_first_mode
     context = policy.prepare(torch.zeros(policy.observation_mean.shape[0]), (0, 1))
     chunk = policy.velocity(torch.zeros(1, 16, 8), torch.zeros(1), context)
     assert torch.isfinite(chunk).all()

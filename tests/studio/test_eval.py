@@ -24,7 +24,7 @@ from studio.eval.experiments import (
 from studio.eval.recordings import human_drawer_path
 from studio.eval.runner import Trial, run_trial, run_trials, summarise
 from studio.paths import recordings_dir, scenes_dir
-from studio.policies.checkpoint import BUNDLED, load_policy
+from studio.policies.checkpoint import BUNDLED, UNCONDITIONED, load_policy
 from studio.policies.observation import observe
 from studio.sim.scene import load_named
 from studio.sim.world import CONTROL_HZ, World
@@ -123,7 +123,8 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
     checkpoint = BUNDLED.with_name("modes_mlp.pt")
     own = tmp_path / "mine.json"
     own.write_text((CONFIG_DIR / "semantic.json").read_text())
-    runs = [([], "semantic.json"), (["--policy", str(checkpoint)], "semantic_modes.json")]
+    # the bundled policy is mode-conditioned; the unconditioned MLP takes the experiment's own
+    runs = [([], "semantic_modes.json"), (["--policy", str(UNCONDITIONED)], "semantic.json")]
     runs.append((["--policy", str(checkpoint), "--guidance", str(own)], str(own)))
     for k, (extra, expected) in enumerate(runs):
         out = tmp_path / f"run{k}"

@@ -26,8 +26,8 @@ ROOT = Path(__file__).resolve().parents[2]
 CHECKPOINTS = ROOT / "studio" / "policies" / "checkpoints"
 
 
-def test_the_shipped_all_task_checkpoint_keeps_its_first_mode_and_the_others_do_not() -> None:
-    policy = load_policy(CHECKPOINTS / "modes_all.pt")
+def test_the_bundled_checkpoint_keeps_its_first_mode_and_the_others_do_not() -> None:
+    policy = load_policy()
     assert policy.keeps_first_mode and policy.conditioned and policy.yaw_target
     assert policy.knows_front  # it was shown reaches from the front
     assert committed(LOOKAHEAD, policy).keep_below == math.inf
@@ -48,10 +48,10 @@ def test_the_flag_round_trips_and_needs_a_mode_network(tmp_path: Path) -> None:
 
 
 def test_after_the_first_choice_nothing_is_imagined_and_the_mode_holds() -> None:
-    """clutter_pick seed 100 with modes_all.pt and collision_narrow.json: the first choice
+    """clutter_pick seed 100 with the bundled checkpoint and collision_narrow.json: the first choice
     scores every mode by its look-ahead; the next ones keep it without drawing any noise; a
     chooser without the rule, holding the same mode, imagines every mode again."""
-    policy = load_policy(CHECKPOINTS / "modes_all.pt")
+    policy = load_policy()
     scene = load_named("clutter_pick", 100)
     config = load_config(ROOT / "studio" / "eval" / "configs" / "collision_narrow.json")
     robot = robot_model(scene)

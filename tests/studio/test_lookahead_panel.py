@@ -19,7 +19,7 @@ from energies.config import load
 from studio.app.drawing import segments
 from studio.app.lookahead_panel import CHOSEN, OTHERS, THICK, THIN
 from studio.app.lookahead_view import NOTHING, energy_colours, mode_label
-from studio.policies.checkpoint import BUNDLED, load_policy
+from studio.policies.checkpoint import BUNDLED, UNCONDITIONED, load_policy
 
 SCENE, SEED = "multi_choice", 3
 CONFIG = Path(studio_package.__file__).parent / "eval" / "configs" / "collision.json"
@@ -82,7 +82,8 @@ def test_a_mode_checkpoints_lookahead_is_listed_drawn_toggled_and_reported(tmp_p
 def test_an_unconditioned_policy_has_nothing_to_look_ahead_until_the_noise_lookahead_runs(
     tmp_path,
 ):
-    with running_studio(load_policy(), tmp_path / "s.json", scene="single_pick", seed=3) as app:
+    policy = load_policy(UNCONDITIONED)
+    with running_studio(policy, tmp_path / "s.json", scene="single_pick", seed=3) as app:
         assert app.lookahead.view is None and app.lookahead.text.content == NOTHING
         assert app.lookahead.lines == {}
         config = load(CONFIG)

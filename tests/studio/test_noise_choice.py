@@ -23,7 +23,7 @@ from studio.control.mode_choice import LookaheadSettings
 from studio.control.noise_choice import noise_lookahead
 from studio.control.planner import GuidedPlanner, table_top
 from studio.control.rollout import robot_model
-from studio.policies.checkpoint import load_policy
+from studio.policies.checkpoint import UNCONDITIONED, load_policy
 from studio.policies.network import BasePolicy, FlowMatchingMLP, NetworkShape
 from studio.policies.observation import imagined, observe
 from studio.sim.scene import load_named
@@ -36,7 +36,7 @@ SCENE, SEED = "family_clutter", 1000  # a calibration layout: four obstacles aro
 
 @pytest.fixture(scope="module")
 def policy() -> BasePolicy:
-    policy = load_policy()
+    policy = load_policy(UNCONDITIONED)  # the MLP kept for the ablation: it takes no mode
     assert not policy.conditioned
     return policy
 

@@ -15,7 +15,7 @@ from studio.control.planner import GuidedPlanner
 from studio.control.rollout import robot_model
 from studio.eval.conditions import condition_config
 from studio.eval.experiments import CONFIG_DIR
-from studio.policies.checkpoint import load_policy
+from studio.policies.checkpoint import UNCONDITIONED, load_policy
 from studio.policies.observation import observe
 from studio.sim.scene import load_named
 from studio.sim.world import World
@@ -25,7 +25,9 @@ from studio.sim.world import World
 def policy():
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    yield load_policy()
+    # the unconditioned MLP: a mode policy's planner also carries the mode it keeps from its
+    # first plan (tests/studio/test_first_mode.py), so a fresh one would plan another chunk
+    yield load_policy(UNCONDITIONED)
     torch.set_num_threads(threads)
 
 

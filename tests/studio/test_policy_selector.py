@@ -15,7 +15,7 @@ from studio_fixtures import running_studio
 from energies.config import load
 from studio.app.state import Session, session_from_json
 from studio.eval.experiments import CONFIG_DIR, default_config_name
-from studio.policies.checkpoint import BUNDLED, load_policy
+from studio.policies.checkpoint import BUNDLED, UNCONDITIONED, load_policy
 
 SCENE, SEED = "multi_choice", 3
 
@@ -29,11 +29,13 @@ def restored_torch_threads() -> Iterator[None]:
 
 @contextmanager
 def studio_on(session_path: Any, **options: Any) -> Iterator[Any]:
-    """running_studio with the bundled policy, named as `omniguide studio` names it; a mode
-    checkpoint's first preview runs the look-ahead, hence the longer wait."""
+    """running_studio with the policy file given (the bundled one unless named), named as
+    `omniguide studio` names it; a mode checkpoint's first preview runs the look-ahead, hence
+    the longer wait."""
     options.setdefault("policy_file", BUNDLED)
     options.setdefault("policy_name", f"{BUNDLED.name} (bundled)")
-    with running_studio(load_policy(), session_path, idle_timeout=180, **options) as app:
+    policy = load_policy(options["policy_file"])
+    with running_studio(policy, session_path, idle_timeout=180, **options) as app:
         yield app
 
 
@@ -43,7 +45,7 @@ def _saved(app: Any) -> Session:
 
 def test_the_dropdown_offers_the_shipped_checkpoints_bundled_first_and_a_launched_file(tmp_path):
     other = tmp_path / "mine.pt"
-    other.write_bytes(BUNDLED.read_bytes())
+    other.write_bytes(UNCONDITIONED.read_bytes())
     with studio_on(tmp_path / "s.json", policy_file=other, policy_name="mine.pt") as app:
         options = app.policy_panel.dropdown.options
         assert options[0] == "base_policy.pt (bundled)"
@@ -51,10 +53,12 @@ def test_the_dropdown_offers_the_shipped_checkpoints_bundled_first_and_a_launche
         assert list(options[1:-1]) == shipped and "modes_mlp.pt" in shipped
         assert options[-1] == "mine.pt" and app.policy_panel.dropdown.value == "mine.pt"
         assert _saved(app).policy == str(other)  # the session names the policy that runs
+        assert app.policy_panel.mode_text.content == "Mode: none (the policy takes no mode)"
     with studio_on(tmp_path / "t.json") as app:  # the bundled one is not offered twice
         assert app.policy_panel.dropdown.options[-1] != "base_policy.pt (bundled)"
         assert app.policy_text.content == "Policy: **base_policy.pt (bundled)**"
-        assert app.policy_panel.mode_text.content == "Mode: none (the policy takes no mode)"
+        slot, face = app.preview.mode  # the bundled policy is mode-conditioned
+        assert app.policy_panel.mode_text.content == f"Mode: **slot {slot}, face {face}**"
 
 
 @pytest.mark.slow  # whole rollouts under two policies
@@ -66,8 +70,9 @@ def test_a_chosen_policy_brings_its_config_plans_the_rollouts_mode_and_survives_
     from studio.sim.scene import load_named
 
     path = tmp_path / "session.json"
-    with studio_on(path, scene=SCENE, seed=SEED) as app:
-        assert app.preview is not None and app.preview.mode is None  # the bundled: no mode
+    start = {"policy_file": UNCONDITIONED, "policy_name": UNCONDITIONED.name}
+    with studio_on(path, scene=SCENE, seed=SEED, **start) as app:
+        assert app.preview is not None and app.preview.mode is None  # it takes no mode
         app.policy_panel.dropdown.value = "modes_mlp.pt"  # as a click in the page sets it
         assert app.worker.wait_idle(180)
         assert app.policy.conditioned and app.policy_name == "modes_mlp.pt"
