@@ -12,11 +12,13 @@ collision experiment (and the sweep and the latency run on its clutter scene) ta
 barriers for every policy: the wide ones of collision.json hold the hand off a target the base
 policy reaches safely. The families experiment runs the four scene families
 (studio.sim.scene_family), a new layout per seed, with the narrow barriers too, chosen on
-calibration seeds of the families for the bundled and the mode-conditioned policy alike; on
-family_choice, whose instruction names one of several cubes, the bundled policy (which does not
-read the instruction) takes the attractor as well (`task_configs`). The reactivity experiment
-keeps the wide barriers for the bundled policy: its single approach cannot pass the intruder
-either way, and the wide ones keep it clear.
+calibration seeds of the families; on family_choice, whose instruction names one of several
+cubes, the unconditioned policy (which does not read the instruction) takes the attractor as
+well (`task_configs`). A mode-conditioned policy takes the attractor in every family
+(composition_modes.json): scored by the barriers alone, its look-ahead and initial-noise
+selection chose the modes and noises whose hand held back from the cube, and timed out. The
+reactivity experiment keeps the wide barriers for the unconditioned policy: its single approach
+cannot pass the intruder either way, and the wide ones keep it clear.
 """
 
 from __future__ import annotations
@@ -132,11 +134,13 @@ EXPERIMENTS = {
             8,
             ("family_clutter", "family_barrier", "family_support", "family_choice"),
             ("base", "full"),
-            "collision_narrow.json",  # calibrated on the families for both kinds of policy
-            "collision_narrow.json",
-            # The instruction names one of several cubes: the bundled policy needs the attractor
-            # to choose one, the barriers narrow as in the rest of the families.
-            task_configs=((CHOICE_FAMILY, "composition_narrow.json", "collision_narrow.json"),),
+            "collision_narrow.json",  # calibrated on the families
+            # a mode policy's look-ahead and noise selection, scored by the barriers alone,
+            # prefer a hand that stays back from the cube: the attractor scores the approach
+            "composition_modes.json",
+            # The instruction names one of several cubes: the unconditioned policy needs the
+            # attractor to choose one, the barriers narrow as in the rest of the families.
+            task_configs=((CHOICE_FAMILY, "composition_narrow.json", "composition_modes.json"),),
         ),
     )
 }

@@ -118,9 +118,9 @@ def test_a_saved_session_out_of_range_starts_clamped_with_a_warning(policy, tmp_
 def _is_fresh(session: Session, conditioned: bool) -> bool:
     """A new session on the default scene: the sliders on the config eval runs there (tabletop
     is in no experiment and its instruction names one of two cubes: family_choice's narrow
-    barriers, with the attractor for a policy that does not read the instruction), placed on
-    its scene, the rest as a Session() has it."""
-    name = "collision_narrow.json" if conditioned else "composition_narrow.json"
+    barriers and attractor, a mode policy's weaker), placed on its scene, the rest as a
+    Session() has it."""
+    name = "composition_modes.json" if conditioned else "composition_narrow.json"
     shipped = placed_config(load(CONFIG_DIR / name), load_named("tabletop", Session().scene_seed))
     rest = replace(Session().with_config(shipped), policy=session.policy)
     # The session names the attractor's orientation term after it; the rest is the config's.

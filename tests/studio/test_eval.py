@@ -83,8 +83,8 @@ def test_every_experiment_has_a_valid_config_and_known_conditions():
 
 
 def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path, capsys):
-    """`omniguide eval --policy` with a mode checkpoint and no --guidance runs the configs the
-    mode checkpoints' README rows were measured with; the bundled policy keeps the others."""
+    """`omniguide eval` with a mode checkpoint (the bundled one) and no --guidance runs the
+    configs the mode checkpoints' rows were measured with; the unconditioned MLP the others."""
     modes = {e.name: e.modes_config for e in EXPERIMENTS.values()}
     assert modes == {
         "collision": "collision_narrow.json",
@@ -94,11 +94,12 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
         "imitation": "imitation_modes.json",
         "reactivity": "collision_narrow.json",
         "latency": "collision_narrow.json",
-        "families": "collision_narrow.json",
+        "families": "composition_modes.json",
     }
-    bundled = {e.name: e.config for e in EXPERIMENTS.values()}
-    assert bundled == {
+    unconditioned = {e.name: e.config for e in EXPERIMENTS.values()}
+    assert unconditioned == {
         **modes,
+        "families": "collision_narrow.json",
         "semantic": "semantic.json",
         "composition": "composition.json",
         "imitation": "imitation.json",
@@ -109,17 +110,19 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
     assert default_config_name("no_harm") == "collision_narrow.json"
     assert default_config_name("dynamic") == "collision.json"
     assert default_config_name("no_harm", conditioned=True) == "collision_narrow.json"
-    assert default_config_name("single_pick", conditioned=True) == "collision_narrow.json"
-    assert default_config_name("single_pick") == "collision_narrow.json"  # the families' config
-    # the family whose instruction names one of several cubes adds the attractor for the bundled
-    # policy; the mode policies keep the families' config
+    # the families' config, with the attractor for a mode policy
+    assert default_config_name("single_pick", conditioned=True) == "composition_modes.json"
+    assert default_config_name("single_pick") == "collision_narrow.json"
+    # the family whose instruction names one of several cubes adds the attractor for the
+    # unconditioned policy; the mode policies keep the families' config, which has one
     assert default_config_name("family_choice") == "composition_narrow.json"
-    assert default_config_name("family_choice", conditioned=True) == "collision_narrow.json"
+    assert default_config_name("family_choice", conditioned=True) == "composition_modes.json"
     assert default_config_name("family_clutter") == "collision_narrow.json"
+    assert default_config_name("family_clutter", conditioned=True) == "composition_modes.json"
     # a scene no experiment names whose instruction names one of two cubes is configured as
     # that family; the mode policies keep the families' config, as on family_choice
     assert default_config_name("tabletop") == "composition_narrow.json"
-    assert default_config_name("tabletop", conditioned=True) == "collision_narrow.json"
+    assert default_config_name("tabletop", conditioned=True) == "composition_modes.json"
     checkpoint = BUNDLED.with_name("modes_mlp.pt")
     own = tmp_path / "mine.json"
     own.write_text((CONFIG_DIR / "semantic.json").read_text())
@@ -155,7 +158,8 @@ def test_a_users_scene_is_configured_by_how_many_cubes_its_instruction_chooses_f
     assert default_config_name("my_three_cubes") == "composition_narrow.json"
     assert default_config_name("my_cube_family") == "composition_narrow.json"
     assert default_config_name("my_one_cube") == "collision_narrow.json"
-    assert default_config_name("my_three_cubes", conditioned=True) == "collision_narrow.json"
+    for name in ("my_three_cubes", "my_cube_family", "my_one_cube"):  # the families' own
+        assert default_config_name(name, conditioned=True) == "composition_modes.json"
 
 
 def shipped_scene_text(name: str) -> str:
@@ -313,7 +317,12 @@ def test_every_experiment_runs_with_two_trials(tmp_path, name):
     tables = len(report["rows"]) + 2 + (drawers + 2 if drawers else 0)
     assert (out / "results.md").read_text().count("\n|") == tables
     # each task ran its own config where the experiment names one, and the report says which
-    own = {t: e.config_name(False, t) for t in e.tasks if e.config_name(False, t) != e.config}
+    conditioned = load_policy().conditioned  # the bundled policy runs
+    own = {
+        t: e.config_name(conditioned, t)
+        for t in e.tasks
+        if e.config_name(conditioned, t) != e.config_name(conditioned)
+    }
     assert report["task_guidance"] == {t: str(CONFIG_DIR / name) for t, name in own.items()}
     assert (out / "rates.png").stat().st_size > 1000
     assert (out / "sensitivity.png").exists() == bool(e.sweep)
