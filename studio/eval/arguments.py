@@ -96,10 +96,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="FILE",
         help="a guidance config (default: the experiment's, or the first experiment's that runs "
-        "the task, else the families experiment's; for a mode-conditioned --policy, the config "
-        "calibrated for it)",
+        "the task, else the families experiment's; for a mode-conditioned policy, the bundled "
+        "one among them, the config calibrated for it)",
     )
-    parser.add_argument("--policy", metavar="CHECKPOINT", help="default: the bundled one")
+    parser.add_argument(
+        "--policy",
+        metavar="CHECKPOINT",
+        help="default: the bundled one (mode-conditioned; unconditioned.pt is the plain MLP)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace earlier results")
     parser.add_argument(
         "--resume",
