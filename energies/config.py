@@ -3,7 +3,8 @@
     {"format": "omniguide.guidance", "version": 2, "seed": 0,
      "sampler": {"steps": 10, "init_selection": true, "init_candidates": 8, "init_steps": 2,
                  "denoise_guidance": true, "clip": 1.0, "clip_scope": "chunk",
-                 "clip_placement": "sum", "jacobian": "identity", "init_lookahead": false},
+                 "clip_placement": "sum", "jacobian": "identity", "init_lookahead": false,
+                 "score_only": []},
      "field": {"voxel_size": 0.02, "lower": [x, y, z], "upper": [x, y, z], "gradient": "smooth"},
      "neutral": {"gripper_open": 0.05, "gripper_closed": 0.10, "target_border": 0.05},
      "freeze": {"enter": 0.10, "exit": 0.15} or null,
@@ -35,7 +36,9 @@ the end effector is within `freeze.enter` of the target and starts again beyond 
 Version 1 documents (clip_mode "norm" | "value") are read as clip_scope "chunk" | "entry" with
 placement "sum"; they have no neutral zone and no freeze zone, so they guide as they did.
 `sampler.init_lookahead` (energies.sampler.SamplerSettings) may be left out of a version 2
-document: it reads as false, the paper's selection every earlier document meant.
+document: it reads as false, the paper's selection every earlier document meant. So may
+`sampler.score_only` (the term kinds that score the initial noise and the look-ahead but do not
+bend the denoising): it reads as [], every term steering.
 
 A version 2 document may name another config it extends ("extends": "semantic.json", beside
 it) and write only what differs; energies/config_extends.py says how the two merge.
@@ -202,6 +205,10 @@ class GuidanceConfig:
             for i, name in enumerate(names):
                 if name in names[:i]:
                     raise FieldError(f"{what}[{i}].name", f"must be unique among the {what}", name)
+        kinds = term_kinds()
+        for i, kind in enumerate(self.sampler.score_only):
+            if kind not in kinds:
+                raise FieldError(f"sampler.score_only[{i}]", f"must be a term kind {kinds}", kind)
 
     def to_json(self) -> dict[str, Any]:
         return envelope(FORMAT, VERSION, dump(GuidanceConfig, self))
@@ -209,7 +216,7 @@ class GuidanceConfig:
 
 _V2_ONLY = {
     "": ("neutral", "freeze"),
-    "sampler": ("clip_scope", "clip_placement", "init_lookahead"),
+    "sampler": ("clip_scope", "clip_placement", "init_lookahead", "score_only"),
 }
 
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -42,6 +42,7 @@ from energies.decoders import Decoder
 from energies.fused import FusedGuidance, FusedValue, fuse
 from energies.guidance import Guidance, GuidanceValue
 from energies.policy import FlowPolicy
+from energies.terms import registry
 from energies.trajectory import RobotTrajectory
 
 ClipScope = Literal["chunk", "waypoint", "entry"]
@@ -68,6 +69,10 @@ class SamplerSettings:
             imagined rollout from each (`sample`'s lookahead), else the chunk alone; off keeps
             the paper's selection.
         denoise_guidance: every Euler step bent by the guidance gradient.
+        score_only: term kinds (energies.terms.registry) whose terms score the choices (the
+            initial noise, and the result's energy a caller may choose by) but do not bend the
+            denoising: an attractor that ranks an approach above a hover without pulling the
+            hand through what stands between it and the target.
         clip, clip_scope, clip_placement: α and how the gradient is clipped (module docstring).
         jacobian: the gradient through the policy's velocity, or ∂Ã/∂A taken as I.
     """
@@ -82,8 +87,15 @@ class SamplerSettings:
     clip_placement: ClipPlacement = "sum"
     jacobian: JacobianMode = "identity"
     init_lookahead: bool = False
+    score_only: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        if not isinstance(self.score_only, tuple) or not all(
+            isinstance(n, str) and n for n in self.score_only
+        ):
+            raise ValueError(
+                f"SamplerSettings.score_only must be a tuple of term kinds, got {self.score_only!r}"
+            )
         for name in ("steps", "init_candidates", "init_steps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"SamplerSettings.{name} must be >= 1, got {getattr(self, name)}")
@@ -487,6 +499,16 @@ def _unguided_trace(
     return actions + v / steps, trace
 
 
+def steering(guidance: Guidance, score_only: tuple[str, ...]) -> Guidance:
+    """The guidance the denoising follows: the terms of the `score_only` kinds at weight 0."""
+    if not score_only:
+        return guidance
+    quiet = [registry.kind_of_energy(t.energy) in score_only for t in guidance.terms]
+    return Guidance(
+        [replace(t, weight=0.0) if q else t for t, q in zip(guidance.terms, quiet, strict=True)]
+    )
+
+
 def _select_initial_noise(
     policy: FlowPolicy,
     decoder: Decoder,
@@ -579,21 +601,22 @@ def sample(
         )
 
     guide = guidance is not None and settings.denoise_guidance
+    steer = None if guidance is None else steering(guidance, settings.score_only)
     actions = noise
     steps: list[StepTrace] = []
     for k in range(settings.steps):
         tau = k / settings.steps
         if guide and fast is not None:
-            assert guidance is not None
+            assert steer is not None
             actions, record = _fused_step(
-                policy, fast, guidance, settings, actions, tau, context, trace, clock
+                policy, fast, steer, settings, actions, tau, context, trace, clock
             )
             if record is not None:
                 steps.append(record)
         elif guide:
-            assert guidance is not None
+            assert steer is not None
             actions, record = _guided_step(
-                policy, decoder, guidance, settings, actions, tau, context, trace, clock
+                policy, decoder, steer, settings, actions, tau, context, trace, clock
             )
             if record is not None:
                 steps.append(record)

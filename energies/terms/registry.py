@@ -165,6 +165,14 @@ def kind(name: str) -> TermKind:
     return _KINDS[name]
 
 
+def kind_of_energy(energy: Any) -> str | None:
+    """The kind whose build makes an Energy of `energy`'s class, or None for an energy of none."""
+    for entry in _KINDS.values():
+        if isinstance(energy, entry.energy):
+            return entry.kind
+    return None
+
+
 def kind_of(entry: TermSchema) -> TermKind:
     """The kind of a config entry."""
     return kind(entry.kind)

@@ -14,9 +14,11 @@ policy reaches safely. The families experiment runs the four scene families
 (studio.sim.scene_family), a new layout per seed, with the narrow barriers too, chosen on
 calibration seeds of the families; on family_choice, whose instruction names one of several
 cubes, the unconditioned policy (which does not read the instruction) takes the attractor as
-well (`task_configs`). A mode-conditioned policy takes the attractor in every family
-(composition_modes.json): scored by the barriers alone, its look-ahead and initial-noise
-selection chose the modes and noises whose hand held back from the cube, and timed out. The
+well (`task_configs`). A mode-conditioned policy takes the attractor in every family: scored
+by the barriers alone, its look-ahead and initial-noise selection chose the modes and noises whose
+hand held back from the cube, and timed out. The attractor scores those choices and leaves the
+denoising to the barriers (families_modes.json, `sampler.score_only`), except on family_choice,
+where it steers the hand to the named cube (composition_modes.json). The
 reactivity experiment keeps the wide barriers for the unconditioned policy: its single approach
 cannot pass the intruder either way, and the wide ones keep it clear.
 """
@@ -136,10 +138,12 @@ EXPERIMENTS = {
             ("base", "full"),
             "collision_narrow.json",  # calibrated on the families
             # a mode policy's look-ahead and noise selection, scored by the barriers alone,
-            # prefer a hand that stays back from the cube: the attractor scores the approach
-            "composition_modes.json",
-            # The instruction names one of several cubes: the unconditioned policy needs the
-            # attractor to choose one, the barriers narrow as in the rest of the families.
+            # prefer a hand that stays back from the cube: the attractor scores the approach,
+            # and only the barriers steer
+            "families_modes.json",
+            # The instruction names one of several cubes: a policy needs the attractor to steer
+            # it to the one named (the unconditioned one does not read the instruction), the
+            # barriers narrow as in the rest of the families.
             task_configs=((CHOICE_FAMILY, "composition_narrow.json", "composition_modes.json"),),
         ),
     )

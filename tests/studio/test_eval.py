@@ -94,7 +94,7 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
         "imitation": "imitation_modes.json",
         "reactivity": "collision_narrow.json",
         "latency": "collision_narrow.json",
-        "families": "composition_modes.json",
+        "families": "families_modes.json",
     }
     unconditioned = {e.name: e.config for e in EXPERIMENTS.values()}
     assert unconditioned == {
@@ -110,17 +110,17 @@ def test_a_mode_conditioned_policy_takes_the_configs_calibrated_for_it(tmp_path,
     assert default_config_name("no_harm") == "collision_narrow.json"
     assert default_config_name("dynamic") == "collision.json"
     assert default_config_name("no_harm", conditioned=True) == "collision_narrow.json"
-    # the families' config, with the attractor for a mode policy
-    assert default_config_name("single_pick", conditioned=True) == "composition_modes.json"
+    # the families' config, with the attractor scoring the choices for a mode policy
+    assert default_config_name("single_pick", conditioned=True) == "families_modes.json"
     assert default_config_name("single_pick") == "collision_narrow.json"
     # the family whose instruction names one of several cubes adds the attractor for the
-    # unconditioned policy; the mode policies keep the families' config, which has one
+    # unconditioned policy; for the mode policies it steers there, and only scores elsewhere
     assert default_config_name("family_choice") == "composition_narrow.json"
     assert default_config_name("family_choice", conditioned=True) == "composition_modes.json"
     assert default_config_name("family_clutter") == "collision_narrow.json"
-    assert default_config_name("family_clutter", conditioned=True) == "composition_modes.json"
+    assert default_config_name("family_clutter", conditioned=True) == "families_modes.json"
     # a scene no experiment names whose instruction names one of two cubes is configured as
-    # that family; the mode policies keep the families' config, as on family_choice
+    # that family, for either kind of policy
     assert default_config_name("tabletop") == "composition_narrow.json"
     assert default_config_name("tabletop", conditioned=True) == "composition_modes.json"
     checkpoint = BUNDLED.with_name("modes_mlp.pt")
@@ -158,8 +158,9 @@ def test_a_users_scene_is_configured_by_how_many_cubes_its_instruction_chooses_f
     assert default_config_name("my_three_cubes") == "composition_narrow.json"
     assert default_config_name("my_cube_family") == "composition_narrow.json"
     assert default_config_name("my_one_cube") == "collision_narrow.json"
-    for name in ("my_three_cubes", "my_cube_family", "my_one_cube"):  # the families' own
-        assert default_config_name(name, conditioned=True) == "composition_modes.json"
+    assert default_config_name("my_three_cubes", conditioned=True) == "composition_modes.json"
+    assert default_config_name("my_cube_family", conditioned=True) == "composition_modes.json"
+    assert default_config_name("my_one_cube", conditioned=True) == "families_modes.json"
 
 
 def shipped_scene_text(name: str) -> str:
