@@ -12,7 +12,10 @@ Each repeat builds a fresh planner (not timed), so every repeat is an episode's 
 that state: the field is built, not taken from the planner's cache. The two planners are timed in
 turns, repeat by repeat, after one warm-up round, so a change in the machine's load hits both
 alike. Each scene is measured at its start state and again after the unguided plan's first
-EXECUTE actions ran (`later`).
+EXECUTE actions ran (`later`). A checkpoint that keeps its first mode imagines only at an
+episode's first guided re-plan, so for it the later state is also timed with a guided planner
+past that choice (`kept`): it planned once at that state, untimed, and its field cache was then
+emptied, so the timed re-plan perceives and builds the field as a re-plan of a moved scene does.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from energies.field_cache import FieldCache
 from studio.bench import run_and_report, torch_threads
 from studio.configs import default_config
 from studio.control.rollout import EXECUTE, BasePlanner, Plan, Planner, replan, robot_model
@@ -79,6 +83,15 @@ def timed_replans(
                 parts[kind].setdefault(part, []).append(float(value))
             chunks[kind].append(plan.actions)
     return {"totals": totals, "parts": parts, "chunks": chunks}
+
+
+def past_first_choice(make: Callable[[], Planner], world: World, policy: BasePolicy) -> Planner:
+    """A planner from `make` that has planned once at `world` (its mode chosen), field emptied."""
+    planner = make()
+    robot = robot_model(world.scene)
+    replan(world, policy, planner, robot, torch.Generator().manual_seed(SEED))
+    planner.fields = FieldCache()  # type: ignore[attr-defined]  # a GuidedPlanner's
+    return planner
 
 
 def _ms(value: float) -> float:
@@ -143,6 +156,13 @@ def measure_scene(
                 world.apply(action)
             figures, kept = summary(timed_replans(world, policy, makers, repeats, device))
             out["later"] = ({"steps": world.step_count, **figures}, kept)
+            if policy.keeps_first_mode:
+                chosen = {
+                    "unguided": makers["unguided"],
+                    "guided": lambda: past_first_choice(makers["guided"], world, policy),
+                }
+                figures, kept = summary(timed_replans(world, policy, chosen, repeats, device))
+                out["kept"] = ({"steps": world.step_count, **figures}, kept)
     return out
 
 
@@ -166,7 +186,9 @@ def run(
         "`full` with the task's default config), median of the repeats after a warm-up, a fresh "
         "planner per repeat (the field built every time), scene and sampling seed 0; `later`: "
         f"the same after the unguided plan's first {EXECUTE} actions ran; `one_thread`: the start "
-        "state on one torch thread, as eval's trials run",
+        "state on one torch thread, as eval's trials run; `kept` (a checkpoint that keeps its "
+        "first mode): the later state with a guided planner past its first choice, its field "
+        "built again",
         "repeats": repeats,
         "device": device,
         "machine": {
@@ -179,6 +201,7 @@ def run(
         "scenes": {},
         "one_thread": {},
         "later": {},
+        "kept": {},
         "repeats_ms": {},
     }
     for name in scenes if scenes is not None else shipped_scenes():
@@ -192,16 +215,19 @@ def run(
                 report["one_thread"][name] = measured["start_one_thread"][0]
             if "later" in measured:
                 report["later"][name] = measured["later"][0]
+            if "kept" in measured:
+                report["kept"][name] = measured["kept"][0]
             report["repeats_ms"][name] = {state: kept for state, (_, kept) in measured.items()}
         if progress is not None:
             progress(name)
-    ratios = [s["ratio"] for s in report["scenes"].values() if "ratio" in s]
-    if ratios:
-        report["ratios"] = {
-            "median": statistics.median(ratios),
-            "worst": max(ratios),
-            "met": all(r <= TARGET_RATIO for r in ratios) and max(ratios) <= TARGET_WORST_RATIO,
-        }
+    for key, state in (("ratios", "scenes"), ("kept_ratios", "kept")):
+        ratios = [s["ratio"] for s in report[state].values() if "ratio" in s]
+        if ratios:
+            report[key] = {
+                "median": statistics.median(ratios),
+                "worst": max(ratios),
+                "met": all(r <= TARGET_RATIO for r in ratios) and max(ratios) <= TARGET_WORST_RATIO,
+            }
     return report
 
 
@@ -236,18 +262,22 @@ def print_report(report: dict[str, Any]) -> None:
             states.append(("1 thr", report["one_thread"][name]))
         if name in report["later"]:
             states.append((f"+{report['later'][name]['steps']}", report["later"][name]))
+        if name in report.get("kept", {}):
+            states.append(("kept", report["kept"][name]))
         for state, s in states:
             print(
                 f"{name:22s} {state:>6s} {s['unguided_ms']:12.1f} {s['guided_ms']:10.1f} "
                 f"{s['ratio']:7.2f}  {_biggest(s)}"
             )
-    if "ratios" in report:
-        r = report["ratios"]
-        verdict = "met" if r["met"] else "MISSED"
-        print(
-            f"target guided <= {TARGET_RATIO:.0f}x unguided (<= {TARGET_WORST_RATIO:.0f}x worst): "
-            f"median {r['median']:.2f}x, worst {r['worst']:.2f}x: {verdict}"
-        )
+    for key, what in (("ratios", "start"), ("kept_ratios", "kept")):
+        if key in report:
+            r = report[key]
+            verdict = "met" if r["met"] else "MISSED"
+            print(
+                f"{what}: target guided <= {TARGET_RATIO:.0f}x unguided (<= "
+                f"{TARGET_WORST_RATIO:.0f}x worst): median {r['median']:.2f}x, worst "
+                f"{r['worst']:.2f}x: {verdict}"
+            )
 
 
 def main(json_path: str | None, repeats: int, overwrite: bool, device: str = "cpu") -> int:

@@ -30,7 +30,8 @@ SCENES = ["drawer", "clutter_pick"]  # the drawer's guided planner follows its w
 REPEATS = 3
 
 
-STATES = {"scenes": "start", "one_thread": "start_one_thread", "later": "later"}
+# the bundled checkpoint keeps its first mode, so the bench times it past that choice too
+STATES = {"scenes": "start", "one_thread": "start_one_thread", "later": "later", "kept": "kept"}
 
 
 @pytest.fixture(scope="module")
@@ -60,12 +61,17 @@ def test_every_scene_is_measured_at_its_start_on_both_thread_counts_and_a_chunk_
             assert "unguided_perception_ms" not in figures
             assert figures["guided_chunk_same_every_repeat"] is True
     for name in SCENES:
-        assert report["later"][name]["steps"] == EXECUTE
+        assert report["later"][name]["steps"] == report["kept"][name]["steps"] == EXECUTE
         # one thread or two, the same chunk; a chunk later, another one
         start = report["scenes"][name]["guided_chunk_sha256"]
         assert report["one_thread"][name]["guided_chunk_sha256"] == start
         assert report["later"][name]["guided_chunk_sha256"] != start
     assert "guided_perception_ms" in report["scenes"]["clutter_pick"]
+    # past its first choice the planner imagines no mode (a fresh one imagines four; the drawer
+    # has one to choose, its instruction's) and builds the field again
+    later, kept = report["later"]["clutter_pick"], report["kept"]["clutter_pick"]
+    assert kept["guided_modes_ms"] < 0.1 * later["guided_modes_ms"]
+    assert kept["guided_field_ms"] > 0.0
 
 
 def test_the_medians_and_the_ratio_are_those_of_the_kept_repeats(report: dict[str, Any]) -> None:
@@ -84,11 +90,12 @@ def test_the_medians_and_the_ratio_are_those_of_the_kept_repeats(report: dict[st
                 ]
                 for i, total in enumerate(kept[f"{kind}_ms"]):
                     assert sum(v[i] for v in parts) <= total + 0.01 * len(parts), (name, kind, i)
-    ratios = [report["scenes"][name]["ratio"] for name in SCENES]
-    assert report["ratios"]["worst"] == max(ratios)
-    assert report["ratios"]["median"] == statistics.median(ratios)
-    met = all(r <= bench.TARGET_RATIO for r in ratios) and max(ratios) <= bench.TARGET_WORST_RATIO
-    assert report["ratios"]["met"] == met
+    for key, table in (("ratios", "scenes"), ("kept_ratios", "kept")):
+        ratios = [report[table][name]["ratio"] for name in SCENES]
+        assert report[key]["worst"] == max(ratios)
+        assert report[key]["median"] == statistics.median(ratios)
+        worst = max(ratios) <= bench.TARGET_WORST_RATIO
+        assert report[key]["met"] == (all(r <= bench.TARGET_RATIO for r in ratios) and worst)
 
 
 @pytest.mark.parametrize("name", SCENES)
