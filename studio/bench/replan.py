@@ -34,6 +34,7 @@ import torch
 from energies.field_cache import FieldCache
 from studio.bench import run_and_report, torch_threads
 from studio.configs import default_config
+from studio.control.mode_choice import forget_imagined
 from studio.control.rollout import EXECUTE, BasePlanner, Plan, Planner, replan, robot_model
 from studio.eval.runner import trial_planner
 from studio.policies.checkpoint import load_policy
@@ -72,6 +73,7 @@ def timed_replans(
     for round_ in range(repeats + 1):
         for kind, make in makers.items():
             planner = make()  # fresh: its field cache and look-ahead state start empty
+            forget_imagined()  # and no look-ahead of an earlier repeat is taken again
             generator = torch.Generator().manual_seed(SEED)
             start = time.perf_counter()
             plan = replan(world, policy, planner, robot, generator)

@@ -28,6 +28,14 @@ below the surface the real arm rests on, and the error compounds over six chunks
 hands sink under the table. Scored, that artefact outweighs the obstacles and flips the face from
 re-plan to re-plan (docs/calibration.md). The support term still guides every sampled chunk.
 
+The last look-ahead's imagined chunks are kept (`imagined_again`) with everything they were
+computed from: a look-ahead from the same policy, robot, observation, modes, settings and
+generator state (the studio's preview after a slider moved a weight: the guidance scores them,
+it does not make them) takes them instead of imagining again, and leaves the generator where
+imagining left it, so the choice and all that follows are the same bits. An episode's re-plans
+never repeat an observation; `forget_imagined` empties it for a benchmark that times the same
+re-plan over and over.
+
 This is initial-noise selection one level up: the paper's best-of-N picks a noise sample by its
 energy, this picks the behaviour the noise is decoded into, by the energy of where it leads.
 """
@@ -140,6 +148,50 @@ def imagine(
     )
 
 
+# (policy, key, chunks, the generator's state after imagining them): the last look-ahead's; the
+# policy held, so no other one can take its place (and its id) while it is kept
+_LAST_IMAGINED: tuple[BasePolicy, tuple, Tensor, Tensor] | None = None
+
+
+def _imagined_key(
+    robot: Panda,
+    context: Tensor,
+    modes: list[Mode],
+    generator: torch.Generator,
+    settings: LookaheadSettings,
+) -> tuple:
+    base = robot.T_world_base.detach().cpu().numpy().tobytes()
+    seen = context.detach().cpu().numpy().tobytes()
+    return (base, str(robot.device), robot.dtype, seen, tuple(modes), settings,
+            generator.get_state().numpy().tobytes())  # fmt: skip
+
+
+def imagined_again(
+    policy: BasePolicy,
+    robot: Panda,
+    context: Tensor,
+    modes: list[Mode],
+    generator: torch.Generator,
+    settings: LookaheadSettings = LOOKAHEAD,
+) -> Tensor:
+    """`imagine`, or the last look-ahead's chunks where it was computed from the same inputs
+    (the generator then set to where imagining them left it)."""
+    global _LAST_IMAGINED
+    key = _imagined_key(robot, context, modes, generator, settings)
+    if _LAST_IMAGINED is not None and _LAST_IMAGINED[0] is policy and _LAST_IMAGINED[1] == key:
+        generator.set_state(_LAST_IMAGINED[3])
+        return _LAST_IMAGINED[2].clone()
+    chunks = imagine(policy, robot, context, modes, generator, settings)
+    _LAST_IMAGINED = (policy, key, chunks.clone(), generator.get_state())
+    return chunks
+
+
+def forget_imagined() -> None:
+    """Empties the kept look-ahead, so the next one imagines (a benchmark's repeat)."""
+    global _LAST_IMAGINED
+    _LAST_IMAGINED = None
+
+
 def lookahead_energies(
     chunks: Tensor, robot: Panda, guidance: Guidance, samples: int = 1
 ) -> Tensor:
@@ -204,7 +256,7 @@ class ModeChooser:
         if self.mode in options and settings.keep_below == math.inf:  # kept whatever they score
             self.history.append((self.mode, {}))
             return self.mode
-        chunks = imagine(policy, robot, context, options, generator, settings)
+        chunks = imagined_again(policy, robot, context, options, generator, settings)
         energy = lookahead_energies(chunks, robot, guidance, settings.samples)
         self.imagined = (options, Imagined(chunks, energy, settings.samples, settings.execute))
         scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
