@@ -255,7 +255,9 @@ def test_three_tabs_and_200_slider_events(chromium, studio):
     from playwright.sync_api import sync_playwright
 
     app, url = studio
-    app.watch.ghost_toggle.value = False  # the tabs' software WebGL shares the 2 cores
+    # the tabs' software WebGL shares the 2 cores: no ghost arm, no look-ahead paths to draw
+    app.watch.ghost_toggle.value = False
+    app.lookahead.show.value = False
     label = "λ collision"
     settle = lambda: app.worker.wait_idle(60)  # noqa: E731
     with sync_playwright() as p:
