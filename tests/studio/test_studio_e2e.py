@@ -113,6 +113,7 @@ def test_studio_in_a_real_browser(chromium, studio, tmp_path):
     from playwright.sync_api import sync_playwright
 
     app, url = studio
+    app.lookahead.show.value = False  # software WebGL on 2 cores: no look-ahead paths to draw
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
         page = browser.new_page(viewport={"width": 1400, "height": 900}, accept_downloads=True)
