@@ -71,17 +71,9 @@ def _bench(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     from studio.commands import train as train_command
 
-    settings = train_command.recipe_settings(
-        args.recipe,
-        iterations=args.iterations,
-        styles=args.styles,
-        modes=args.modes,
-        target_first=args.target_first,
-        yaw_target=args.yaw_target,
-        reach=args.reach,
-        support=args.support,
-        keep_first_mode=args.keep_first_mode,
-    )
+    # every setting a recipe holds is a flag of the same name; one left out is None
+    given = {name: getattr(args, name) for name in train_command.RECIPES[args.recipe]}
+    settings = train_command.recipe_settings(args.recipe, **given)
     return train_command.main(
         args.out,
         args.seed,
