@@ -77,6 +77,11 @@ class FieldCache:
         self.builds += 1
         return field
 
+    @property
+    def occupied(self) -> np.ndarray | None:
+        """The occupancy grid of the last cloud asked for (None before any)."""
+        return self._occupied
+
     def build(
         self,
         config: GuidanceConfig,

@@ -19,8 +19,14 @@ touching an obstacle at one imagined waypoint under collision_narrow.json's weig
 (10 × -log 0.05, energies.terms.collision); a smaller energy is an intrusion into the barrier,
 which the guidance of the sampled chunk pushes back. Never changing at all (keep_below = inf)
 costs a scene whose obstacle comes after the first choice. The evidence: docs/calibration.md.
-A checkpoint calibrated so (`keeps_first_mode`, `committed`) never changes: its first guided
-choice holds, and later re-plans imagine nothing, since no imagined rollout could change it.
+A checkpoint calibrated so (`keeps_first_mode`, `committed`) keeps its choice for the obstacles
+it was made among: later re-plans imagine nothing, since no imagined rollout could change it,
+until an obstacle turns up where none was seen (`NewObstacles`: an occupied voxel more than
+`NEW_OBSTACLE_REACH` voxels from every voxel seen since the choice; an obstacle that appears or
+moves after the first re-plan). That re-plan imagines every mode again and switches by the
+switching rule (`reopened_keep_below`), and the choice holds again for what it has now seen. The
+arm's own moves hide and show parts of static obstacles next to parts already seen, so a static
+scene never re-opens the choice.
 
 The look-ahead leaves the support term unscored (`unscored`). Imagined chunks are the policy's
 commanded joint targets fed back as observations: at the grasp the policy commands the fingers
@@ -45,7 +51,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
+from scipy import ndimage
 from torch import Tensor
 
 from energies import Panda
@@ -59,6 +67,8 @@ from studio.sim.scene import DRAWERS
 from studio.sim.world import World
 
 TIE = 1e-6  # look-ahead energies this close count as equal
+# An occupied voxel farther than this (Chebyshev, in voxels) from every one seen is a new obstacle.
+NEW_OBSTACLE_REACH = 2
 
 
 @dataclass(frozen=True)
@@ -69,14 +79,16 @@ class LookaheadSettings:
     switch_ratio: float = 0.5  # another mode must score below this fraction of the current one
     keep_below: float = 30.0  # a mode scoring at most this is kept whatever the others score
     unscored: tuple[str, ...] = ("support",)  # term kinds the look-ahead leaves out (see above)
+    # keep_below for the re-plan where a new obstacle re-opens a committed choice
+    reopened_keep_below: float = 30.0
 
     def __post_init__(self) -> None:
         if self.chunks < 1 or self.samples < 1 or not 2 <= self.execute <= 16:
             raise ValueError("LookaheadSettings: chunks ≥ 1, samples ≥ 1 and 2 ≤ execute ≤ 16")
         if not 0.0 < self.switch_ratio <= 1.0:
             raise ValueError("LookaheadSettings.switch_ratio must be in (0, 1]")
-        if not self.keep_below >= 0.0:
-            raise ValueError("LookaheadSettings.keep_below must be >= 0")
+        if not (self.keep_below >= 0.0 and self.reopened_keep_below >= 0.0):
+            raise ValueError("LookaheadSettings.keep_below and reopened_keep_below must be >= 0")
         unknown = set(self.unscored) - set(term_kinds())
         if unknown:
             raise ValueError(
@@ -222,12 +234,39 @@ def switch_to(
     return tied
 
 
+class NewObstacles:
+    """The obstacle voxels seen since a choice, grown by NEW_OBSTACLE_REACH; tells whether a
+    re-plan's occupancy (a bool voxel grid, None: no obstacle seen) holds a new obstacle."""
+
+    def __init__(self) -> None:
+        self.near: np.ndarray | None = None  # every voxel within reach of one seen
+
+    def start(self, occupied: np.ndarray | None) -> None:
+        """Forget what was seen; from now on, `occupied` is what was seen."""
+        self.near = None
+        self.seen(occupied)
+
+    def seen(self, occupied: np.ndarray | None) -> bool:
+        """Whether `occupied` holds a voxel out of reach of all seen so far; it counts as seen."""
+        if occupied is None or not occupied.any():
+            return False
+        if self.near is None or self.near.shape != occupied.shape:
+            self.near = np.zeros(occupied.shape, dtype=bool)
+        new = occupied & ~self.near
+        if not new.any():
+            return False
+        reach = ndimage.generate_binary_structure(3, 3)  # the 26 neighbours: Chebyshev steps
+        self.near |= ndimage.binary_dilation(new, reach, iterations=NEW_OBSTACLE_REACH)
+        return True
+
+
 class ModeChooser:
     """Holds an episode's mode; `drawn` for the unguided policy, `chosen` under guidance."""
 
     def __init__(self, settings: LookaheadSettings = LOOKAHEAD) -> None:
         self.settings = settings
         self.mode: Mode | None = None
+        self.obstacles = NewObstacles()  # what the committed choice was made among
         self.history: list[tuple[Mode, dict[Mode, float]]] = []  # per guided choice
         # the last guided choice's modes and look-ahead, as it chose (the studio draws them)
         self.imagined: tuple[list[Mode], Imagined] | None = None
@@ -246,21 +285,29 @@ class ModeChooser:
         robot: Panda,
         guidance: Guidance,
         generator: torch.Generator,
+        obstacles: np.ndarray | None = None,
     ) -> Mode:
+        """The mode for this re-plan; `obstacles`: its obstacle voxels (a bool grid, the same
+        grid at every re-plan; None: none seen), which a committed choice holds for."""
         settings = self.settings
         options = modes_of(world, policy.knows_front)
         if len(options) == 1:  # nothing to choose: no imagined rollout could change it
             self.mode, self.imagined = options[0], None
             self.history.append((self.mode, {}))
             return self.mode
-        if self.mode in options and settings.keep_below == math.inf:  # kept whatever they score
-            self.history.append((self.mode, {}))
-            return self.mode
+        keep_below = settings.keep_below
+        if self.mode in options and keep_below == math.inf:
+            if not self.obstacles.seen(obstacles):  # kept whatever they score
+                self.history.append((self.mode, {}))
+                return self.mode
+            keep_below = settings.reopened_keep_below  # a new obstacle: chosen again
+        elif keep_below == math.inf:  # the choice that will hold, and what it is made among
+            self.obstacles.start(obstacles)
         chunks = imagined_again(policy, robot, context, options, generator, settings)
         energy = lookahead_energies(chunks, robot, guidance, settings.samples)
         self.imagined = (options, Imagined(chunks, energy, settings.samples, settings.execute))
         scores = {m: float(e) for m, e in zip(options, energy, strict=True)}
-        among = switch_to(self.mode, scores, settings.switch_ratio, settings.keep_below)
+        among = switch_to(self.mode, scores, settings.switch_ratio, keep_below)
         mode = self.mode
         if among is not None or mode is None:  # (switch_to never keeps an unset mode)
             mode = draw_mode(among or options, generator)

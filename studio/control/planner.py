@@ -94,6 +94,7 @@ class _Setting:
     guidance: Guidance
     judge: Callable[[LookaheadSettings], Guidance]
     field_ms: float
+    occupied: np.ndarray | None  # the obstacle cloud's voxels (None: no obstacle seen)
 
 
 class GuidedPlanner:
@@ -192,6 +193,7 @@ class GuidedPlanner:
         cloud = self._obstacles(world, seen) if "obstacles" in self.needs else None
         obstacles = cloud if cloud is not None and len(cloud) else None
         field = self.fields.build(self.config, obstacles, device=device)
+        occupied = None if obstacles is None else self.fields.occupied
         field_ms = (time.perf_counter() - start) * 1e3
         terms = self._terms(world, seen)
         table = table_top(world)
@@ -204,16 +206,18 @@ class GuidedPlanner:
                 return guidance
             return build_guidance(replace(self.config, terms=scored), field, table)
 
-        return _Setting(field, guidance, judge, field_ms)
+        return _Setting(field, guidance, judge, field_ms, occupied)
 
     def _mode(
-        self, world: World, context: Any, decoder: Any, judge: Any, generator: torch.Generator
+        self, world: World, context: Any, decoder: Any, setting: _Setting, generator: Any
     ) -> Mode:
         """A mode-conditioned policy's mode for this re-plan (the look-ahead's, or drawn)."""
         if self.lookahead is None:
             return self.modes.drawn(world, generator, self.policy.knows_front)
-        guidance = judge(self.lookahead)
-        return self.modes.chosen(self.policy, world, context, decoder.robot, guidance, generator)
+        guidance = setting.judge(self.lookahead)
+        robot = decoder.robot
+        occupied = setting.occupied
+        return self.modes.chosen(self.policy, world, context, robot, guidance, generator, occupied)
 
     def next_mode(self, world: World, context: Any, decoder: Any, generator: Any) -> Mode | None:
         """The mode the next `plan` would commit to from here, chosen as it chooses it (and
@@ -226,7 +230,7 @@ class GuidedPlanner:
         if self._frozen(world, seen):  # plan's frozen re-plan: the base planner's draw
             return self.modes.drawn(world, generator, self.policy.knows_front)
         setting = self._setting(world, seen, decoder.robot.device)
-        return self._mode(world, context, decoder, setting.judge, generator)
+        return self._mode(world, context, decoder, setting, generator)
 
     def plan(self, world, context, decoder, generator) -> Plan:
         self._place_path(world)
@@ -243,7 +247,7 @@ class GuidedPlanner:
         mode_ms: dict[str, float] = {}
         if self.policy.conditioned:
             start = time.perf_counter()
-            mode = self._mode(world, context, decoder, judge, generator)
+            mode = self._mode(world, context, decoder, setting, generator)
             context = self.policy.with_mode(context, mode)
             mode_ms = {"modes": (time.perf_counter() - start) * 1e3}  # the look-ahead's share
         # An unconditioned policy's initial noise by the noise look-ahead, where the config asks
