@@ -23,10 +23,12 @@ A checkpoint calibrated so (`keeps_first_mode`, `committed`) keeps its choice fo
 it was made among: later re-plans imagine nothing, since no imagined rollout could change it,
 until an obstacle turns up where none was seen (`NewObstacles`: an occupied voxel more than
 `NEW_OBSTACLE_REACH` voxels from every voxel seen since the choice; an obstacle that appears or
-moves after the first re-plan). That re-plan imagines every mode again and switches by the
-switching rule (`reopened_keep_below`), and the choice holds again for what it has now seen. The
-arm's own moves hide and show parts of static obstacles next to parts already seen, so a static
-scene never re-opens the choice.
+moves after the first re-plan). That re-plan imagines every mode again but the current one's
+half-turn twin (`half_turn`: the symmetric hand puts its fingers where the current face does, so
+the new obstacle is in its way too; its imagined hand scores low only by holding back while the
+wrist turns), switches by the switching rule (`reopened_keep_below`), and the choice holds again
+for what it has now seen. The arm's own moves hide and show parts of static obstacles next to
+parts already seen, so a static scene never re-opens the choice.
 
 The look-ahead leaves the support term unscored (`unscored`). Imagined chunks are the policy's
 commanded joint targets fed back as observations: at the grasp the policy commands the fingers
@@ -60,7 +62,7 @@ from energies import Panda
 from energies.config import TermConfig, term_kinds
 from energies.guidance import Guidance
 from studio.control.imagination import Imagined, imagined_rollout, rollout_energies
-from studio.policies.modes import Mode, mode_weights, task_modes
+from studio.policies.modes import FACES, Mode, mode_weights, task_modes
 from studio.policies.network import BasePolicy
 from studio.policies.observation import CANDIDATE_SLOTS
 from studio.sim.scene import DRAWERS
@@ -234,6 +236,14 @@ def switch_to(
     return tied
 
 
+def half_turn(mode: Mode) -> Mode | None:
+    """The top-down face a half turn from `mode`'s, on the same object (None for a reach from
+    the front): the Panda hand is symmetric under that turn, so it puts the fingers and the hand
+    where `mode` puts them and differs only by the wrist's angle."""
+    slot, face = mode
+    return None if face >= FACES else (slot, (face + 2) % FACES)
+
+
 class NewObstacles:
     """The obstacle voxels seen since a choice, grown by NEW_OBSTACLE_REACH; tells whether a
     re-plan's occupancy (a bool voxel grid, None: no obstacle seen) holds a new obstacle."""
@@ -301,6 +311,8 @@ class ModeChooser:
                 self.history.append((self.mode, {}))
                 return self.mode
             keep_below = settings.reopened_keep_below  # a new obstacle: chosen again
+            twin = half_turn(self.mode)
+            options = [m for m in options if m != twin]
         elif keep_below == math.inf:  # the choice that will hold, and what it is made among
             self.obstacles.start(obstacles)
         chunks = imagined_again(policy, robot, context, options, generator, settings)
