@@ -27,8 +27,8 @@ moves after the first re-plan). That re-plan imagines every mode again but the c
 half-turn twin (`half_turn`: the symmetric hand puts its fingers where the current face does, so
 the new obstacle is in its way too; its imagined hand scores low only by holding back while the
 wrist turns), switches by the switching rule (`reopened_keep_below`), and the choice holds again
-for what it has now seen. The arm's own moves hide and show parts of static obstacles next to
-parts already seen, so a static scene never re-opens the choice.
+for what it has now seen. The reach is for the arm's own moves, which hide and show parts of a
+static obstacle next to parts already seen: those do not re-open the choice.
 
 The look-ahead leaves the support term unscored (`unscored`). Imagined chunks are the policy's
 commanded joint targets fed back as observations: at the grasp the policy commands the fingers
